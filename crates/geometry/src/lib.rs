@@ -1,0 +1,5 @@
+//! Triangle meshes and the geometry the hair pipeline needs.
+
+pub mod mesh;
+
+pub use mesh::Mesh;

@@ -1,0 +1,1 @@
+//! Software rendering of strands over a bust.

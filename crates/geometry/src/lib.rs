@@ -4,6 +4,9 @@ pub mod bust;
 pub mod grid;
 pub mod marching_cubes;
 pub mod mesh;
+pub mod mesh_io;
 pub mod sdf;
+pub mod topology;
+pub mod weld;
 
 pub use mesh::Mesh;

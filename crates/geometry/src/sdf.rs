@@ -68,6 +68,23 @@ impl MeshSdf {
     pub fn to_grid(&self, spec: GridSpec) -> ScalarGrid {
         ScalarGrid::from_fn(spec, |p| self.signed_distance(p))
     }
+
+    /// Like [`Self::to_grid`], exact only within `band_m` of the surface: a grid 4× coarser is
+    /// sampled exactly first, and fine nodes whose coarse estimate is farther than `band_m`
+    /// keep that estimate. Far cheaper for fine grids, where most nodes are far away.
+    pub fn to_grid_narrow_band(&self, spec: GridSpec, band_m: f32) -> ScalarGrid {
+        let (lo, hi) = spec.bounds();
+        let coarse = self.to_grid(GridSpec::covering(lo, hi, spec.cell_m * 4.0, 1));
+        let reach = band_m + 2.0 * spec.cell_m * 4.0;
+        ScalarGrid::from_fn(spec, |p| {
+            let c = coarse.sample(p);
+            if c.abs() > reach {
+                c
+            } else {
+                self.signed_distance_within(p, reach * 1.5).unwrap_or(c)
+            }
+        })
+    }
 }
 
 #[cfg(test)]
@@ -82,6 +99,7 @@ mod tests {
         let spec = GridSpec::covering(Vec3::splat(-r), Vec3::splat(r), 0.003, 2);
         let m = marching_cubes(&ScalarGrid::from_fn(spec, |p| p.length() - r), 0.0);
         let sdf = MeshSdf::new(&m).unwrap();
+        let narrow = sdf.to_grid_narrow_band(GridSpec::covering(Vec3::splat(-0.2), Vec3::splat(0.2), 0.0025, 1), 0.03);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for _ in 0..2000 {
             let p = Vec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
@@ -92,6 +110,10 @@ mod tests {
             if exact.abs() > 0.002 {
                 assert_eq!(d < 0.0, exact < 0.0, "sign at {p}");
                 assert_eq!(sdf.contains(p), exact < 0.0);
+            }
+            let band = narrow.sample(p);
+            if exact.abs() < 0.02 {
+                assert!((band - d).abs() < 0.0015, "narrow band at {p}: {band} vs {d}");
             }
             if let Some(dw) = sdf.signed_distance_within(p, 0.02) {
                 assert!((dw - d).abs() < 1e-6);

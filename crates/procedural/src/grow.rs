@@ -96,6 +96,8 @@ struct Profile {
     stiff_m: f32,
     /// Weight of the combing direction at the root.
     comb: f32,
+    /// Weight of the scalp normal at the root (how much hair stands up).
+    lift: f32,
     /// Distance kept from the bust, metres: (min, max) over strands, layered.
     clearance_m: (f32, f32),
     /// Waves: (amplitude, wavelength) in metres.
@@ -111,6 +113,7 @@ fn profile(style: Style) -> Profile {
         gravity_per_m: 40.0,
         stiff_m: 0.03,
         comb: 1.2,
+        lift: 0.6,
         clearance_m: (0.0015, 0.012),
         wave: None,
         curl: None,
@@ -139,10 +142,11 @@ fn profile(style: Style) -> Profile {
         },
         Style::Short => Profile {
             length_m: (0.045, 0.075),
-            gravity_per_m: 12.0,
             stiff_m: 0.015,
             comb: 2.0,
-            clearance_m: (0.0015, 0.008),
+            lift: 0.25,
+            gravity_per_m: 20.0,
+            clearance_m: (0.0015, 0.006),
             ..long
         },
     }
@@ -192,12 +196,38 @@ fn clump_assignment(roots: &Roots, seed: u64) -> Vec<usize> {
         .collect()
 }
 
-/// Direction hair is combed at a root: away from the crown, along the scalp, and down.
+/// Direction hair is combed at a root: away from a centre parting (sideways), down, and back
+/// at the front so the face stays free; along the scalp.
 fn comb_direction(root: Vec3, normal: Vec3) -> Vec3 {
-    let crown = HEAD_CENTRE + Vec3::new(0.0, 0.12, 0.03);
-    let away = root - crown;
-    let tangent = away - normal * away.dot(normal);
-    (tangent.normalize_or_zero() + Vec3::NEG_Y * 0.3).normalize_or(Vec3::NEG_Y)
+    let side = if root.x >= 0.0 { 1.0 } else { -1.0 };
+    let front = ((root.z - HEAD_CENTRE.z) / 0.11).clamp(0.0, 1.0);
+    let want = Vec3::new(side * (0.05 + 1.15 * front), -0.6, -0.6 * front - 0.2);
+    let tangent = want - normal * want.dot(normal);
+    tangent.normalize_or(Vec3::NEG_Y)
+}
+
+/// A keep-out volume in front of the face used while growing (not a collider of the final
+/// strands): hair that would fall over the face slides to the sides instead.
+fn face_shield(p: Vec3) -> f32 {
+    let c = Vec3::new(0.0, 1.62, 0.10);
+    let r = Vec3::new(0.07, 0.17, 0.10);
+    let q = p - c;
+    let k0 = (q / r).length();
+    let k1 = (q / (r * r)).length();
+    if k1 == 0.0 {
+        -r.min_element()
+    } else {
+        k0 * (k0 - 1.0) / k1
+    }
+}
+
+/// The bust plus the face shield, for growing.
+struct Growing<'a>(&'a dyn Collider);
+
+impl Collider for Growing<'_> {
+    fn distance(&self, p: Vec3) -> f32 {
+        self.0.distance(p).min(face_shield(p))
+    }
 }
 
 /// Moves `p` out of the collider until it is `clearance` outside.
@@ -238,12 +268,13 @@ fn grow_strand(
     let length = to_tie + tail;
     let step = length / (n - 1) as f32;
     let comb = comb_direction(root, normal);
-    let mut dir = (normal * 0.6 + comb * prof.comb).normalize_or(Vec3::NEG_Y);
+    let mut dir = (normal * prof.lift + comb * prof.comb).normalize_or(Vec3::NEG_Y);
     if let Some(t) = tie {
         dir = (normal * 0.3 + (t - root).normalize_or_zero()).normalize_or(Vec3::NEG_Y);
     }
     // Spread of a tail around the bundle axis.
     let spread = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-0.3..0.3), rng.random_range(-1.0..1.0)) * 0.012;
+    let growing = Growing(collider);
     let mut reached_tie = tie.is_none();
     let mut base = Vec::with_capacity(n);
     base.push(root);
@@ -265,13 +296,13 @@ fn grow_strand(
                 dir = (dir + spread * step * 8.0).normalize_or(dir);
             }
         }
-        let mut next = push_out(p + dir * step, clearance, collider);
+        let mut next = push_out(p + dir * step, clearance, &growing);
         let moved = next - p;
         if moved.length() > 1e-9 {
             dir = moved.normalize();
             next = p + dir * step;
         }
-        next = push_out(next, clearance * 0.8, collider);
+        next = push_out(next, clearance * 0.8, &growing);
         base.push(next);
         p = next;
     }

@@ -7,11 +7,19 @@ use glam::Vec3;
 /// Points are stored flat: strand `i` is `points[offsets[i]..offsets[i + 1]]`. Empty strands
 /// (bald roots in USC `.data`) and single-point strands are representable; cleaning them away
 /// is the caller's choice.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Hairstyle {
     points: Vec<Vec3>,
     /// `offsets.len() == num_strands() + 1`, `offsets[0] == 0`, non-decreasing.
     offsets: Vec<usize>,
+}
+
+impl Default for Hairstyle {
+    /// An empty hairstyle, same as [`Hairstyle::new`]. (A derived `Default` would leave
+    /// `offsets` empty and break `num_strands`.)
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl Hairstyle {
@@ -146,5 +154,12 @@ mod tests {
         h.retain_strands(|_, s| !s.is_empty());
         assert_eq!(h.num_strands(), 2);
         assert_eq!(h.bounds(), Some((Vec3::ZERO, Vec3::new(1.0, 1.0, 0.0))));
+    }
+
+    #[test]
+    fn derived_default_left_offsets_empty() {
+        assert_eq!(Hairstyle::default(), Hairstyle::new());
+        assert_eq!(Hairstyle::default().num_strands(), 0);
+        assert!(Hairstyle::default().is_empty());
     }
 }

@@ -1,0 +1,102 @@
+//! Image files: atomic PNG output and tolerant image input.
+//!
+//! Output is always PNG, written to a temporary file next to the target and renamed over it,
+//! so a reader never sees a partial image. Input guesses the format from the file's content,
+//! not its name: HairStep writes JPEG data into its `strand_map/*.png` files.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use image::codecs::png::PngEncoder;
+use image::{DynamicImage, ExtendedColorType, GrayImage, ImageEncoder, RgbImage};
+
+use crate::error::RenderError;
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, creating
+/// the folder when needed. On error the temporary file is removed.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp: PathBuf =
+        path.with_file_name(format!(".{name}.tmp{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn save_raw(path: &Path, raw: &[u8], width: u32, height: u32, color: ExtendedColorType) -> Result<(), RenderError> {
+    let mut bytes = Vec::new();
+    PngEncoder::new(&mut bytes).write_image(raw, width, height, color).map_err(|source| RenderError::Image {
+        action: "encoding PNG for",
+        source,
+        path: path.to_owned(),
+    })?;
+    write_atomic(path, &bytes).map_err(|source| RenderError::Io {
+        action: "writing PNG to",
+        source,
+        path: path.to_owned(),
+    })
+}
+
+/// Saves an RGB image as PNG, atomically.
+pub fn save_rgb_png(path: &Path, image: &RgbImage) -> Result<(), RenderError> {
+    save_raw(path, image.as_raw(), image.width(), image.height(), ExtendedColorType::Rgb8)
+}
+
+/// Saves a greyscale image as PNG, atomically.
+pub fn save_gray_png(path: &Path, image: &GrayImage) -> Result<(), RenderError> {
+    save_raw(path, image.as_raw(), image.width(), image.height(), ExtendedColorType::L8)
+}
+
+/// Reads an image of any supported format (PNG, JPEG), detected from its content.
+pub fn read_image(path: &Path) -> Result<DynamicImage, RenderError> {
+    let bytes = std::fs::read(path).map_err(|source| RenderError::Io {
+        action: "reading image",
+        source,
+        path: path.to_owned(),
+    })?;
+    image::load_from_memory(&bytes).map_err(|source| RenderError::Image {
+        action: "decoding image",
+        source,
+        path: path.to_owned(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn png_round_trip_and_no_temp_left() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/out.png");
+        let img = RgbImage::from_fn(7, 5, |x, y| image::Rgb([x as u8 * 30, y as u8 * 40, 7]));
+        save_rgb_png(&path, &img).unwrap();
+        let back = read_image(&path).unwrap().to_rgb8();
+        assert_eq!(back, img);
+        let names: Vec<_> =
+            std::fs::read_dir(path.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    #[test]
+    fn write_errors_name_the_path_last() {
+        let dir = tempfile::tempdir().unwrap();
+        let blocker = dir.path().join("file");
+        std::fs::write(&blocker, b"x").unwrap();
+        let path = blocker.join("out.png"); // parent is a file
+        let err = save_gray_png(&path, &GrayImage::new(2, 2)).unwrap_err().to_string();
+        assert!(err.ends_with(&format!("{path:?}")), "{err}");
+    }
+}

@@ -1,0 +1,542 @@
+//! DiffLocks `.npz`: a zip archive (numpy `savez`, stored or deflated) holding
+//! `positions.npy` of shape `[N, P, 3]` — N strands of P points — and optionally `root_uv`,
+//! `root_normal` and other arrays, which are ignored here.
+//!
+//! Reading accepts little- or big-endian `f2`, `f4` and `f8` arrays in C or Fortran order;
+//! `f8` is rounded to f32. Allocation is bounded by the file: the `.npy` shape must fit in the
+//! entry's declared uncompressed size, and the data is read as it decompresses, never
+//! reserved from a count. A shape with P = 0 and N > 0 (strands without points) is refused.
+//!
+//! Writing stores `positions.npy` as `<f4`, C order, uncompressed (what `np.savez` writes, so
+//! `np.load(f)["positions"]` reads it). Every strand must have the same number of points, at
+//! least one; resample first (`hairtool` can) when they differ.
+
+use std::io::{Cursor, Read, Write};
+
+use glam::Vec3;
+use zip::write::SimpleFileOptions;
+use zip::{CompressionMethod, ZipArchive, ZipWriter};
+
+use crate::bytes::ParseError;
+use crate::Hairstyle;
+
+/// Name of the positions entry inside the archive.
+pub const POSITIONS_ENTRY: &str = "positions.npy";
+/// The `.npy` magic string.
+const NPY_MAGIC: &[u8; 6] = b"\x93NUMPY";
+/// Largest `.npy` header accepted when reading (numpy writes a few hundred bytes).
+const MAX_HEADER_BYTES: usize = 1 << 20;
+
+/// Parses a DiffLocks `.npz` (the `positions` array).
+pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
+    let mut archive = ZipArchive::new(Cursor::new(bytes)).map_err(|e| zip_error("zip archive", &e))?;
+    let name = positions_entry_name(&archive)?;
+    let mut entry = archive.by_name(&name).map_err(|e| zip_error("positions entry", &e))?;
+    let at = EntryOffsets {
+        data_start: entry.data_start().unwrap_or(0),
+        stored: entry.compression() == CompressionMethod::Stored,
+    };
+    let declared = entry.size();
+    let header = read_npy_header(&mut entry, &at)?;
+    let layout = Layout::from_header(&header, &at)?;
+    let need = layout.data_bytes();
+    if need > declared.saturating_sub(header.data_offset as u64) {
+        return Err(at.error(
+            header.data_offset,
+            "positions.npy shape",
+            format!(
+                "a shape whose {need} data bytes fit in the entry's uncompressed size of {declared} bytes, found {:?}",
+                header.shape
+            ),
+        ));
+    }
+    let data = read_data(&mut entry, need, header.data_offset, &at)?;
+    Ok(layout.strands(&data, header.dtype))
+}
+
+/// The name of the positions array inside the archive (`positions.npy`, or `positions`).
+fn positions_entry_name(archive: &ZipArchive<Cursor<&[u8]>>) -> Result<String, ParseError> {
+    let mut names = Vec::new();
+    for name in archive.file_names() {
+        let name = name.map_err(|e| zip_error("zip entry name", &e))?;
+        if name == POSITIONS_ENTRY || name == "positions" {
+            return Ok(name.into_owned());
+        }
+        if names.len() < 10 {
+            names.push(name.into_owned());
+        }
+    }
+    Err(ParseError::new(
+        0,
+        "zip archive",
+        format!("an entry {POSITIONS_ENTRY:?} (a DiffLocks [N, P, 3] array), found entries {names:?}"),
+    ))
+}
+
+/// Turns a zip error into a parse error at the start of the file.
+fn zip_error(what: &str, e: &zip::result::ZipError) -> ParseError {
+    ParseError::new(0, what, format!("a readable zip archive (numpy .npz), but: {e}"))
+}
+
+/// Where the entry's data lies in the file, to turn entry offsets into file offsets.
+struct EntryOffsets {
+    data_start: u64,
+    /// Stored entries map entry offsets 1:1 onto file offsets; deflated ones do not.
+    stored: bool,
+}
+
+impl EntryOffsets {
+    fn error(&self, entry_offset: usize, what: &str, expected: impl Into<String>) -> ParseError {
+        let file_offset = if self.stored { self.data_start + entry_offset as u64 } else { self.data_start };
+        ParseError::new(
+            file_offset,
+            format!("{what} (byte {entry_offset} of the {POSITIONS_ENTRY} entry, whose data starts at byte {})", self.data_start),
+            expected,
+        )
+    }
+}
+
+/// Element type of the array.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Dtype {
+    F16,
+    F32,
+    F64,
+}
+
+impl Dtype {
+    fn bytes(self) -> usize {
+        match self {
+            Self::F16 => 2,
+            Self::F32 => 4,
+            Self::F64 => 8,
+        }
+    }
+}
+
+/// What the `.npy` header says.
+#[derive(Debug, Clone, PartialEq)]
+struct NpyHeader {
+    dtype: Dtype,
+    big_endian: bool,
+    fortran_order: bool,
+    shape: Vec<u64>,
+    /// Offset of the first data byte in the entry.
+    data_offset: usize,
+}
+
+/// Reads the magic, version and header dictionary of a `.npy` stream.
+fn read_npy_header(r: &mut impl Read, at: &EntryOffsets) -> Result<NpyHeader, ParseError> {
+    let mut preamble = [0u8; 8];
+    r.read_exact(&mut preamble).map_err(|_| at.error(0, "npy magic", "the 8-byte .npy preamble"))?;
+    if &preamble[..6] != NPY_MAGIC {
+        return Err(at.error(0, "npy magic", format!("\"\\x93NUMPY\", found {:02x?}", &preamble[..6])));
+    }
+    let header_len = match preamble[6] {
+        1 => {
+            let mut b = [0u8; 2];
+            r.read_exact(&mut b).map_err(|_| at.error(8, "npy header length", "2 bytes"))?;
+            usize::from(u16::from_le_bytes(b))
+        }
+        2 | 3 => {
+            let mut b = [0u8; 4];
+            r.read_exact(&mut b).map_err(|_| at.error(8, "npy header length", "4 bytes"))?;
+            u32::from_le_bytes(b) as usize
+        }
+        v => return Err(at.error(6, "npy version", format!("1, 2 or 3, found {v}"))),
+    };
+    let start = if preamble[6] == 1 { 10 } else { 12 };
+    if header_len > MAX_HEADER_BYTES {
+        return Err(at.error(8, "npy header length", format!("at most {MAX_HEADER_BYTES} bytes, found {header_len}")));
+    }
+    let mut text = Vec::new();
+    r.take(header_len as u64).read_to_end(&mut text).map_err(|e| at.error(start, "npy header", e.to_string()))?;
+    if text.len() < header_len {
+        return Err(at.error(start, "npy header", format!("{header_len} bytes, the entry ends after {}", text.len())));
+    }
+    let text = String::from_utf8_lossy(&text);
+    parse_header_dict(&text, start + header_len).map_err(|expected| at.error(start, "npy header", expected))
+}
+
+/// Parses the header dictionary, e.g. `{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3, 3), }`.
+fn parse_header_dict(text: &str, data_offset: usize) -> Result<NpyHeader, String> {
+    let dict = pylit::parse_dict(text)?;
+    let get = |key: &str| dict.iter().find(|(k, _)| k == key).map(|(_, v)| v);
+    let descr = match get("descr") {
+        Some(pylit::Value::Str(s)) => s.as_str(),
+        _ => return Err(format!("a 'descr' string in the header, found {text:?}")),
+    };
+    let (dtype, big_endian) = parse_descr(descr)?;
+    let fortran_order = match get("fortran_order") {
+        Some(pylit::Value::Bool(b)) => *b,
+        None => false,
+        _ => return Err("'fortran_order' True or False".into()),
+    };
+    let shape = match get("shape") {
+        Some(pylit::Value::Tuple(t)) => t.clone(),
+        _ => return Err(format!("a 'shape' tuple in the header, found {text:?}")),
+    };
+    Ok(NpyHeader { dtype, big_endian, fortran_order, shape, data_offset })
+}
+
+/// `'<f4'` → (F32, little-endian). Only float arrays hold positions.
+fn parse_descr(descr: &str) -> Result<(Dtype, bool), String> {
+    let (big_endian, kind) = match descr.as_bytes().first() {
+        Some(b'<' | b'=') => (false, &descr[1..]),
+        Some(b'>') => (true, &descr[1..]),
+        _ => (false, descr),
+    };
+    let dtype = match kind {
+        "f2" => Dtype::F16,
+        "f4" => Dtype::F32,
+        "f8" => Dtype::F64,
+        _ => return Err(format!("a float dtype ('<f2', '<f4' or '<f8') for positions, found {descr:?}")),
+    };
+    Ok((dtype, big_endian))
+}
+
+/// The `[N, P, 3]` array layout.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    strands: usize,
+    points: usize,
+    fortran_order: bool,
+    big_endian: bool,
+    item_bytes: usize,
+}
+
+impl Layout {
+    fn from_header(h: &NpyHeader, at: &EntryOffsets) -> Result<Self, ParseError> {
+        let bad = |why: String| at.error(h.data_offset, "positions.npy shape", why);
+        let [n, p, 3] = h.shape[..] else {
+            return Err(bad(format!("shape [N strands, P points, 3], found {:?}", h.shape)));
+        };
+        if n > 0 && p == 0 {
+            return Err(bad(format!("at least one point per strand, found shape {:?}", h.shape)));
+        }
+        let fits = |x: u64| usize::try_from(x).map_err(|_| bad(format!("a shape that fits in memory, found {:?}", h.shape)));
+        let layout = Self {
+            strands: fits(n)?,
+            points: fits(p)?,
+            fortran_order: h.fortran_order,
+            big_endian: h.big_endian,
+            item_bytes: h.dtype.bytes(),
+        };
+        if (n as u128) * (p as u128) * 3 * (layout.item_bytes as u128) > u64::MAX as u128 {
+            return Err(bad(format!("a shape that fits in memory, found {:?}", h.shape)));
+        }
+        Ok(layout)
+    }
+
+    /// Bytes of the whole array.
+    fn data_bytes(&self) -> u64 {
+        self.strands as u64 * self.points as u64 * 3 * self.item_bytes as u64
+    }
+
+    /// Element index of coordinate `c` of point `j` of strand `i`.
+    fn index(&self, i: usize, j: usize, c: usize) -> usize {
+        if self.fortran_order {
+            i + self.strands * (j + self.points * c)
+        } else {
+            (i * self.points + j) * 3 + c
+        }
+    }
+
+    /// Decodes the data into strands.
+    fn strands(&self, data: &[u8], dtype: Dtype) -> Hairstyle {
+        let value = |e: usize| decode(&data[e * self.item_bytes..(e + 1) * self.item_bytes], dtype, self.big_endian);
+        let mut hair = Hairstyle::with_capacity(self.strands, self.strands * self.points);
+        for i in 0..self.strands {
+            hair.push_strand_iter((0..self.points).map(|j| {
+                Vec3::new(value(self.index(i, j, 0)), value(self.index(i, j, 1)), value(self.index(i, j, 2)))
+            }));
+        }
+        hair
+    }
+}
+
+/// Reads exactly `need` data bytes, growing the buffer only as data arrives, and checks that
+/// the entry ends there (which also makes zip verify its CRC).
+fn read_data(r: &mut impl Read, need: u64, data_offset: usize, at: &EntryOffsets) -> Result<Vec<u8>, ParseError> {
+    let mut data = Vec::new();
+    let err = |e: std::io::Error| at.error(data_offset, "positions.npy data", format!("{need} readable bytes, but: {e}"));
+    r.take(need).read_to_end(&mut data).map_err(err)?;
+    if (data.len() as u64) < need {
+        return Err(at.error(data_offset, "positions.npy data", format!("{need} bytes, the entry ends after {}", data.len())));
+    }
+    let mut extra = [0u8; 1];
+    match r.read(&mut extra).map_err(err)? {
+        0 => Ok(data),
+        _ => Err(at.error(data_offset + data.len(), "positions.npy data", "the end of the entry after the array's data")),
+    }
+}
+
+/// Decodes one element as f32.
+fn decode(b: &[u8], dtype: Dtype, big_endian: bool) -> f32 {
+    let mut a = [0u8; 8];
+    let a = &mut a[..b.len()];
+    a.copy_from_slice(b);
+    if big_endian {
+        a.reverse();
+    }
+    match dtype {
+        Dtype::F16 => f16_to_f32(u16::from_le_bytes([a[0], a[1]])),
+        Dtype::F32 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]),
+        Dtype::F64 => f64::from_le_bytes([a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]]) as f32,
+    }
+}
+
+/// IEEE 754 half → single precision (exact).
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = u32::from(h >> 15) << 31;
+    let exp = u32::from((h >> 10) & 0x1f);
+    let frac = u32::from(h & 0x3ff);
+    let bits = match (exp, frac) {
+        (0, 0) => sign,
+        // Subnormal half: value = frac × 2⁻²⁴, exact in f32.
+        (0, f) => {
+            let v = f as f32 * (-24f32).exp2();
+            return if sign != 0 { -v } else { v };
+        }
+        (0x1f, 0) => sign | 0x7f80_0000,
+        (0x1f, f) => sign | 0x7fc0_0000 | (f << 13),
+        (e, f) => sign | ((e + 127 - 15) << 23) | (f << 13),
+    };
+    f32::from_bits(bits)
+}
+
+/// Encodes a hairstyle as a DiffLocks `.npz`. Fails unless every strand has the same number of
+/// points (at least one).
+pub fn write(hair: &Hairstyle) -> Result<Vec<u8>, String> {
+    let p = uniform_point_count(hair)?;
+    let npy = npy_bytes(hair, p);
+    let mut zip = ZipWriter::new(Cursor::new(Vec::with_capacity(npy.len() + 256)));
+    let options = SimpleFileOptions::default()
+        .compression_method(CompressionMethod::Stored)
+        .large_file(npy.len() as u64 >= u64::from(u32::MAX));
+    let zip_err = |e: zip::result::ZipError| format!("build the zip archive: {e}");
+    zip.start_file(POSITIONS_ENTRY, options).map_err(zip_err)?;
+    zip.write_all(&npy).map_err(|e| format!("build the zip archive: {e}"))?;
+    Ok(zip.finish().map_err(zip_err)?.into_inner())
+}
+
+/// The common point count of all strands.
+fn uniform_point_count(hair: &Hairstyle) -> Result<usize, String> {
+    let mut lengths = hair.strand_lengths().enumerate();
+    let Some((_, p)) = lengths.next() else { return Ok(0) };
+    if p == 0 {
+        return Err("store strand 0: it has no points, and a DiffLocks .npz [N, P, 3] array needs P ≥ 1".into());
+    }
+    match lengths.find(|&(_, n)| n != p) {
+        Some((i, n)) => Err(format!(
+            "store strands of different point counts (strand 0 has {p}, strand {i} has {n}): a DiffLocks .npz holds one [N, P, 3] array, so every strand needs the same number of points (resample them first)"
+        )),
+        None => Ok(p),
+    }
+}
+
+/// A version 1.0 `.npy` of shape `[N, P, 3]`, `<f4`, C order.
+fn npy_bytes(hair: &Hairstyle, p: usize) -> Vec<u8> {
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {p}, 3), }}", hair.num_strands());
+    // numpy pads the header with spaces and a newline so the data starts 64-byte aligned.
+    let unpadded = NPY_MAGIC.len() + 4 + dict.len() + 1;
+    let header_len = dict.len() + 1 + (64 - unpadded % 64) % 64;
+    let mut out = Vec::with_capacity(10 + header_len + 12 * hair.num_points());
+    out.extend_from_slice(NPY_MAGIC);
+    out.extend_from_slice(&[1, 0]);
+    // Below 64 KiB: the dictionary is short.
+    out.extend_from_slice(&(header_len as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out.resize(10 + header_len - 1, b' ');
+    out.push(b'\n');
+    super::usc::push_points(&mut out, hair.points());
+    out
+}
+
+/// A parser for the tiny subset of Python literals in `.npy` headers: a dict of string keys to
+/// strings, booleans and tuples of integers.
+mod pylit {
+    /// A dictionary value.
+    #[derive(Debug, Clone, PartialEq)]
+    pub enum Value {
+        Str(String),
+        Bool(bool),
+        Tuple(Vec<u64>),
+    }
+
+    /// Parses `{ 'key': value, … }`; errors say what was expected.
+    pub fn parse_dict(text: &str) -> Result<Vec<(String, Value)>, String> {
+        let mut p = Cursor { s: text.as_bytes(), i: 0 };
+        p.expect(b'{')?;
+        let mut out = Vec::new();
+        loop {
+            if p.eat(b'}') {
+                return Ok(out);
+            }
+            let key = p.string()?;
+            p.expect(b':')?;
+            out.push((key, p.value()?));
+            if !p.eat(b',') {
+                p.expect(b'}')?;
+                return Ok(out);
+            }
+        }
+    }
+
+    struct Cursor<'a> {
+        s: &'a [u8],
+        i: usize,
+    }
+
+    impl Cursor<'_> {
+        fn skip_ws(&mut self) {
+            while self.s.get(self.i).is_some_and(|b| b.is_ascii_whitespace()) {
+                self.i += 1;
+            }
+        }
+
+        fn eat(&mut self, c: u8) -> bool {
+            self.skip_ws();
+            let hit = self.s.get(self.i) == Some(&c);
+            self.i += usize::from(hit);
+            hit
+        }
+
+        fn expect(&mut self, c: u8) -> Result<(), String> {
+            if self.eat(c) {
+                Ok(())
+            } else {
+                Err(format!("'{}' at character {} of the header dictionary", c as char, self.i))
+            }
+        }
+
+        fn string(&mut self) -> Result<String, String> {
+            self.skip_ws();
+            let quote = match self.s.get(self.i) {
+                Some(&q @ (b'\'' | b'"')) => q,
+                _ => return Err(format!("a quoted string at character {} of the header dictionary", self.i)),
+            };
+            let start = self.i + 1;
+            let len = self.s[start..].iter().position(|&b| b == quote).ok_or("a closing quote in the header dictionary")?;
+            self.i = start + len + 1;
+            Ok(String::from_utf8_lossy(&self.s[start..start + len]).into_owned())
+        }
+
+        fn value(&mut self) -> Result<Value, String> {
+            self.skip_ws();
+            match self.s.get(self.i) {
+                Some(b'\'' | b'"') => Ok(Value::Str(self.string()?)),
+                Some(b'(') => self.tuple(),
+                _ if self.word("True") => Ok(Value::Bool(true)),
+                _ if self.word("False") => Ok(Value::Bool(false)),
+                _ => Err(format!("a string, True/False or a tuple at character {} of the header dictionary", self.i)),
+            }
+        }
+
+        fn word(&mut self, w: &str) -> bool {
+            let hit = self.s[self.i..].starts_with(w.as_bytes());
+            if hit {
+                self.i += w.len();
+            }
+            hit
+        }
+
+        fn tuple(&mut self) -> Result<Value, String> {
+            self.expect(b'(')?;
+            let mut items = Vec::new();
+            loop {
+                if self.eat(b')') {
+                    return Ok(Value::Tuple(items));
+                }
+                items.push(self.integer()?);
+                if !self.eat(b',') {
+                    self.expect(b')')?;
+                    return Ok(Value::Tuple(items));
+                }
+            }
+        }
+
+        fn integer(&mut self) -> Result<u64, String> {
+            self.skip_ws();
+            let start = self.i;
+            while self.s.get(self.i).is_some_and(u8::is_ascii_digit) {
+                self.i += 1;
+            }
+            let digits = std::str::from_utf8(&self.s[start..self.i]).unwrap_or_default();
+            let n = digits.parse().map_err(|_| format!("a non-negative integer at character {start} of the shape"))?;
+            // Python 2 wrote long integers with an `L` suffix.
+            self.i += usize::from(self.s.get(self.i) == Some(&b'L'));
+            Ok(n)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(n: usize, p: usize) -> Hairstyle {
+        Hairstyle::from_strands((0..n).map(|i| (0..p).map(|j| Vec3::new(i as f32, j as f32, 0.5)).collect::<Vec<_>>()))
+    }
+
+    #[test]
+    fn round_trip_and_header_alignment() {
+        let hair = grid(3, 4);
+        let bytes = write(&hair).unwrap();
+        assert_eq!(read(&bytes).unwrap(), hair);
+        let npy = npy_bytes(&hair, 4);
+        let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+        assert_eq!((10 + header_len) % 64, 0);
+        assert_eq!(npy[10 + header_len - 1], b'\n');
+        assert_eq!(read(&write(&Hairstyle::new()).unwrap()).unwrap(), Hairstyle::new());
+    }
+
+    #[test]
+    fn uneven_strands_are_refused() {
+        let hair = Hairstyle::from_strands([vec![Vec3::ZERO; 2], vec![Vec3::ZERO; 3]]);
+        let e = write(&hair).unwrap_err();
+        assert!(e.contains("same number of points"), "{e}");
+        assert!(write(&Hairstyle::from_strands([Vec::<Vec3>::new()])).is_err());
+    }
+
+    #[test]
+    fn header_dict_variants() {
+        let h = parse_header_dict("{\"descr\": \">f8\", \"shape\": (2L, 3, 3), 'fortran_order': True}", 64).unwrap();
+        assert_eq!((h.dtype, h.big_endian, h.fortran_order), (Dtype::F64, true, true));
+        assert_eq!(h.shape, vec![2, 3, 3]);
+        assert!(parse_header_dict("{'descr': '<i4', 'shape': (1, 1, 3)}", 64).is_err());
+        assert!(parse_header_dict("{'descr': '<f4', 'shape': (1, 1, 3)", 64).is_err());
+    }
+
+    #[test]
+    fn fortran_order_f64_and_f16_decode() {
+        let l = Layout { strands: 2, points: 3, fortran_order: true, big_endian: false, item_bytes: 8 };
+        // Element (i, j, c) holds 100 i + 10 j + c.
+        let mut data = vec![0u8; 2 * 3 * 3 * 8];
+        for i in 0..2 {
+            for j in 0..3 {
+                for c in 0..3 {
+                    let e = l.index(i, j, c);
+                    data[e * 8..e * 8 + 8].copy_from_slice(&((100 * i + 10 * j + c) as f64).to_le_bytes());
+                }
+            }
+        }
+        let hair = l.strands(&data, Dtype::F64);
+        assert_eq!(hair.strand(1)[2], Vec3::new(120.0, 121.0, 122.0));
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x0001), 2f32.powi(-24));
+        assert_eq!(f16_to_f32(0x8001), -(2f32.powi(-24)));
+        assert_eq!(f16_to_f32(0x7bff), 65504.0);
+        assert!(f16_to_f32(0x7c00).is_infinite() && f16_to_f32(0x7e00).is_nan());
+    }
+
+    #[test]
+    fn a_shape_larger_than_the_entry_is_refused() {
+        let mut bytes = write(&grid(2, 2)).unwrap();
+        let at = bytes.windows(6).position(|w| w == b"(2, 2,").unwrap();
+        bytes[at..at + 6].copy_from_slice(b"(9, 9,");
+        let e = read(&bytes).unwrap_err();
+        assert!(e.expected.contains("fit in the entry"), "{e}");
+    }
+}

@@ -1,0 +1,258 @@
+//! Style tags from geometry alone: curliness from the turning-angle sum, and a length class.
+//!
+//! Units: metres (apply the frame preset first). Definitions:
+//!
+//! - **turning-angle sum** of a polyline: Σ over consecutive segments of the angle between
+//!   them (radians), zero-length segments skipped ([`turning_angle_sum`]).
+//! - **strand curliness**: the turning-angle sum of the strand resampled by arc length every
+//!   [`CURL_STEP_M`] (5 mm), divided by the strand's arc length, in rad/m. Resampling makes it
+//!   independent of how densely the file samples the strand and damps sub-millimetre
+//!   reconstruction noise; a circle of radius r gives ≈ 1/r (a curl of 1 cm radius ≈ 100
+//!   rad/m). Curls tighter than ~5 mm radius are under-sampled and under-measured, yet still
+//!   far above the curly threshold.
+//! - **hairstyle curliness**: the median strand curliness over strands at least
+//!   [`MIN_STRAND_M`] long (shorter ones have too few resampled angles to say anything).
+//! - **curl class** by hairstyle curliness: `straight` below [`WAVY_FROM_RAD_PER_M`] (15),
+//!   `wavy` below [`CURLY_FROM_RAD_PER_M`] (40), `curly` above. A sine wave of amplitude A and
+//!   wavelength λ turns ≈ 4·atan(2πA/λ) per λ: 1 cm / 10 cm waves give ~20 rad/m, a helix of
+//!   1 cm radius and 2 cm pitch ~90 rad/m; straight hair falling over the head bends only
+//!   ~1–2 rad over its length (well under 10 rad/m).
+//! - **length class** by the median arc length of the strands: `short` below
+//!   [`MEDIUM_FROM_M`] (0.15 m), `medium` below [`LONG_FROM_M`] (0.30 m, about shoulder
+//!   length from the crown), `long` above.
+
+use glam::{DVec3, Vec3};
+use serde::Serialize;
+
+use crate::stats::{arc_length, median_sorted};
+use crate::Hairstyle;
+
+/// Resampling step for curliness, metres.
+pub const CURL_STEP_M: f32 = 0.005;
+/// Strands shorter than this (metres) do not vote on curliness.
+pub const MIN_STRAND_M: f64 = 0.02;
+/// Hairstyle curliness (rad/m) from which hair is `wavy`.
+pub const WAVY_FROM_RAD_PER_M: f64 = 15.0;
+/// Hairstyle curliness (rad/m) from which hair is `curly`.
+pub const CURLY_FROM_RAD_PER_M: f64 = 40.0;
+/// Median strand length (metres) from which hair is `medium`.
+pub const MEDIUM_FROM_M: f64 = 0.15;
+/// Median strand length (metres) from which hair is `long`.
+pub const LONG_FROM_M: f64 = 0.30;
+
+/// Curl class of a hairstyle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CurlClass {
+    Straight,
+    Wavy,
+    Curly,
+}
+
+impl CurlClass {
+    /// The class of a hairstyle curliness in rad/m.
+    pub fn from_curliness(rad_per_m: f64) -> Self {
+        if rad_per_m >= CURLY_FROM_RAD_PER_M {
+            Self::Curly
+        } else if rad_per_m >= WAVY_FROM_RAD_PER_M {
+            Self::Wavy
+        } else {
+            Self::Straight
+        }
+    }
+}
+
+/// Length class of a hairstyle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LengthClass {
+    Short,
+    Medium,
+    Long,
+}
+
+impl LengthClass {
+    /// The class of a median strand length in metres.
+    pub fn from_median_length(m: f64) -> Self {
+        if m >= LONG_FROM_M {
+            Self::Long
+        } else if m >= MEDIUM_FROM_M {
+            Self::Medium
+        } else {
+            Self::Short
+        }
+    }
+}
+
+/// Style tags of a hairstyle, as stored in synthesis outputs and manifests.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StyleTags {
+    /// Median strand curliness, rad/m.
+    pub curliness_rad_per_m: f64,
+    pub curl: CurlClass,
+    /// Median arc length of the strands with at least two points, metres.
+    pub median_length_m: f64,
+    pub length: LengthClass,
+    /// Strands that voted on curliness (at least [`MIN_STRAND_M`] long).
+    pub strands_measured: usize,
+}
+
+/// Sum of the angles (radians) between consecutive non-degenerate segments of a polyline,
+/// each angle computed as `atan2(|a × b|, a · b)` in f64 (exact for nearly parallel segments,
+/// where `acos` of an f32 dot product would add a noise floor of ~1e-3 rad per vertex).
+pub fn turning_angle_sum(strand: &[Vec3]) -> f64 {
+    let mut total = 0.0;
+    let mut previous: Option<DVec3> = None;
+    for w in strand.windows(2) {
+        let d = (w[1] - w[0]).as_dvec3();
+        if d == DVec3::ZERO || !d.is_finite() {
+            continue;
+        }
+        if let Some(p) = previous {
+            total += p.cross(d).length().atan2(p.dot(d));
+        }
+        previous = Some(d);
+    }
+    total
+}
+
+/// Most points [`resample_by_arc_length`] returns; longer outputs get a longer step.
+pub const MAX_RESAMPLED_POINTS: usize = 1 << 20;
+
+/// Points every `step` of arc length from the root, plus the tip. The step grows when the
+/// strand would need more than [`MAX_RESAMPLED_POINTS`] (a file in the wrong unit); a strand
+/// with a non-finite point, or a step that is not positive, comes back unchanged.
+pub fn resample_by_arc_length(strand: &[Vec3], step: f32) -> Vec<Vec3> {
+    let total = arc_length(strand) as f32;
+    if step.is_nan() || step <= 0.0 || !total.is_finite() {
+        return strand.to_vec();
+    }
+    let step = step.max(total / MAX_RESAMPLED_POINTS as f32);
+    let Some(&root) = strand.first() else { return Vec::new() };
+    let mut out = vec![root];
+    // Distance still to walk before the next sample.
+    let mut to_next = step;
+    for w in strand.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = a.distance(b);
+        let mut at = 0.0;
+        while len - at >= to_next {
+            at += to_next;
+            out.push(a.lerp(b, at / len));
+            to_next = step;
+        }
+        to_next -= len - at;
+    }
+    if let (Some(&tip), Some(&last)) = (strand.last(), out.last()) {
+        if tip.distance(last) > step * 1e-3 {
+            out.push(tip);
+        }
+    }
+    out
+}
+
+/// Curliness of one strand in rad/m (see the module docs); `None` for strands shorter than
+/// [`MIN_STRAND_M`] or with a non-finite point.
+pub fn strand_curliness(strand: &[Vec3]) -> Option<f64> {
+    let length = arc_length(strand);
+    if !length.is_finite() || length < MIN_STRAND_M {
+        return None;
+    }
+    Some(turning_angle_sum(&resample_by_arc_length(strand, CURL_STEP_M)) / length)
+}
+
+/// Style tags of a hairstyle in metres; `None` when no strand has two points.
+pub fn style_tags(hair: &Hairstyle) -> Option<StyleTags> {
+    let mut lengths: Vec<f64> = hair.strands().filter(|s| s.len() >= 2).map(arc_length).collect();
+    lengths.sort_unstable_by(f64::total_cmp);
+    let median_length_m = median_sorted(&lengths)?;
+    let mut curl: Vec<f64> = hair.strands().filter_map(strand_curliness).collect();
+    curl.sort_unstable_by(f64::total_cmp);
+    let curliness_rad_per_m = median_sorted(&curl).unwrap_or(0.0);
+    Some(StyleTags {
+        curliness_rad_per_m,
+        curl: CurlClass::from_curliness(curliness_rad_per_m),
+        median_length_m,
+        length: LengthClass::from_median_length(median_length_m),
+        strands_measured: curl.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f32::consts::TAU;
+
+    /// A helix of `radius`, `pitch` and `turns` along −y, sampled every `step`.
+    fn helix(radius: f32, pitch: f32, turns: f32, samples: usize) -> Vec<Vec3> {
+        (0..samples)
+            .map(|k| {
+                let t = turns * TAU * k as f32 / (samples - 1) as f32;
+                Vec3::new(radius * t.cos(), -pitch * t / TAU, radius * t.sin())
+            })
+            .collect()
+    }
+
+    fn line(length: f32, samples: usize) -> Vec<Vec3> {
+        (0..samples).map(|k| Vec3::new(0.0, -length * k as f32 / (samples - 1) as f32, 0.0)).collect()
+    }
+
+    #[test]
+    fn turning_angles_of_simple_shapes() {
+        assert_eq!(turning_angle_sum(&line(1.0, 10)), 0.0);
+        let square = [Vec3::ZERO, Vec3::X, Vec3::X + Vec3::Y, Vec3::Y, Vec3::Y];
+        assert!((turning_angle_sum(&square) - std::f64::consts::PI).abs() < 1e-6);
+        assert_eq!(turning_angle_sum(&[Vec3::ZERO]), 0.0);
+    }
+
+    #[test]
+    fn resampling_keeps_the_ends_and_spacing() {
+        let r = resample_by_arc_length(&line(0.1, 7), 0.01);
+        assert_eq!(r.len(), 11);
+        assert!(r.windows(2).all(|w| (w[0].distance(w[1]) - 0.01).abs() < 1e-5));
+        assert!((r[10].y + 0.1).abs() < 1e-6);
+        // Degenerate inputs never loop or blow up.
+        assert_eq!(resample_by_arc_length(&[Vec3::ZERO, Vec3::INFINITY], 0.01).len(), 2);
+        assert_eq!(resample_by_arc_length(&line(1.0, 3), 0.0).len(), 3);
+        assert!(resample_by_arc_length(&line(1e30, 3), 0.01).len() <= MAX_RESAMPLED_POINTS + 2);
+    }
+
+    #[test]
+    fn a_helix_is_curlier_than_a_line_and_independent_of_sampling() {
+        let coarse = strand_curliness(&helix(0.01, 0.02, 5.0, 200)).unwrap();
+        let fine = strand_curliness(&helix(0.01, 0.02, 5.0, 2000)).unwrap();
+        let straight = strand_curliness(&line(0.3, 100)).unwrap();
+        // κ = r / (r² + (p/2π)²) ≈ 90.8 rad/m; the 5 mm polygon gives a little less.
+        assert!(coarse > 75.0 && coarse < 95.0, "{coarse}");
+        assert!((coarse - fine).abs() < 0.05 * fine, "{coarse} vs {fine}");
+        assert_eq!(straight, 0.0);
+        assert!(strand_curliness(&line(0.01, 5)).is_none());
+    }
+
+    #[test]
+    fn classes_and_thresholds() {
+        let curly = Hairstyle::from_strands((0..5).map(|_| helix(0.01, 0.02, 5.0, 300)));
+        let t = style_tags(&curly).unwrap();
+        assert_eq!((t.curl, t.strands_measured), (CurlClass::Curly, 5));
+        let straight = Hairstyle::from_strands((0..5).map(|_| line(0.4, 50)));
+        let t = style_tags(&straight).unwrap();
+        assert_eq!((t.curl, t.length), (CurlClass::Straight, LengthClass::Long));
+        // Waves of 1 cm amplitude, 10 cm wavelength: ~20 rad/m.
+        let wave: Vec<Vec3> = (0..400)
+            .map(|k| {
+                let y = 0.4 * k as f32 / 399.0;
+                Vec3::new(0.01 * (TAU * y / 0.1).sin(), -y, 0.0)
+            })
+            .collect();
+        let t = style_tags(&Hairstyle::from_strands([wave])).unwrap();
+        assert_eq!(t.curl, CurlClass::Wavy, "{t:?}");
+        assert_eq!(CurlClass::from_curliness(14.9), CurlClass::Straight);
+        assert_eq!(CurlClass::from_curliness(15.0), CurlClass::Wavy);
+        assert_eq!(CurlClass::from_curliness(40.0), CurlClass::Curly);
+        assert_eq!(LengthClass::from_median_length(0.149), LengthClass::Short);
+        assert_eq!(LengthClass::from_median_length(0.15), LengthClass::Medium);
+        assert_eq!(LengthClass::from_median_length(0.3), LengthClass::Long);
+        assert!(style_tags(&Hairstyle::from_strands([vec![Vec3::ZERO]])).is_none());
+        assert_eq!(serde_json::to_value(t).unwrap()["curl"], "wavy");
+    }
+}

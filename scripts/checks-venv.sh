@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Creates (once) the Python venv with the independent readers the acceptance checks use
+# (numpy, h5py, plyfile, trimesh, libigl, usd-core, ...) and prints its python path.
+set -euo pipefail
+VENV=${CHECKS_VENV:-${XDG_CACHE_HOME:-$HOME/.cache}/hairtool/checks-venv}
+if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c "import h5py, plyfile, trimesh, igl, pxr, manifold3d, sklearn, skimage, scipy" 2>/dev/null; then
+  python3 -m venv "$VENV" >&2
+  "$VENV/bin/pip" install -q --upgrade pip >&2
+  "$VENV/bin/pip" install -q numpy scipy scikit-image scikit-learn trimesh manifold3d libigl h5py plyfile usd-core >&2
+fi
+echo "$VENV/bin/python"

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The test command: installs what the tests need, runs the whole workspace's tests (release
+# profile: the same build as `cargo build --release`, so nothing compiles twice), then the
+# acceptance checks in ../shared/checks for the features that are done, which read hairtool's
+# outputs with independent Python readers.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./scripts/setup.sh
+cargo build --release --locked
+cargo test --release --locked --workspace
+SHARED=${SHARED:-../shared}
+if [ -d "$SHARED/checks" ]; then
+  PY=$(./scripts/checks-venv.sh)
+  fails=0; total=0
+  for c in ${CHECKS:-02-formats 02-badinput 02-generate}; do
+    total=$((total+1))
+    echo "== acceptance check $c"
+    if HAIRTOOL="${CARGO_TARGET_DIR:-target}/release/hairtool" PYTHON="$PY" SHARED="$SHARED" bash "$SHARED/checks/$c.sh"; then :; else fails=$((fails+1)); echo "!! $c failed"; fi
+  done
+  echo "acceptance: $((total-fails)) passed, $fails failed"
+  [ "$fails" -eq 0 ]
+elif [ "${CI:-}" = "true" ]; then
+  echo "CI=true but $SHARED/checks is missing" >&2; exit 1
+else
+  echo "note: $SHARED/checks not found, acceptance checks skipped"
+fi

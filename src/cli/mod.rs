@@ -1,0 +1,46 @@
+//! The subcommands. Each module holds one command: its arguments (doc comments are the help
+//! text) and its `run`.
+
+mod bust;
+mod convert;
+mod demo;
+mod generate;
+mod info;
+mod mesh;
+mod render;
+
+use clap::{Parser, Subcommand};
+
+/// Strand-based hair modelling: dataset formats, procedural hair, rendering, and the HairLRM
+/// pipeline (synthesis, DOAE training, inference).
+///
+/// Lengths are metres in the USC-HairSalon bust frame (y up, face towards +z).
+#[derive(Debug, Parser)]
+#[command(name = "hairtool", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    Info(info::InfoCommand),
+    Convert(convert::ConvertCommand),
+    Generate(generate::GenerateCommand),
+    Render(render::RenderCommand),
+    Mesh(mesh::MeshCommand),
+    Demo(demo::DemoCommand),
+}
+
+impl Command {
+    pub fn run(&self) -> anyhow::Result<()> {
+        match self {
+            Command::Info(c) => c.run(),
+            Command::Convert(c) => c.run(),
+            Command::Generate(c) => c.run(),
+            Command::Render(c) => c.run(),
+            Command::Mesh(c) => c.run(),
+            Command::Demo(c) => c.run(),
+        }
+    }
+}

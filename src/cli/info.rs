@@ -29,7 +29,15 @@ impl InfoCommand {
         let (hair, report) = read_strands(&self.file, &opts)
             .with_context(|| format!("reading strands from {}", self.file.display()))?;
         let stats = HairStats::compute(&hair);
-        let tags = style_tags(&hair);
+        // Style thresholds are in metres: tag a copy scaled by the guessed unit.
+        let metres_per_unit = stats.unit_guess.metres_per_unit().unwrap_or(1.0);
+        let tags = if metres_per_unit == 1.0 {
+            style_tags(&hair)
+        } else {
+            let mut scaled = hair.clone();
+            scaled.map_points(|p| p * metres_per_unit);
+            style_tags(&scaled)
+        };
         if self.json {
             let mut v = serde_json::to_value(&stats)?;
             if let Some(obj) = v.as_object_mut() {
@@ -46,11 +54,15 @@ impl InfoCommand {
             if report.dropped_non_finite > 0 {
                 println!("dropped: {} strands with non-finite coordinates", report.dropped_non_finite);
             }
-            print!("{stats}");
+            println!("{stats}");
             match tags {
                 Some(t) => println!(
-                    "style: {:?} ({:.1} rad/m), {:?} (median length {:.3} m)",
-                    t.curl, t.curliness_rad_per_m, t.length, t.median_length_m
+                    "style: {:?} ({:.1} rad/m), {:?} (median length {:.3} m){}",
+                    t.curl,
+                    t.curliness_rad_per_m,
+                    t.length,
+                    t.median_length_m,
+                    if metres_per_unit == 1.0 { String::new() } else { format!(", tagged as {}", stats.unit_guess.name()) }
                 ),
                 None => println!("style: none (no strand has two points)"),
             }

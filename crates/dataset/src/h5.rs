@@ -1,0 +1,310 @@
+//! Writing and reading a [`Tuple`] as one HDF5 file (schema in the crate docs).
+
+use std::path::{Path, PathBuf};
+
+use hdf5_metno as hdf5;
+use hdf5::types::VarLenUnicode;
+use ndarray::ArrayView2;
+
+use crate::tuple::{Queries, Tuple, TupleInfo};
+
+/// What went wrong with a tuple file. The path comes last.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("HDF5 {action} failed: {message}, in {path}")]
+    Hdf5 { action: String, message: String, path: PathBuf },
+    #[error("{what}, in {path}")]
+    Invalid { what: String, path: PathBuf },
+    #[error("{action} failed: {source}, in {path}")]
+    Io { action: &'static str, source: std::io::Error, path: PathBuf },
+}
+
+/// Which arrays [`read_tuple`] loads (the mesh is large and the trainer does not need it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Parts {
+    pub clouds: bool,
+    pub queries: bool,
+    pub mesh: bool,
+}
+
+impl Parts {
+    pub const ALL: Parts = Parts { clouds: true, queries: true, mesh: true };
+    /// Clouds and queries: what training reads.
+    pub const TRAINING: Parts = Parts { clouds: true, queries: true, mesh: false };
+    pub const INFO: Parts = Parts { clouds: false, queries: false, mesh: false };
+}
+
+fn h5err(action: impl Into<String>, path: &Path) -> impl FnOnce(hdf5::Error) -> DatasetError + '_ {
+    let action = action.into();
+    move |e| DatasetError::Hdf5 { action, message: e.to_string(), path: path.to_path_buf() }
+}
+
+fn flat<const N: usize, T: Copy>(rows: &[[T; N]]) -> &[T] {
+    // SAFETY-free: arrays of arrays are contiguous; use the stable slice flattening.
+    rows.as_flattened()
+}
+
+fn write_2d<T: hdf5::H5Type + Copy, const N: usize>(
+    group: &hdf5::Group,
+    name: &str,
+    rows: &[[T; N]],
+    compression: u8,
+    path: &Path,
+) -> Result<(), DatasetError> {
+    let view = ArrayView2::from_shape((rows.len(), N), flat(rows)).map_err(|e| DatasetError::Invalid {
+        what: format!("cannot shape {name}: {e}"),
+        path: path.to_path_buf(),
+    })?;
+    let mut b = group.new_dataset_builder();
+    if compression > 0 && rows.len() > 1024 {
+        b = b.chunk((rows.len().min(65_536), N)).deflate(compression);
+    }
+    b.with_data(&view).create(name).map_err(h5err(format!("writing /{name}"), path))?;
+    Ok(())
+}
+
+fn write_1d<T: hdf5::H5Type + Copy>(
+    group: &hdf5::Group,
+    name: &str,
+    values: &[T],
+    compression: u8,
+    path: &Path,
+) -> Result<(), DatasetError> {
+    let mut b = group.new_dataset_builder();
+    if compression > 0 && values.len() > 1024 {
+        b = b.chunk(values.len().min(262_144)).deflate(compression);
+    }
+    b.with_data(values).create(name).map_err(h5err(format!("writing {name}"), path))?;
+    Ok(())
+}
+
+fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str, path: &Path) -> Result<(), DatasetError> {
+    let v: VarLenUnicode = value.parse().map_err(|e| DatasetError::Invalid {
+        what: format!("attribute {name} is not valid text: {e:?}"),
+        path: path.to_path_buf(),
+    })?;
+    loc.new_attr::<VarLenUnicode>()
+        .shape(())
+        .create(name)
+        .and_then(|a| a.write_scalar(&v))
+        .map_err(h5err(format!("writing attribute {name}"), path))
+}
+
+fn read_str_attr(loc: &hdf5::Location, name: &str, path: &Path) -> Result<String, DatasetError> {
+    let a = loc.attr(name).map_err(h5err(format!("reading attribute {name}"), path))?;
+    let v: VarLenUnicode = a.read_scalar().map_err(h5err(format!("reading attribute {name}"), path))?;
+    Ok(v.as_str().to_string())
+}
+
+/// The temporary name a tuple is written under before the rename.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
+}
+
+/// Writes `tuple` to `path` atomically: to a temporary file in the same folder, flushed and
+/// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
+/// looks finished. `compression` is the gzip level of the large arrays (0 = none).
+pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), DatasetError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+            action: "creating the output folder",
+            source,
+            path: dir.to_path_buf(),
+        })?;
+    }
+    let tmp = temp_path(path);
+    let result = write_file(&tmp, tuple, compression).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
+            action: "renaming the finished tuple",
+            source,
+            path: path.to_path_buf(),
+        })
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
+    let file = hdf5::File::create(path).map_err(h5err("creating the file", path))?;
+    let root: &hdf5::Group = &file;
+    write_2d(root, "uniform", &t.uniform, compression, path)?;
+    write_2d(root, "salient", &t.salient, compression, path)?;
+    let q = root.create_group("query").map_err(h5err("creating /query", path))?;
+    let n = t.queries.len();
+    let lens = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()];
+    if lens.iter().any(|&l| l != n) {
+        return Err(DatasetError::Invalid {
+            what: format!("query arrays disagree in length: points {n}, sdf/orientation/class/bin {lens:?}"),
+            path: path.to_path_buf(),
+        });
+    }
+    write_2d(&q, "points", &t.queries.points, compression, path)?;
+    write_1d(&q, "sdf", &t.queries.sdf, compression, path)?;
+    write_2d(&q, "orientation", &t.queries.orientation, compression, path)?;
+    write_1d(&q, "class", &t.queries.class, compression, path)?;
+    write_1d(&q, "bin", &t.queries.bin, compression, path)?;
+    let m = root.create_group("mesh").map_err(h5err("creating /mesh", path))?;
+    write_2d(&m, "vertices", &t.mesh_vertices, compression, path)?;
+    write_2d(&m, "faces", &t.mesh_faces, compression, path)?;
+    let i = &t.info;
+    write_str_attr(&file, "hairtool_version", &i.hairtool_version, path)?;
+    write_str_attr(&file, "name", &i.name, path)?;
+    write_str_attr(&file, "source", &i.source, path)?;
+    write_str_attr(&file, "frame", &i.frame, path)?;
+    write_str_attr(&file, "params", &i.params.to_string(), path)?;
+    if let Some(obj) = i.params.as_object() {
+        for (k, v) in obj {
+            write_str_attr(&file, &format!("param_{k}"), &v.to_string(), path)?;
+        }
+    }
+    write_str_attr(&file, "tags", &i.tags.to_string(), path)?;
+    write_str_attr(&file, "counts", &i.counts.to_string(), path)?;
+    write_str_attr(&file, "seconds", &i.seconds.to_string(), path)?;
+    file.flush().map_err(h5err("flushing", path))?;
+    file.close().map_err(h5err("closing", path))?;
+    Ok(())
+}
+
+fn read_2d<T: hdf5::H5Type + Copy + Default, const N: usize>(
+    file: &hdf5::File,
+    name: &str,
+    path: &Path,
+) -> Result<Vec<[T; N]>, DatasetError> {
+    let ds = file.dataset(name).map_err(h5err(format!("opening /{name}"), path))?;
+    let shape = ds.shape();
+    if shape.len() != 2 || shape[1] != N {
+        return Err(DatasetError::Invalid {
+            what: format!("/{name} has shape {shape:?}, expected [N, {N}]"),
+            path: path.to_path_buf(),
+        });
+    }
+    let raw: Vec<T> = ds.read_raw().map_err(h5err(format!("reading /{name}"), path))?;
+    Ok(raw.chunks_exact(N).map(|c| std::array::from_fn(|k| c[k])).collect())
+}
+
+fn read_1d<T: hdf5::H5Type>(file: &hdf5::File, name: &str, path: &Path) -> Result<Vec<T>, DatasetError> {
+    let ds = file.dataset(name).map_err(h5err(format!("opening /{name}"), path))?;
+    if ds.shape().len() != 1 {
+        return Err(DatasetError::Invalid {
+            what: format!("/{name} has shape {:?}, expected [N]", ds.shape()),
+            path: path.to_path_buf(),
+        });
+    }
+    ds.read_raw().map_err(h5err(format!("reading /{name}"), path))
+}
+
+fn json_attr(file: &hdf5::File, name: &str, path: &Path) -> Result<serde_json::Value, DatasetError> {
+    let s = read_str_attr(file, name, path)?;
+    serde_json::from_str(&s).map_err(|e| DatasetError::Invalid {
+        what: format!("attribute {name} is not JSON: {e}"),
+        path: path.to_path_buf(),
+    })
+}
+
+/// Reads the parts of a tuple file that `parts` asks for (the info always).
+pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
+    if !path.is_file() {
+        return Err(DatasetError::Io {
+            action: "opening the tuple",
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+            path: path.to_path_buf(),
+        });
+    }
+    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    let info = TupleInfo {
+        name: read_str_attr(&file, "name", path)?,
+        source: read_str_attr(&file, "source", path)?,
+        frame: read_str_attr(&file, "frame", path)?,
+        hairtool_version: read_str_attr(&file, "hairtool_version", path)?,
+        params: json_attr(&file, "params", path)?,
+        tags: json_attr(&file, "tags", path)?,
+        counts: json_attr(&file, "counts", path)?,
+        seconds: json_attr(&file, "seconds", path)?,
+    };
+    let mut t = Tuple { info, ..Tuple::default() };
+    if parts.clouds {
+        t.uniform = read_2d(&file, "uniform", path)?;
+        t.salient = read_2d(&file, "salient", path)?;
+    }
+    if parts.queries {
+        t.queries = Queries {
+            points: read_2d(&file, "query/points", path)?,
+            sdf: read_1d(&file, "query/sdf", path)?,
+            orientation: read_2d(&file, "query/orientation", path)?,
+            class: read_1d(&file, "query/class", path)?,
+            bin: read_1d(&file, "query/bin", path)?,
+        };
+        let n = t.queries.points.len();
+        let ok = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()]
+            .iter()
+            .all(|&l| l == n);
+        if !ok {
+            return Err(DatasetError::Invalid { what: "query arrays disagree in length".into(), path: path.to_path_buf() });
+        }
+    }
+    if parts.mesh {
+        t.mesh_vertices = read_2d(&file, "mesh/vertices", path)?;
+        t.mesh_faces = read_2d(&file, "mesh/faces", path)?;
+    }
+    Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Tuple {
+        Tuple {
+            info: TupleInfo {
+                name: "a".into(),
+                source: "/x/a.data".into(),
+                frame: "usc".into(),
+                hairtool_version: "0.1.0".into(),
+                params: serde_json::json!({"queries": 3, "keep_dist_mm": 2.0}),
+                tags: serde_json::json!({"curl": "straight"}),
+                counts: serde_json::json!({"uniform": 2}),
+                seconds: serde_json::json!({"total": 0.1}),
+            },
+            uniform: vec![[0.0, 1.0, 2.0, 1.0, 0.0, 0.0, 1.0], [3.0, 4.0, 5.0, 0.0, 0.0, 0.0, 0.0]],
+            salient: vec![[0.5; 7]],
+            queries: Queries {
+                points: vec![[0.0; 3], [1.0; 3], [2.0; 3]],
+                sdf: vec![-0.1, 0.0, 0.2],
+                orientation: vec![[0.0, 1.0, 0.0]; 3],
+                class: vec![1, 0, 1],
+                bin: vec![5, 64, 7],
+            },
+            mesh_vertices: vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            mesh_faces: vec![[0, 1, 2]],
+        }
+    }
+
+    #[test]
+    fn round_trip_with_and_without_compression() {
+        let dir = tempfile::tempdir().unwrap();
+        for level in [0, 4] {
+            let p = dir.path().join(format!("t{level}.h5"));
+            write_tuple(&p, &sample(), level).unwrap();
+            assert_eq!(read_tuple(&p, Parts::ALL).unwrap(), sample());
+            let light = read_tuple(&p, Parts::INFO).unwrap();
+            assert!(light.uniform.is_empty() && light.info.name == "a");
+        }
+        // Only finished files remain: no temporary left behind.
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 2, "{names:?}");
+    }
+
+    #[test]
+    fn a_broken_file_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.h5");
+        std::fs::write(&p, b"not hdf5").unwrap();
+        let e = read_tuple(&p, Parts::ALL).unwrap_err().to_string();
+        assert!(e.contains("bad.h5"), "{e}");
+        let e = read_tuple(&dir.path().join("none.h5"), Parts::ALL).unwrap_err().to_string();
+        assert!(e.contains("none.h5"), "{e}");
+    }
+}

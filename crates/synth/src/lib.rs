@@ -1,0 +1,20 @@
+//! Training-data synthesis (SPEC section 2): one training tuple per hairstyle.
+//!
+//! Steps, each in its own module, in pipeline order:
+//! [`densify`] → [`hair_mesh`] (occupancy grid, closing, hole filling, marching cubes) →
+//! union with the bust ([`hairtool_geometry::boolean`]) → [`salient`] (strand k-means,
+//! [`kmeans`]) → [`uniform`] (grid cells with the nearest dense tangent, bust interior samples) →
+//! [`queries`] (near-surface, box and hair-jitter points with signed distance, label and
+//! [`fibonacci`] orientation bin). [`pipeline`] runs them for one hairstyle.
+
+pub mod config;
+pub mod densify;
+pub mod fibonacci;
+pub mod hair_mesh;
+pub mod kmeans;
+pub mod labels;
+pub mod queries;
+pub mod salient;
+pub mod uniform;
+
+pub use config::SynthConfig;

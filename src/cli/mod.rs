@@ -6,8 +6,10 @@ mod convert;
 mod demo;
 mod generate;
 mod info;
+mod inspect;
 mod mesh;
 mod render;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -29,6 +31,9 @@ pub enum Command {
     Generate(generate::GenerateCommand),
     Render(render::RenderCommand),
     Mesh(mesh::MeshCommand),
+    Synth(synth::SynthCommand),
+    Manifest(synth::ManifestCommand),
+    Inspect(inspect::InspectCommand),
     Demo(demo::DemoCommand),
 }
 
@@ -40,6 +45,9 @@ impl Command {
             Command::Generate(c) => c.run(),
             Command::Render(c) => c.run(),
             Command::Mesh(c) => c.run(),
+            Command::Synth(c) => c.run(),
+            Command::Manifest(c) => c.run(),
+            Command::Inspect(c) => c.run(),
             Command::Demo(c) => c.run(),
         }
     }

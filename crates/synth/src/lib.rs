@@ -4,16 +4,20 @@
 //! [`densify`] → [`hair_mesh`] (occupancy grid, closing, hole filling, marching cubes) →
 //! union with the bust ([`hairtool_geometry::boolean`]) → [`salient`] (strand k-means,
 //! [`kmeans`]) → [`uniform`] (grid cells with the nearest dense tangent, bust interior samples) →
-//! [`queries`] (near-surface, box and hair-jitter points with signed distance, label and
-//! [`fibonacci`] orientation bin). [`pipeline`] runs them for one hairstyle.
+//! [`queries`] (near-surface, box and hair-jitter points with signed distance; [`labels`]:
+//! orientation, class and [`fibonacci`] orientation bin). [`pipeline`] runs them for one
+//! hairstyle, [`run`] for a collection ([`inputs`] finds it).
 
 pub mod config;
 pub mod densify;
 pub mod fibonacci;
 pub mod hair_mesh;
+pub mod inputs;
 pub mod kmeans;
 pub mod labels;
+pub mod pipeline;
 pub mod queries;
+pub mod run;
 pub mod salient;
 pub mod uniform;
 

@@ -1,0 +1,217 @@
+//! One hairstyle through every synthesis step, in the order of SPEC section 2.
+
+use std::time::Instant;
+
+use glam::Vec3;
+use hairtool_dataset::{Queries, Tuple, TupleInfo};
+use hairtool_geometry::boolean::{mesh_boolean, BooleanOp};
+use hairtool_geometry::sdf::MeshSdf;
+use hairtool_geometry::Mesh;
+use hairtool_strands::tags::style_tags;
+use hairtool_strands::Hairstyle;
+use rand::SeedableRng;
+
+use crate::config::SynthConfig;
+use crate::densify::densify;
+use crate::fibonacci::fibonacci_sphere;
+use crate::hair_mesh::hair_mesh;
+use crate::labels::{bins, Labeller};
+use crate::queries::{query_points, signed_distances};
+use crate::salient::{salient_points, salient_strands};
+use crate::uniform::uniform_hair_points;
+
+/// Why one hairstyle could not be synthesised.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("no usable strand left after cleaning ({0})")]
+    Empty(String),
+    #[error("hair mesh: {0}")]
+    HairMesh(String),
+    #[error("union with the bust: {0}")]
+    Union(String),
+    #[error("signed distance: {0}")]
+    Sdf(String),
+}
+
+/// What every hairstyle of a run shares: the bust, its signed distance, its interior samples
+/// (drawn once per run from the run's seed, so every tuple of a dataset has the same bust
+/// points) and the orientation anchors.
+pub struct Shared {
+    pub bust: Mesh,
+    pub bust_points: Vec<Vec3>,
+    pub anchors: Vec<Vec3>,
+}
+
+impl Shared {
+    /// Prepares the bust (closed, manifold, outward: the caller checks) for a run.
+    pub fn new(bust: Mesh, cfg: &SynthConfig) -> Result<Self, SynthError> {
+        let sdf = MeshSdf::new(&bust).map_err(|e| SynthError::Sdf(e.to_string()))?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xB057);
+        let bust_points = hairtool_geometry::sampling::sample_inside(&bust, &sdf, cfg.bust_points, &mut rng);
+        Ok(Self { bust, bust_points, anchors: fibonacci_sphere(cfg.direction_bins) })
+    }
+}
+
+/// What cleaning removed from a hairstyle (SPEC step 1).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Cleaning {
+    pub strands_in: usize,
+    pub too_short: usize,
+    pub non_finite: usize,
+    pub zero_length: usize,
+    pub strands_kept: usize,
+}
+
+/// Drops strands with fewer than 2 points, non-finite points or zero length.
+pub fn clean(hair: &mut Hairstyle) -> Cleaning {
+    let mut c = Cleaning { strands_in: hair.num_strands(), ..Cleaning::default() };
+    hair.retain_strands(|_, s| {
+        if s.len() < 2 {
+            c.too_short += 1;
+            false
+        } else if s.iter().any(|p| !p.is_finite()) {
+            c.non_finite += 1;
+            false
+        } else if s.windows(2).all(|w| w[0] == w[1]) {
+            c.zero_length += 1;
+            false
+        } else {
+            true
+        }
+    });
+    c.strands_kept = hair.num_strands();
+    c
+}
+
+/// The per-hairstyle seed: the run's seed mixed with a stable hash of the hairstyle's name, so
+/// a hairstyle gives the same tuple whichever shard or order it runs in.
+pub fn hairstyle_seed(run_seed: u64, name: &str) -> u64 {
+    hairtool_dataset::manifest::fnv1a(name.as_bytes()) ^ run_seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// Names and seconds of the stages, in order.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct StageTimes(pub Vec<(String, f64)>);
+
+impl StageTimes {
+    fn record(&mut self, name: &str, since: Instant) -> Instant {
+        self.0.push((name.to_string(), since.elapsed().as_secs_f64()));
+        Instant::now()
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for (k, v) in &self.0 {
+            m.insert(k.clone(), serde_json::json!((v * 1000.0).round() / 1000.0));
+        }
+        serde_json::Value::Object(m)
+    }
+}
+
+/// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
+/// told the name of each stage as it starts (for progress display).
+pub fn synthesize(
+    mut hair: Hairstyle,
+    name: &str,
+    source: &str,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<Tuple, SynthError> {
+    let started = Instant::now();
+    let seed = hairstyle_seed(cfg.seed, name);
+    let mut times = StageTimes::default();
+    let mut t = Instant::now();
+    on_stage("clean");
+    let cleaning = clean(&mut hair);
+    if hair.is_empty() {
+        return Err(SynthError::Empty(format!(
+            "{} strands in: {} under 2 points, {} non-finite, {} of zero length",
+            cleaning.strands_in, cleaning.too_short, cleaning.non_finite, cleaning.zero_length
+        )));
+    }
+    on_stage("densify");
+    let dense = densify(&hair, cfg.densify_step_mm / 1000.0);
+    t = times.record("densify", t);
+    on_stage("hair mesh");
+    let m_hair = hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels)
+        .map_err(|e| SynthError::HairMesh(e.to_string()))?;
+    t = times.record("hair_mesh", t);
+
+    // The union (C++, single-threaded) runs beside the salient and uniform sampling.
+    on_stage("union + salient + uniform");
+    let (surface, (salient, salient_ids, uniform_hair, t_sal, t_uni)) = rayon::join(
+        || mesh_boolean(&m_hair, &shared.bust, BooleanOp::Union).map_err(|e| SynthError::Union(e.to_string())),
+        || {
+            let t0 = Instant::now();
+            let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
+            let sal = salient_points(&hair, &ids, cfg.salient_points);
+            let t_sal = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let uni = uniform_hair_points(
+                &dense,
+                Vec3::from(cfg.box_min_m),
+                Vec3::from(cfg.box_max_m),
+                cfg.uniform_cell_mm / 1000.0,
+                cfg.keep_dist_mm / 1000.0,
+            );
+            (sal, ids, uni, t_sal, t1.elapsed().as_secs_f64())
+        },
+    );
+    let surface = surface?;
+    times.0.push(("salient".into(), t_sal));
+    times.0.push(("uniform".into(), t_uni));
+    t = times.record("union_parallel", t);
+
+    on_stage("queries");
+    let points = query_points(&surface, &dense.positions, cfg, seed);
+    let sdf = MeshSdf::new(&surface).map_err(|e| SynthError::Sdf(e.to_string()))?;
+    let sdf_values = signed_distances(&sdf, &points);
+    let labeller = Labeller::new(&dense, &shared.bust_points);
+    let (orientation, class) = labeller.label(&points);
+    let bin = bins(&orientation, &class, &shared.anchors);
+    times.record("queries", t);
+
+    let mut uniform = uniform_hair;
+    let hair_uniform = uniform.len();
+    uniform.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
+    let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
+    let counts = serde_json::json!({
+        "strands": hair.num_strands(),
+        "cleaning": cleaning,
+        "dense": dense.len(),
+        "hair_mesh_faces": m_hair.faces.len(),
+        "surface_vertices": surface.vertices.len(),
+        "surface_faces": surface.faces.len(),
+        "salient_strands": salient_ids.len(),
+        "salient": salient.len(),
+        "uniform_hair": hair_uniform,
+        "uniform_bust": shared.bust_points.len(),
+        "uniform": uniform.len(),
+        "queries": points.len(),
+    });
+    times.0.push(("total".into(), started.elapsed().as_secs_f64()));
+    Ok(Tuple {
+        info: TupleInfo {
+            name: name.to_string(),
+            source: source.to_string(),
+            frame: cfg.frame.clone(),
+            hairtool_version: env!("CARGO_PKG_VERSION").to_string(),
+            params: serde_json::to_value(cfg).unwrap_or_default(),
+            tags,
+            counts,
+            seconds: times.to_json(),
+        },
+        uniform,
+        salient,
+        queries: Queries {
+            points: points.iter().map(|p| p.to_array()).collect(),
+            sdf: sdf_values,
+            orientation,
+            class,
+            bin,
+        },
+        mesh_vertices: surface.vertices.iter().map(|p| p.to_array()).collect(),
+        mesh_faces: surface.faces,
+    })
+}

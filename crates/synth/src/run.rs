@@ -1,0 +1,219 @@
+//! Synthesising a collection: resumable, atomic, parallel, shardable, with a progress bar and
+//! a failure summary.
+//!
+//! Layout of an output folder:
+//! - `tuples/NAME.h5` — one tuple per hairstyle, written atomically (temp file + rename), so a
+//!   file that exists is complete and a rerun skips it;
+//! - `manifests/shard-I-of-N.json` — the manifest of one shard's finished tuples;
+//! - `failures/shard-I-of-N.json` — hairstyles that failed, with the reason;
+//! - `manifest.json` — the merged manifest (written directly when there is one shard, or by
+//!   [`merge_manifests`] / `hairtool manifest`).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
+use hairtool_dataset::{read_tuple, write_tuple, Parts};
+use hairtool_geometry::Mesh;
+use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
+use hairtool_strands::frames::{FramePreset, FrameSpec};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::config::SynthConfig;
+use crate::inputs::Input;
+use crate::pipeline::{synthesize, Shared};
+
+/// How a collection run behaves.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub out: PathBuf,
+    /// `(index, count)`: this run's share of the inputs.
+    pub shard: (usize, usize),
+    /// Hairstyles processed at the same time (each one also uses every core inside).
+    pub jobs: usize,
+    pub progress: bool,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RunSummary {
+    pub written: Vec<String>,
+    pub skipped_existing: usize,
+    pub failed: Vec<Failure>,
+    pub seconds: f64,
+    pub manifest: PathBuf,
+}
+
+/// One hairstyle that failed, and why.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Failure {
+    pub name: String,
+    pub source: PathBuf,
+    pub reason: String,
+}
+
+/// Errors that stop the whole run (a single hairstyle's failure does not).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{what}: {source}, in {path}")]
+    Io { what: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("preparing the bust: {0}")]
+    Bust(String),
+    #[error("frame preset {0:?} is unknown (usc, difflocks, ct2hair, mm, cm)")]
+    Frame(String),
+    #[error("{0}")]
+    Dataset(#[from] hairtool_dataset::DatasetError),
+}
+
+/// The tuple file of a hairstyle.
+pub fn tuple_path(out: &Path, name: &str) -> PathBuf {
+    out.join("tuples").join(format!("{name}.h5"))
+}
+
+fn shard_file(out: &Path, folder: &str, shard: (usize, usize)) -> PathBuf {
+    out.join(folder).join(format!("shard-{}-of-{}.json", shard.0, shard.1))
+}
+
+/// Synthesises every input not done yet; see the module docs.
+pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -> Result<RunSummary, RunError> {
+    let started = Instant::now();
+    let preset: FramePreset = cfg.frame.parse().map_err(|_| RunError::Frame(cfg.frame.clone()))?;
+    for sub in ["tuples", "manifests", "failures"] {
+        let d = opts.out.join(sub);
+        std::fs::create_dir_all(&d).map_err(|source| RunError::Io { what: "creating the output folder", source, path: d })?;
+    }
+    let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
+    let skipped_existing = inputs.len() - todo.len();
+    let shared = if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
+
+    let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let next = AtomicUsize::new(0);
+    let written = Mutex::new(Vec::new());
+    let failed = Mutex::new(Vec::new());
+    if let Some(shared) = &shared {
+        std::thread::scope(|scope| {
+            for _ in 0..opts.jobs.max(1).min(todo.len().max(1)) {
+                scope.spawn(|| loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(input) = todo.get(k) else { break };
+                    let show = |stage: &str| bar.set_message(format!("{} · {stage}", input.name));
+                    match one(input, preset, shared, cfg, &opts.out, &show) {
+                        Ok(()) => written.lock().map(|mut w| w.push(input.name.clone())).unwrap_or(()),
+                        Err(reason) => {
+                            bar.println(format!("failed: {}: {reason}", input.path.display()));
+                            failed.lock().map(|mut f| f.push(Failure { name: input.name.clone(), source: input.path.clone(), reason })).unwrap_or(())
+                        }
+                    }
+                    bar.inc(1);
+                });
+            }
+        });
+    }
+    bar.finish_and_clear();
+    let mut written = written.into_inner().unwrap_or_default();
+    written.sort();
+    let mut failed = failed.into_inner().unwrap_or_default();
+    failed.sort_by(|a, b| a.name.cmp(&b.name));
+
+    let manifest = shard_manifest(inputs, cfg, &opts.out)?;
+    let mpath = shard_file(&opts.out, "manifests", opts.shard);
+    manifest.save(&mpath)?;
+    let fpath = shard_file(&opts.out, "failures", opts.shard);
+    let ftext = serde_json::to_string_pretty(&failed).unwrap_or_default();
+    std::fs::write(&fpath, ftext).map_err(|source| RunError::Io { what: "writing the failure list", source, path: fpath })?;
+    let merged = if opts.shard.1 == 1 {
+        let p = opts.out.join("manifest.json");
+        manifest.save(&p)?;
+        p
+    } else {
+        mpath
+    };
+    Ok(RunSummary { written, skipped_existing, failed, seconds: started.elapsed().as_secs_f64(), manifest: merged })
+}
+
+/// Reads, converts and synthesises one hairstyle, writing its tuple; the error is the reason.
+fn one(
+    input: &Input,
+    preset: FramePreset,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    out: &Path,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<(), String> {
+    on_stage("read");
+    let (mut hair, _) =
+        read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
+    FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
+    let source = input.path.to_string_lossy();
+    let tuple = synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
+    on_stage("write");
+    write_tuple(&tuple_path(out, &input.name), &tuple, cfg.compression).map_err(|e| e.to_string())
+}
+
+/// The manifest of the inputs whose tuples exist, from the tuples' own attributes.
+fn shard_manifest(inputs: &[Input], cfg: &SynthConfig, out: &Path) -> Result<Manifest, RunError> {
+    let mut entries = Vec::new();
+    for i in inputs {
+        let p = tuple_path(out, &i.name);
+        if !p.exists() {
+            continue;
+        }
+        let t = read_tuple(&p, Parts::INFO)?;
+        entries.push(ManifestEntry {
+            name: i.name.clone(),
+            file: PathBuf::from("tuples").join(format!("{}.h5", i.name)),
+            source: t.info.source,
+            split: Split::of(&i.name, cfg.val_fraction, cfg.test_fraction),
+            tags: t.info.tags,
+            counts: t.info.counts,
+        });
+    }
+    let mut m = Manifest {
+        hairtool_version: env!("CARGO_PKG_VERSION").to_string(),
+        params: serde_json::to_value(cfg).unwrap_or_default(),
+        entries,
+    };
+    m.normalise();
+    Ok(m)
+}
+
+/// Merges the shard manifests of one or more output folders into `DIR/manifest.json` of the
+/// first (entries' files made relative to it). Returns the merged manifest.
+pub fn merge_manifests(dirs: &[PathBuf]) -> Result<(PathBuf, Manifest), RunError> {
+    let first = dirs.first().cloned().unwrap_or_else(|| PathBuf::from("."));
+    let mut merged = Manifest { hairtool_version: env!("CARGO_PKG_VERSION").to_string(), ..Manifest::default() };
+    for d in dirs {
+        let mdir = d.join("manifests");
+        let rd = std::fs::read_dir(&mdir).map_err(|source| RunError::Io { what: "listing shard manifests", source, path: mdir.clone() })?;
+        let mut files: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "json")).collect();
+        files.sort();
+        for f in files {
+            let m = Manifest::load(&f)?;
+            if merged.params.is_null() {
+                merged.params = m.params.clone();
+            }
+            for mut e in m.entries {
+                if d != &first {
+                    e.file = pathdiff(&d.join(&e.file), &first);
+                }
+                merged.entries.push(e);
+            }
+        }
+    }
+    merged.normalise();
+    let path = first.join("manifest.json");
+    merged.save(&path)?;
+    Ok((path, merged))
+}
+
+/// `target` relative to `base` when it lies under it, else absolute.
+fn pathdiff(target: &Path, base: &Path) -> PathBuf {
+    target.strip_prefix(base).map(Path::to_path_buf).unwrap_or_else(|_| std::fs::canonicalize(target).unwrap_or_else(|_| target.to_path_buf()))
+}

@@ -1,0 +1,128 @@
+//! `hairtool synth` and `hairtool manifest`: training tuples from strand collections.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use hairtool_synth::inputs::{collect_inputs, shard};
+use hairtool_synth::run::{merge_manifests, run, RunOptions};
+use hairtool_synth::SynthConfig;
+
+use super::bust::load_bust;
+
+/// Turn strand hairstyles into training tuples (SPEC section 2): hair mesh ∪ bust, salient and
+/// uniform clouds, supervision queries with signed distance and orientation bins; one HDF5 file
+/// per hairstyle in OUT/tuples/, a manifest in OUT/manifest.json.
+///
+/// Reruns skip finished tuples (resume after a kill); outputs appear atomically; a hairstyle
+/// that fails is reported and the rest go on (exit status 2 when some failed).
+#[derive(Debug, Clone, clap::Args)]
+pub struct SynthCommand {
+    /// Strand files, folders (searched recursively for .data .hair .bin .ply .obj .npz) or list
+    /// files (.txt/.lst: one path per line).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Bust mesh in the USC frame (welded and checked closed). Default: the procedural bust.
+    #[arg(long)]
+    pub bust: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Synthesis parameters (TOML; see configs/synth.toml). Default: the SPEC's defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// This run's deterministic share, I/N (0-based): e.g. `--shard $SLURM_ARRAY_TASK_ID/100`.
+    #[arg(long, value_parser = parse_shard, default_value = "0/1")]
+    pub shard: (usize, usize),
+    /// Hairstyles processed at once (each also uses every core): about 0.6 GB of memory each
+    /// at the default parameters.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Override the config's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override the config's frame preset (usc, difflocks, ct2hair, mm, cm).
+    #[arg(long)]
+    pub frame: Option<String>,
+}
+
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s.split_once('/').ok_or_else(|| format!("expected I/N, got {s:?}"))?;
+    let i: usize = i.trim().parse().map_err(|_| format!("bad shard index in {s:?}"))?;
+    let n: usize = n.trim().parse().map_err(|_| format!("bad shard count in {s:?}"))?;
+    if n == 0 || i >= n {
+        return Err(format!("shard {i}/{n}: need 0 <= I < N"));
+    }
+    Ok((i, n))
+}
+
+impl SynthCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        let mut cfg = match &self.config {
+            Some(p) => SynthConfig::load(p)?,
+            None => SynthConfig::default(),
+        };
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        if let Some(f) = &self.frame {
+            cfg.frame = f.clone();
+        }
+        cfg.validate()?;
+        let all = collect_inputs(&self.inputs)?;
+        if all.is_empty() {
+            bail!("no strand files found in {:?}", self.inputs);
+        }
+        let mine = shard(all.clone(), self.shard.0, self.shard.1);
+        let bust = load_bust(self.bust.as_deref())?;
+        eprintln!(
+            "synth: {} hairstyles found, {} in shard {}/{}, output {}",
+            all.len(),
+            mine.len(),
+            self.shard.0,
+            self.shard.1,
+            self.out.display()
+        );
+        let opts = RunOptions { out: self.out.clone(), shard: self.shard, jobs: self.jobs, progress: true };
+        let summary = run(&mine, bust, &cfg, &opts).context("synthesis run")?;
+        println!(
+            "synth: {} written, {} already there, {} failed in {:.1} s; manifest {}",
+            summary.written.len(),
+            summary.skipped_existing,
+            summary.failed.len(),
+            summary.seconds,
+            summary.manifest.display()
+        );
+        for f in &summary.failed {
+            println!("  failed {}: {}", f.name, f.reason);
+        }
+        if !summary.failed.is_empty() {
+            std::process::exit(2);
+        }
+        Ok(())
+    }
+}
+
+/// Merge the shard manifests of synth output folders into one manifest.json (in the first).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ManifestCommand {
+    /// Output folders of `hairtool synth` (their manifests/ subfolders are merged).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+}
+
+impl ManifestCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        let (path, m) = merge_manifests(&self.dirs)?;
+        let count = |s| m.split(s).count();
+        use hairtool_dataset::Split;
+        println!(
+            "{}: {} hairstyles (train {}, val {}, test {})",
+            path.display(),
+            m.entries.len(),
+            count(Split::Train),
+            count(Split::Val),
+            count(Split::Test)
+        );
+        Ok(())
+    }
+}

@@ -2,6 +2,7 @@
 //! text) and its `run`.
 
 mod bust;
+mod collection;
 mod convert;
 mod demo;
 mod generate;
@@ -29,6 +30,7 @@ pub enum Command {
     Info(info::InfoCommand),
     Convert(convert::ConvertCommand),
     Generate(generate::GenerateCommand),
+    Collection(collection::CollectionCommand),
     Render(render::RenderCommand),
     Mesh(mesh::MeshCommand),
     Synth(synth::SynthCommand),
@@ -43,6 +45,7 @@ impl Command {
             Command::Info(c) => c.run(),
             Command::Convert(c) => c.run(),
             Command::Generate(c) => c.run(),
+            Command::Collection(c) => c.run(),
             Command::Render(c) => c.run(),
             Command::Mesh(c) => c.run(),
             Command::Synth(c) => c.run(),

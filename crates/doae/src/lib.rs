@@ -1,1 +1,46 @@
-//! (being written)
+//! The Dual Orientation AutoEncoder (DOAE) of HairLRM on burn 0.22: model, losses, sampling,
+//! training, latent optimisation and evaluation — the one model crate that `hairtool train`,
+//! `hairtool eval` and `hairtool infer` share.
+//!
+//! - [`model`]: the network (Fourier embedding, dual cross-attention, KL bottleneck, three
+//!   decoder heads, chunked decoding); [`config::DoaeConfig`] builds it.
+//! - [`fps`]: farthest point sampling of the encoder tokens (CPU, O(N·K)).
+//! - [`sampling`]: the per-iteration draws, with even sampling over orientation bins.
+//! - [`loss`], [`latent`]: the training loss and the latent optimisation with a frozen decoder.
+//! - [`train`], [`checkpoint`], [`metrics`]: the training loop, crash-safe checkpoints and
+//!   resumption, metrics and the loss curve.
+//! - [`eval`]: Table 1 (orientation MSE, mean/median angular error, curly vs straight).
+//! - [`backend`]: flex (CPU, default), wgpu and cuda (opt-in features) devices.
+//!
+//! Backends: the default build has burn's `flex` CPU backend only. `--features wgpu` /
+//! `--features cuda` add GPU backends (`cargo check --release --features wgpu`); they are
+//! never in the default build or CI (burn-wgpu alone compiles for about an hour on 2 cores).
+
+pub mod backend;
+pub mod batch;
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod fps;
+pub mod latent;
+pub mod loss;
+pub mod metrics;
+pub mod model;
+pub mod run;
+pub mod sampling;
+pub mod softmax;
+pub mod train;
+
+pub use backend::BackendKind;
+pub use config::{AdamSettings, DoaeConfig, LossWeights, SamplingConfig, TrainConfig};
+pub use data::{Hdf5Source, MemorySource, TupleSource};
+pub use error::{DoaeError, Result};
+pub use eval::{evaluate, EvalOptions, EvalPoints, EvalReport};
+pub use latent::LatentOptimizer;
+pub use model::{Cloud, Decoded, DecodedPoints, Doae};
+pub use train::{train, TrainOptions, TrainReport, Trainer};
+
+/// burn, re-exported so the CLI and tests use the same version.
+pub use burn;

@@ -1,10 +1,13 @@
 //! Triangle meshes and the geometry the hair pipeline needs.
 
+pub mod boolean;
 pub mod bust;
 pub mod grid;
 pub mod marching_cubes;
 pub mod mesh;
 pub mod mesh_io;
+pub mod morphology;
+pub mod sampling;
 pub mod sdf;
 pub mod topology;
 pub mod weld;

@@ -19,6 +19,7 @@ pub mod error;
 pub mod mask;
 pub mod orientation;
 pub mod png;
+pub mod points;
 pub mod raster;
 pub mod scene;
 pub mod strands;

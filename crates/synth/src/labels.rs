@@ -1,1 +1,560 @@
-//! (being written)
+//! Orientation and class labels of supervision queries (SPEC section 2, step 7): the nearest
+//! labelled point decides — hair points of `P_dense` (their unit tangent, class 1) or bust
+//! samples (orientation 0, class 0) — and the orientation bin is the nearest Fibonacci anchor
+//! (bust: the extra bin `anchors.len()`).
+//!
+//! # Why not kiddo here
+//!
+//! Queries may be anywhere in the global box, far from every labelled point, so the search is
+//! an unbounded nearest neighbour. kiddo's `ImmutableKdTree` (the spec's suggestion, kept as
+//! the test oracle) bounds subtrees by their split planes only, so a leaf near the hair
+//! surface owns a region reaching out into the empty box, and a query 10–20 cm away overlaps
+//! thousands of them: measured on `wavy_10k` (4 M dense points), 1–3 µs per query near the
+//! hair but 100–190 µs per query 5–40 cm away, 4.4 s for 100 k box-uniform queries on 2
+//! threads. Yet only ~50 points lie within 2 mm of the nearest distance of such queries.
+//!
+//! So the [`Labeller`] uses its own static tree with **tight** bounding boxes ([`PointTree`]):
+//! points sorted along a Morton curve (radix sort), leaves of [`WIDTH`] consecutive points, a
+//! [`WIDTH`]-ary hierarchy of the boxes of consecutive leaves (SIMD-friendly blocks); depth-first search, nearer child first, pruning
+//! boxes farther than the best point so far. Far queries then touch only the few leaves near
+//! their nearest point. Queries are sorted along a Morton curve too and each one starts from
+//! the distance to the previous query's answer, a tight upper bound.
+//!
+//! **Exact and deterministic**: the answer is the labelled point with the smallest
+//! `(d², index)`, `d²` in f32 as `(dx² + dy²) + dz²`, labelled points indexed dense first,
+//! then bust (hair wins exact ties). Box distances use the same rounding and are never above
+//! the distance of a point inside the box (rounding is monotone), so pruning never drops the
+//! answer, and the answer does not depend on the starting bound, the query order or the
+//! thread count.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::densify::DensePoints;
+use crate::fibonacci::AnchorLookup;
+
+/// Class of a labelled bust sample.
+pub const CLASS_BUST: u8 = 0;
+/// Class of a labelled hair point.
+pub const CLASS_HAIR: u8 = 1;
+
+/// Queries per parallel task of [`Labeller::label`] (each task walks them in Morton order).
+const QUERY_CHUNK: usize = 2048;
+
+/// Squared distance in f32, the one formula of the labeller (`(dx² + dy²) + dz²`).
+#[inline(always)]
+pub fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
+    let (x, y, z) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    (x * x + y * y) + z * z
+}
+
+/// An axis-aligned box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Aabb {
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+impl Aabb {
+    const EMPTY: Self = Self { lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] };
+
+    #[inline]
+    fn union(self, o: Self) -> Self {
+        Self {
+            lo: [self.lo[0].min(o.lo[0]), self.lo[1].min(o.lo[1]), self.lo[2].min(o.lo[2])],
+            hi: [self.hi[0].max(o.hi[0]), self.hi[1].max(o.hi[1]), self.hi[2].max(o.hi[2])],
+        }
+    }
+}
+
+/// Bits per axis of the Morton codes that order points and queries (1024 cells per axis of
+/// their bounding box: finer than a leaf); a code and a 32-bit index share one `u64`.
+const MORTON_BITS: u32 = 10;
+
+/// The low [`MORTON_BITS`] bits of each coordinate interleaved into a 30-bit Morton code.
+#[inline]
+fn morton30(g: [u32; 3]) -> u64 {
+    let spread = |v: u32| {
+        let mut x = (v & ((1 << MORTON_BITS) - 1)) as u64;
+        x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
+        x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
+        x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+        x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+        (x | (x << 2)) & 0x1249_2492_4924_9249
+    };
+    spread(g[0]) | (spread(g[1]) << 1) | (spread(g[2]) << 2)
+}
+
+/// `ids` reordered along the Morton curve of their `points` over the box `[lo, hi]`, equal
+/// codes in input order: an LSD radix sort, 3 stable passes of 10 bits.
+fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u32> {
+    let max = ((1u32 << MORTON_BITS) - 1) as f32;
+    let scale: [f32; 3] = std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20));
+    let mut keys: Vec<u64> = points
+        .par_iter()
+        .zip(ids.par_iter())
+        .map(|(p, &i)| {
+            (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
+        })
+        .collect();
+    let mut tmp = vec![0u64; keys.len()];
+    const DIGIT: u32 = MORTON_BITS;
+    for pass in 0..3 {
+        let shift = 32 + DIGIT * pass;
+        let mut start = vec![0usize; 1 << DIGIT];
+        for k in &keys {
+            start[((k >> shift) & ((1 << DIGIT) - 1)) as usize] += 1;
+        }
+        let mut sum = 0;
+        for c in &mut start {
+            (*c, sum) = (sum, sum + *c);
+        }
+        for &k in &keys {
+            let d = ((k >> shift) & ((1 << DIGIT) - 1)) as usize;
+            tmp[start[d]] = k;
+            start[d] += 1;
+        }
+        std::mem::swap(&mut keys, &mut tmp);
+    }
+    keys.into_iter().map(|k| k as u32).collect()
+}
+
+/// Bounding box of points.
+fn bounds_of(points: &[[f32; 3]]) -> Aabb {
+    points.par_iter().fold(|| Aabb::EMPTY, |b, p| b.union(Aabb { lo: *p, hi: *p })).reduce(|| Aabb::EMPTY, Aabb::union)
+}
+
+/// Fan-out of [`PointTree`] nodes and points per leaf.
+pub const WIDTH: usize = 8;
+
+/// Search stack entries: at most `WIDTH − 1` pending siblings per level, for up to 40 levels
+/// (8⁴⁰ leaves); never exceeded.
+const STACK: usize = WIDTH * 40;
+
+/// The boxes of [`WIDTH`] sibling nodes, coordinates lane by lane (one SIMD-friendly block).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct BoxGroup {
+    lo: [[f32; WIDTH]; 3],
+    hi: [[f32; WIDTH]; 3],
+}
+
+impl BoxGroup {
+    /// Up to [`WIDTH`] boxes; missing lanes are empty boxes (at infinite distance).
+    fn new(boxes: &[Aabb]) -> Self {
+        let mut g = Self { lo: [[f32::INFINITY; WIDTH]; 3], hi: [[f32::NEG_INFINITY; WIDTH]; 3] };
+        for (l, b) in boxes.iter().enumerate() {
+            for a in 0..3 {
+                g.lo[a][l] = b.lo[a];
+                g.hi[a][l] = b.hi[a];
+            }
+        }
+        g
+    }
+
+    /// Squared distance from `q` to every box ([`Aabb::distance2`] lane by lane).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane loops, kept index-shaped for vectorisation
+    fn distance2(&self, q: [f32; 3]) -> [f32; WIDTH] {
+        let mut out = [0f32; WIDTH];
+        for l in 0..WIDTH {
+            // Plain comparisons rather than `f32::max` (no NaN here: boxes are finite or the
+            // ±∞ of empty lanes, queries finite), so that the loop compiles to packed min/max.
+            let axis = |a: usize| {
+                let (below, above) = (self.lo[a][l] - q[a], q[a] - self.hi[a][l]);
+                let m = if below > above { below } else { above };
+                if m > 0.0 {
+                    m
+                } else {
+                    0.0
+                }
+            };
+            let (x, y, z) = (axis(0), axis(1), axis(2));
+            out[l] = (x * x + y * y) + z * z;
+        }
+        out
+    }
+}
+
+/// [`WIDTH`] points of a leaf, lane by lane, with their caller indices; missing lanes are
+/// NaN (never nearer than anything).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct PointGroup {
+    p: [[f32; WIDTH]; 3],
+    id: [u32; WIDTH],
+}
+
+/// Exact nearest-point search with tight boxes (see the module docs): points sorted along a
+/// Morton curve in leaves of [`WIDTH`], and a [`WIDTH`]-ary hierarchy of tight boxes over
+/// consecutive leaves.
+#[derive(Debug, Clone)]
+pub struct PointTree {
+    /// Leaf `j` holds sorted points `WIDTH·j..`.
+    leaves: Vec<PointGroup>,
+    /// `levels[k][g]` holds the boxes of level-`k` nodes `WIDTH·g..`; level-0 nodes are the
+    /// leaves, the children of level-`k` node `j` are the level-`(k − 1)` nodes in
+    /// `levels[k − 1][j]`; the last level is a single group.
+    levels: Vec<Vec<BoxGroup>>,
+    len: usize,
+}
+
+impl PointTree {
+    /// Builds the tree; `points` must be finite and fewer than `u32::MAX`. Point `i` is
+    /// reported as index `i`.
+    pub fn new(points: &[[f32; 3]]) -> Self {
+        let n = points.len();
+        if n == 0 {
+            return Self { leaves: Vec::new(), levels: Vec::new(), len: 0 };
+        }
+        let bounds = bounds_of(points);
+        let ids: Vec<u32> = (0..n as u32).collect();
+        let order = morton_order(points, &ids, bounds.lo, bounds.hi);
+        drop(ids);
+        let leaves: Vec<PointGroup> = order
+            .par_chunks(WIDTH)
+            .map(|c| {
+                let mut g = PointGroup { p: [[f32::NAN; WIDTH]; 3], id: [u32::MAX; WIDTH] };
+                for (l, &i) in c.iter().enumerate() {
+                    for (a, v) in points[i as usize].iter().enumerate() {
+                        g.p[a][l] = *v;
+                    }
+                    g.id[l] = i;
+                }
+                g
+            })
+            .collect();
+        drop(order);
+        let mut boxes: Vec<Aabb> = leaves
+            .par_iter()
+            .map(|g| {
+                let mut b = Aabb::EMPTY;
+                for l in 0..WIDTH {
+                    if g.id[l] != u32::MAX {
+                        b = b.union(Aabb {
+                            lo: [g.p[0][l], g.p[1][l], g.p[2][l]],
+                            hi: [g.p[0][l], g.p[1][l], g.p[2][l]],
+                        });
+                    }
+                }
+                b
+            })
+            .collect();
+        let mut levels = Vec::new();
+        loop {
+            levels.push(boxes.par_chunks(WIDTH).map(BoxGroup::new).collect::<Vec<_>>());
+            if boxes.len() <= WIDTH {
+                break;
+            }
+            boxes = boxes.par_chunks(WIDTH).map(|c| c.iter().fold(Aabb::EMPTY, |b, x| b.union(*x))).collect();
+        }
+        Self { leaves, levels, len: n }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True without points.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The point with the smallest `(d², index)` from `q`: `(index, d²)`; `None` for an empty
+    /// tree.
+    pub fn nearest(&self, q: [f32; 3]) -> Option<(u32, f32)> {
+        self.search(q, None).map(|s| {
+            let g = &self.leaves[s / WIDTH];
+            let l = s % WIDTH;
+            (g.id[l], distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q))
+        })
+    }
+
+    /// Caller index of the point in `slot` (position in Morton order).
+    #[inline]
+    fn id(&self, slot: usize) -> u32 {
+        self.leaves[slot / WIDTH].id[slot % WIDTH]
+    }
+
+    /// Like [`Self::nearest`], returning the answer's slot (position in Morton order);
+    /// `start` is any slot, whose distance bounds the search from the outset (the answer of a
+    /// nearby query makes a tight bound). The answer does not depend on `start`.
+    fn search(&self, q: [f32; 3], start: Option<usize>) -> Option<usize> {
+        let top = self.levels.len().checked_sub(1)?;
+        // (d², caller index, slot) of the best so far.
+        let mut best = (f32::INFINITY, u32::MAX, usize::MAX);
+        if let Some(s) = start.filter(|&s| s < self.len) {
+            let (g, l) = (&self.leaves[s / WIDTH], s % WIDTH);
+            best = (distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q), g.id[l], s);
+        }
+        // (box d², level, node), nearest on top; a fixed array (no allocation per query).
+        let mut stack = [(0f32, 0u32, 0u32); STACK];
+        let mut len = 0usize;
+        let push_children = |stack: &mut [(f32, u32, u32); STACK],
+                             len: &mut usize,
+                             group: &BoxGroup,
+                             level: u32,
+                             first: u32,
+                             bound: f32| {
+            let d = group.distance2(q);
+            // Lanes within the bound as a bit mask (one packed compare), then only those.
+            let mut open = 0u32;
+            for (l, &dl) in d.iter().enumerate() {
+                open |= ((dl <= bound && dl < f32::INFINITY) as u32) << l;
+            }
+            let mark = *len;
+            while open != 0 && *len < STACK {
+                let l = open.trailing_zeros() as usize;
+                open &= open - 1;
+                let dl = d[l];
+                // Insertion by descending d² among the new entries: the nearest ends on top.
+                let mut k = *len;
+                while k > mark && stack[k - 1].0 < dl {
+                    stack[k] = stack[k - 1];
+                    k -= 1;
+                }
+                stack[k] = (dl, level, first + l as u32);
+                *len += 1;
+            }
+        };
+        push_children(&mut stack, &mut len, &self.levels[top][0], top as u32, 0, best.0);
+        while len > 0 {
+            len -= 1;
+            let (bd, level, j) = stack[len];
+            if bd > best.0 {
+                continue;
+            }
+            if level == 0 {
+                let g = &self.leaves[j as usize];
+                let mut d = [0f32; WIDTH];
+                for (l, dl) in d.iter_mut().enumerate() {
+                    *dl = distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q);
+                }
+                // Most leaves improve nothing: one packed minimum decides (NaN lanes lose).
+                let nearest = d.iter().fold(f32::INFINITY, |m, &x| if x < m { x } else { m });
+                if nearest > best.0 {
+                    continue;
+                }
+                for (l, (&dl, &id)) in d.iter().zip(&g.id).enumerate() {
+                    if dl < best.0 || (dl == best.0 && id < best.1) {
+                        best = (dl, id, j as usize * WIDTH + l);
+                    }
+                }
+                continue;
+            }
+            push_children(
+                &mut stack,
+                &mut len,
+                &self.levels[level as usize - 1][j as usize],
+                level - 1,
+                j * WIDTH as u32,
+                best.0,
+            );
+        }
+        (best.2 != usize::MAX).then_some(best.2)
+    }
+}
+
+/// Nearest-labelled-point lookup over the dense hair points and the bust samples.
+#[derive(Debug, Clone)]
+pub struct Labeller {
+    tree: PointTree,
+    /// Orientation of labelled point `i` (finite dense points first, then finite bust samples).
+    orientation: Vec<[f32; 3]>,
+    /// Class of labelled point `i`.
+    class: Vec<u8>,
+}
+
+impl Labeller {
+    /// Builds the search tree from `dense` (tangent, class 1) and `bust` (orientation 0,
+    /// class 0); non-finite points are left out, and points past index `u32::MAX − 1`. With no
+    /// point at all every query gets orientation 0 and class 0.
+    pub fn new(dense: &DensePoints, bust: &[Vec3]) -> Self {
+        let n = dense.len() + bust.len();
+        let mut points = Vec::with_capacity(n);
+        let mut orientation = Vec::with_capacity(n);
+        let mut class = Vec::with_capacity(n);
+        for (p, t) in dense.positions.iter().zip(&dense.tangents) {
+            if p.is_finite() {
+                points.push(p.to_array());
+                orientation.push(t.to_array());
+                class.push(CLASS_HAIR);
+            }
+        }
+        for p in bust.iter().filter(|p| p.is_finite()) {
+            points.push(p.to_array());
+            orientation.push([0.0; 3]);
+            class.push(CLASS_BUST);
+        }
+        let cap = (u32::MAX - 1) as usize;
+        points.truncate(cap);
+        orientation.truncate(cap);
+        class.truncate(cap);
+        Self { tree: PointTree::new(&points), orientation, class }
+    }
+
+    /// Number of labelled points.
+    pub fn len(&self) -> usize {
+        self.class.len()
+    }
+
+    /// True when there is no labelled point.
+    pub fn is_empty(&self) -> bool {
+        self.tree.is_empty()
+    }
+
+    /// Index of the labelled point nearest to `q` (finite dense points first, then finite bust
+    /// samples; smallest index on exact ties); `None` without labelled points or for a
+    /// non-finite `q`.
+    pub fn nearest(&self, q: Vec3) -> Option<usize> {
+        if !q.is_finite() {
+            return None;
+        }
+        self.tree.nearest(q.to_array()).map(|(i, _)| i as usize)
+    }
+
+    /// Orientation and class of every query from its nearest labelled point, in parallel.
+    /// Non-finite queries (and all, without labelled points) get orientation 0 and class 0.
+    pub fn label(&self, points: &[Vec3]) -> (Vec<[f32; 3]>, Vec<u8>) {
+        let mut orientation = vec![[0.0f32; 3]; points.len()];
+        let mut class = vec![CLASS_BUST; points.len()];
+        if self.tree.is_empty() {
+            return (orientation, class);
+        }
+        let finite: Vec<[f32; 3]> = points.iter().filter(|p| p.is_finite()).map(|p| p.to_array()).collect();
+        let index: Vec<u32> = (0..points.len() as u32).filter(|&i| points[i as usize].is_finite()).collect();
+        let bounds = bounds_of(&finite);
+        let order = morton_order(&finite, &index, bounds.lo, bounds.hi);
+        let nearest: Vec<(u32, u32)> = order
+            .par_chunks(QUERY_CHUNK)
+            .flat_map_iter(|chunk| {
+                let mut previous = None;
+                chunk.iter().map(move |&i| {
+                    let slot = self.tree.search(points[i as usize].to_array(), previous);
+                    previous = slot;
+                    (i, slot.map_or(u32::MAX, |s| self.tree.id(s)))
+                })
+            })
+            .collect();
+        for (i, j) in nearest {
+            if j != u32::MAX {
+                orientation[i as usize] = self.orientation[j as usize];
+                class[i as usize] = self.class[j as usize];
+            }
+        }
+        (orientation, class)
+    }
+}
+
+/// Orientation bins: hair (class [`CLASS_HAIR`]) → index of the nearest anchor (largest dot
+/// product, [`crate::fibonacci::nearest_anchor`]); anything else → `anchors.len()`.
+pub fn bins(orientation: &[[f32; 3]], class: &[u8], anchors: &[Vec3]) -> Vec<u16> {
+    let lookup = AnchorLookup::new(anchors);
+    let bust_bin = anchors.len() as u16;
+    orientation
+        .par_iter()
+        .zip(class.par_iter())
+        .map(|(o, &c)| if c == CLASS_HAIR { lookup.nearest(Vec3::from_array(*o)) } else { bust_bin })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fibonacci::{fibonacci_sphere, nearest_anchor};
+    use kiddo::{ImmutableKdTree, SquaredEuclidean};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_points(n: usize, lo: f32, hi: f32, rng: &mut ChaCha8Rng) -> Vec<Vec3> {
+        (0..n)
+            .map(|_| Vec3::new(rng.random_range(lo..hi), rng.random_range(lo..hi), rng.random_range(lo..hi)))
+            .collect()
+    }
+
+    /// Linear scan: smallest `(d², index)`.
+    fn linear_nearest(q: [f32; 3], pts: &[[f32; 3]]) -> (u32, f32) {
+        let mut best = (u32::MAX, f32::INFINITY);
+        for (i, p) in pts.iter().enumerate() {
+            let d = distance2(*p, q);
+            if d < best.1 {
+                best = (i as u32, d);
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn point_tree_and_kiddo_equal_a_linear_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        // A thin shell (like hair over a head) plus a few duplicates: far queries and ties.
+        let mut pts: Vec<[f32; 3]> = (0..6000)
+            .map(|_| {
+                let v =
+                    Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                (v.normalize_or(Vec3::X) * rng.random_range(0.1f32..0.102)).to_array()
+            })
+            .collect();
+        pts.extend_from_within(100..130);
+        let tree = PointTree::new(&pts);
+        let kd = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
+        for k in 0..20_000 {
+            let q = if k % 2 == 0 { random_points(1, -0.5, 0.5, &mut rng)[0].to_array() } else { pts[k % pts.len()] };
+            let want = linear_nearest(q, &pts);
+            assert_eq!(tree.nearest(q), Some(want), "query {q:?}");
+            for start in [Some(0), Some(k % pts.len()), Some(usize::MAX)] {
+                let s = tree.search(q, start).unwrap();
+                assert_eq!(tree.id(s), want.0, "query {q:?} from {start:?}");
+            }
+            let nn = kd.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
+            assert_eq!(distance2(pts[nn.item as usize], q), want.1);
+        }
+        assert_eq!(PointTree::new(&[]).nearest([0.0; 3]), None);
+        assert_eq!(PointTree::new(&[[1.0, 2.0, 3.0]]).nearest([0.0; 3]), Some((0, 14.0)));
+    }
+
+    #[test]
+    fn labels_equal_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let positions = random_points(4000, 0.0, 0.5, &mut rng);
+        let tangents = random_points(4000, -1.0, 1.0, &mut rng).into_iter().map(|t| t.normalize()).collect();
+        let dense = DensePoints { positions, tangents };
+        let bust = random_points(1000, 0.3, 0.9, &mut rng);
+        let lab = Labeller::new(&dense, &bust);
+        assert_eq!(lab.len(), 5000);
+        // Queries near and far (the box is much larger than the labelled points).
+        let mut queries = random_points(20_000, -2.0, 3.0, &mut rng);
+        queries.push(Vec3::NAN);
+        let (o, c) = lab.label(&queries);
+        let all: Vec<[f32; 3]> = dense.positions.iter().chain(&bust).map(|p| p.to_array()).collect();
+        for (i, q) in queries.iter().enumerate().take(20_000) {
+            let (j, _) = linear_nearest(q.to_array(), &all);
+            let j = j as usize;
+            let want = if j < 4000 { (dense.tangents[j].to_array(), 1u8) } else { ([0.0; 3], 0u8) };
+            assert_eq!((o[i], c[i]), want, "query {i} at {q}");
+            assert_eq!(lab.nearest(*q), Some(j));
+        }
+        assert_eq!((o[20_000], c[20_000]), ([0.0; 3], 0));
+        // Same answer on one thread.
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        assert_eq!(one.install(|| lab.label(&queries)), (o, c));
+        let empty = Labeller::new(&DensePoints::default(), &[Vec3::NAN]);
+        assert!(empty.is_empty());
+        assert_eq!(empty.label(&queries[..3]), (vec![[0.0; 3]; 3], vec![0; 3]));
+    }
+
+    #[test]
+    fn bins_are_the_nearest_anchor_or_the_bust_bin() {
+        let anchors = fibonacci_sphere(64);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let o: Vec<[f32; 3]> =
+            random_points(10_000, -1.0, 1.0, &mut rng).iter().map(|v| v.normalize_or_zero().to_array()).collect();
+        let class: Vec<u8> = (0..o.len()).map(|i| (i % 3 != 0) as u8).collect();
+        let b = bins(&o, &class, &anchors);
+        for i in 0..o.len() {
+            let want = if class[i] == 1 { nearest_anchor(Vec3::from_array(o[i]), &anchors) } else { 64 };
+            assert_eq!(b[i], want);
+        }
+    }
+}

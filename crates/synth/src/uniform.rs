@@ -1,1 +1,495 @@
-//! (being written)
+//! The hair part of the uniform cloud (SPEC section 2, step 6): grid cells of the global box
+//! whose centre is closer than ε_d (`keep_m`) to a dense hair point, each with the tangent of
+//! its nearest dense point.
+//!
+//! # The rule (the peer's)
+//!
+//! A grid of `cell_m` over `[box_min, box_max]`; the candidate cells are the cells holding a
+//! dense point (indices clipped into the grid), dilated `reach = ceil(keep/cell)` times with
+//! the full 3×3×3 structure; a candidate is kept when its nearest dense point is closer than
+//! `keep_m`, and takes that point's tangent.
+//!
+//! # How it is computed: scatter, not query
+//!
+//! Every cell centre closer than `keep_m` to some dense point `p` is a candidate: with `p` in
+//! cell `j` and the centre at `(i + ½)·cell`, `|centre − p| < keep` gives
+//! `i − j < keep/cell + ½`, so `|i − j| ≤ reach` on every axis (clipping only moves `j`
+//! towards the grid, i.e. towards `i`). So the kept cells are exactly the cells with a centre
+//! closer than `keep_m` to some dense point, and their nearest dense point overall is their
+//! nearest one within `keep_m`. [`uniform_hair_points`] therefore never builds candidates or
+//! runs nearest-neighbour queries: every dense point visits the few cells (2–3 per axis at the
+//! defaults) whose centre can be within `keep_m` of it and offers `(d², index)` to them, a
+//! `min` on the packed `d² bits << 32 | index` (a total order: nearest first, lower index on
+//! ties, so the result does not depend on the thread count or schedule).
+//!
+//! Work and memory go slab by slab: the dense points are bucketed (counting sort) by the
+//! [`SLAB`]-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
+//! dense array over its own y/z bounding box only (≈ 5 MB at the defaults; never an array over
+//! the whole 49 M-cell box) and keeps the reached cells, so no atomics are needed. Output rows
+//! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
+//! without a sort.
+//!
+//! [`uniform_hair_points_kdtree`] is the literal peer algorithm (sparse candidate set,
+//! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
+//! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells) the scatter is
+//! several times faster; see `examples/bench_sampling.rs` for the measured figures.
+
+use glam::{DVec3, Vec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+use crate::densify::DensePoints;
+
+/// Cells along x of the slabs the scatter works on, one slab per task.
+const SLAB: usize = 8;
+/// Marks a cell no dense point reached.
+const EMPTY: u64 = u64::MAX;
+/// Tolerance (in cells) of the dims' `ceil`, so that a box a whole number of cells wide in
+/// decimal does not get an extra layer from binary rounding of its f32 bounds.
+const DIMS_TOLERANCE_CELLS: f64 = 1e-4;
+/// Widening (in cells) of the per-point cell ranges, computed in f32, against rounding: at
+/// least this, and 2⁻¹⁹ of the longest axis (~4 ulp of the largest grid coordinate); the
+/// exact distance test decides.
+const RANGE_SLACK_CELLS: f32 = 1e-3;
+
+/// The regular grid of the uniform cloud over the global box.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UniformGrid {
+    /// Corner of cell (0, 0, 0), `box_min`.
+    pub origin: DVec3,
+    pub cell_m: f64,
+    /// Cells per axis: `ceil((box_max − box_min) / cell_m)` (see [`DIMS_TOLERANCE_CELLS`]).
+    pub dims: [usize; 3],
+    /// Cell centre coordinates per axis, f32 (every distance uses these).
+    centres: [Vec<f32>; 3],
+    origin_f32: Vec3,
+    inv_cell_f32: f32,
+    /// See [`RANGE_SLACK_CELLS`].
+    slack_cells: f32,
+}
+
+impl UniformGrid {
+    /// The grid of `cell_m` over the box; `None` for a non-positive or non-finite cell or an
+    /// empty or non-finite box, or more than 2⁴⁰ cells.
+    pub fn new(box_min: Vec3, box_max: Vec3, cell_m: f32) -> Option<Self> {
+        let (lo, hi, cell) = (box_min.as_dvec3(), box_max.as_dvec3(), cell_m as f64);
+        if cell <= 0.0 || !cell.is_finite() || !lo.is_finite() || !hi.is_finite() {
+            return None;
+        }
+        let ext = (hi - lo) / cell;
+        if ext.min_element() <= 0.0 {
+            return None;
+        }
+        let n = |e: f64| ((e - DIMS_TOLERANCE_CELLS).ceil().max(1.0)) as usize;
+        let dims = [n(ext.x), n(ext.y), n(ext.z)];
+        if (dims[0] as f64) * (dims[1] as f64) * (dims[2] as f64) > (1u64 << 40) as f64 {
+            return None;
+        }
+        let axis = |a: usize| (0..dims[a]).map(|i| (lo[a] + (i as f64 + 0.5) * cell) as f32).collect::<Vec<f32>>();
+        Some(Self {
+            origin: lo,
+            cell_m: cell,
+            dims,
+            centres: [axis(0), axis(1), axis(2)],
+            origin_f32: box_min,
+            inv_cell_f32: (1.0 / cell) as f32,
+            slack_cells: RANGE_SLACK_CELLS.max(dims.iter().copied().max().unwrap_or(0) as f32 / (1 << 19) as f32),
+        })
+    }
+
+    /// Centre of cell `c`.
+    #[inline]
+    pub fn centre(&self, c: [usize; 3]) -> Vec3 {
+        Vec3::new(self.centres[0][c[0]], self.centres[1][c[1]], self.centres[2][c[2]])
+    }
+
+    /// Flat C-order index of cell `c` (x slowest, z fastest; the peer's `argwhere` order).
+    #[inline]
+    pub fn key(&self, c: [usize; 3]) -> u64 {
+        (c[0] as u64 * self.dims[1] as u64 + c[1] as u64) * self.dims[2] as u64 + c[2] as u64
+    }
+
+    /// The cell of `p`, indices clipped into the grid (the peer's `np.clip`).
+    pub fn clipped_cell(&self, p: Vec3) -> [usize; 3] {
+        let g = (p.as_dvec3() - self.origin) / self.cell_m;
+        let c = |a: usize| (g[a].floor().max(0.0) as usize).min(self.dims[a] - 1);
+        [c(0), c(1), c(2)]
+    }
+
+    /// Per axis, the inclusive range of cells whose centre may lie within `keep_cells` (in
+    /// cells) of `p`, clipped to the grid; `None` when empty. Conservative (see
+    /// [`RANGE_SLACK_CELLS`]).
+    #[inline]
+    fn reach_of(&self, p: Vec3, keep_cells: f32) -> Option<[[usize; 2]; 3]> {
+        Some([
+            self.reach_axis(p.x, 0, keep_cells)?,
+            self.reach_axis(p.y, 1, keep_cells)?,
+            self.reach_axis(p.z, 2, keep_cells)?,
+        ])
+    }
+
+    /// [`Self::reach_of`] along axis `a` for coordinate `v`.
+    #[inline(always)]
+    fn reach_axis(&self, v: f32, a: usize, keep_cells: f32) -> Option<[usize; 2]> {
+        let g = (v - self.origin_f32[a]) * self.inv_cell_f32;
+        // −floor(−x) is ceil(x); integer floors avoid libm calls on baseline x86-64.
+        let lo = (-floor_i64(-(g - keep_cells - 0.5 - self.slack_cells))).max(0);
+        let hi = floor_i64(g + keep_cells - 0.5 + self.slack_cells).min(self.dims[a] as i64 - 1);
+        (lo <= hi).then_some([lo as usize, hi as usize])
+    }
+}
+
+/// `floor(x)` as an integer, saturating far outside `i64` (NaN gives 0); no libm call.
+#[inline(always)]
+fn floor_i64(x: f32) -> i64 {
+    let t = x as i64;
+    t - ((x < t as f32) as i64)
+}
+
+/// Squared distance from a cell centre to a point, the one formula of the keep rule.
+#[inline]
+pub fn centre_distance2(centre: Vec3, p: Vec3) -> f32 {
+    let d = centre - p;
+    (d.x * d.x + d.y * d.y) + d.z * d.z
+}
+
+/// The kept cells of one x slab of [`SLAB`] cells, in C order.
+struct Slab {
+    /// First cell of the slab's box (x, y, z) and its extent in y and z.
+    first: [usize; 3],
+    ny: usize,
+    nz: usize,
+    /// `(local cell index, d² bits << 32 | dense index)` of every kept cell, ascending local
+    /// index `(x · ny + y) · nz + z` (C order).
+    kept: Vec<(u32, u64)>,
+}
+
+impl Slab {
+    #[inline]
+    fn cell(&self, local: u32) -> [usize; 3] {
+        let l = local as usize;
+        let (x, r) = (l / (self.ny * self.nz), l % (self.ny * self.nz));
+        [self.first[0] + x, self.first[1] + r / self.nz, self.first[2] + r % self.nz]
+    }
+}
+
+/// Runs the scatter of the module docs: dense points bucketed by the x slabs they reach, then
+/// every slab, in parallel, takes the minima of its points in a dense array over its own
+/// bounding box (no atomics, a few MB at a time) and keeps the reached cells.
+fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
+    if keep_m <= 0.0 || !keep_m.is_finite() {
+        return Vec::new();
+    }
+    let dense = &dense[..dense.len().min(u32::MAX as usize - 1)];
+    let keep_cells = (keep_m as f64 / grid.cell_m) as f32;
+    let keep2 = keep_m * keep_m;
+    let slabs = grid.dims[0].div_ceil(SLAB);
+
+    // Bucket the points by slab (a point reaches one or two slabs): counting sort.
+    let reach_x: Vec<(u32, u32)> = dense
+        .par_iter()
+        .map(|p| match p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
+            Some([a, b]) => ((a / SLAB) as u32, (b / SLAB) as u32),
+            None => (1, 0),
+        })
+        .collect();
+    let mut start = vec![0usize; slabs + 1];
+    for &(a, b) in &reach_x {
+        for s in a..=b {
+            start[s as usize + 1] += 1;
+        }
+    }
+    for s in 0..slabs {
+        start[s + 1] += start[s];
+    }
+    let mut members = vec![0u32; start[slabs]];
+    let mut fill = start.clone();
+    for (i, &(a, b)) in reach_x.iter().enumerate() {
+        for s in a..=b {
+            members[fill[s as usize]] = i as u32;
+            fill[s as usize] += 1;
+        }
+    }
+    drop(reach_x);
+
+    (0..slabs)
+        .into_par_iter()
+        .filter(|&s| start[s + 1] > start[s])
+        .map(|s| {
+            let pts = &members[start[s]..start[s + 1]];
+            let x0 = s * SLAB;
+            let nx = SLAB.min(grid.dims[0] - x0);
+            // The slab's y/z box: the reach of its points' bounding box.
+            let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+            for &i in pts {
+                lo = lo.min(dense[i as usize]);
+                hi = hi.max(dense[i as usize]);
+            }
+            let range = |a: usize| {
+                let l = grid.reach_axis(lo[a], a, keep_cells).map_or(0, |r| r[0]);
+                let h = grid.reach_axis(hi[a], a, keep_cells).map_or(grid.dims[a] - 1, |r| r[1]);
+                [l, h.max(l)]
+            };
+            let (ry, rz) = (range(1), range(2));
+            let (ny, nz) = (ry[1] - ry[0] + 1, rz[1] - rz[0] + 1);
+            let mut cells = vec![EMPTY; nx * ny * nz];
+            for &i in pts {
+                let p = dense[i as usize];
+                let Some(r) = grid.reach_of(p, keep_cells) else { continue };
+                // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
+                let sq = |a: usize, c: usize| {
+                    let d = grid.centres[a][c] - p[a];
+                    d * d
+                };
+                for ci in r[0][0].max(x0)..=r[0][1].min(x0 + nx - 1) {
+                    let ex = sq(0, ci);
+                    for cj in r[1][0]..=r[1][1] {
+                        let exy = ex + sq(1, cj);
+                        if exy >= keep2 {
+                            continue;
+                        }
+                        let base = ((ci - x0) * ny + (cj - ry[0])) * nz;
+                        for ck in r[2][0]..=r[2][1] {
+                            let d2 = exy + sq(2, ck);
+                            // Branch-free: about half the cells fail the test, at random.
+                            let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+                            let slot = &mut cells[base + ck - rz[0]];
+                            *slot = (*slot).min(packed);
+                        }
+                    }
+                }
+            }
+            let kept = cells.iter().enumerate().filter(|(_, &v)| v != EMPTY).map(|(l, &v)| (l as u32, v)).collect();
+            Slab { first: [x0, ry[0], rz[0]], ny, nz, kept }
+        })
+        .collect()
+}
+
+/// Fills one output element per kept cell, in C order, slabs in parallel.
+fn emit_all<T: Send + Copy + Default>(slabs: &[Slab], make: impl Fn([usize; 3], u32, f32) -> T + Sync) -> Vec<T> {
+    let total: usize = slabs.iter().map(|s| s.kept.len()).sum();
+    let mut out = vec![T::default(); total];
+    let mut parts = Vec::with_capacity(slabs.len());
+    let mut rest = out.as_mut_slice();
+    for s in slabs {
+        let (head, tail) = rest.split_at_mut(s.kept.len());
+        parts.push(head);
+        rest = tail;
+    }
+    parts.into_par_iter().zip(slabs.par_iter()).for_each(|(part, slab)| {
+        for (o, &(l, v)) in part.iter_mut().zip(&slab.kept) {
+            *o = make(slab.cell(l), v as u32, f32::from_bits((v >> 32) as u32));
+        }
+    });
+    out
+}
+
+/// Every kept cell and its nearest dense point: `(cell, dense index, d²)` in C order of the
+/// cell index. Dense points that are not finite, and those past index `u32::MAX − 1`, are
+/// ignored. This is the scatter of the module docs.
+pub fn nearest_within(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<([usize; 3], u32, f32)> {
+    let slabs = scatter(dense, grid, keep_m);
+    emit_all(&slabs, |c, i, d2| (c, i, d2))
+}
+
+/// Row `[x, y, z, tx, ty, tz, 1.0]` of a kept cell.
+#[inline]
+fn row(grid: &UniformGrid, c: [usize; 3], t: Vec3) -> [f32; 7] {
+    let p = grid.centre(c);
+    [p.x, p.y, p.z, t.x, t.y, t.z, 1.0]
+}
+
+/// The hair rows of the uniform cloud: every cell centre of the `cell_m` grid over
+/// `[box_min, box_max]` whose nearest dense point is closer than `keep_m`, with that point's
+/// tangent, rows `[x, y, z, tx, ty, tz, 1.0]` in C order of the cell index. Exactly the peer's
+/// rule (see the module docs for why the scatter gives the same cells); an unusable grid or
+/// `keep_m` gives no rows.
+pub fn uniform_hair_points(
+    dense: &DensePoints,
+    box_min: Vec3,
+    box_max: Vec3,
+    cell_m: f32,
+    keep_m: f32,
+) -> Vec<[f32; 7]> {
+    let Some(grid) = UniformGrid::new(box_min, box_max, cell_m) else { return Vec::new() };
+    let slabs = scatter(&dense.positions, &grid, keep_m);
+    emit_all(&slabs, |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+}
+
+/// The candidate cells of the peer: cells holding a dense point (clipped into the grid),
+/// dilated `reach = ceil(keep/cell)` times with the 3×3×3 structure; C-order keys, sorted.
+pub fn candidate_cells(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<[usize; 3]> {
+    let reach = (keep_m as f64 / grid.cell_m).ceil().max(0.0) as usize;
+    let mut cells: Vec<[usize; 3]> =
+        dense.par_iter().filter(|p| p.is_finite()).map(|p| grid.clipped_cell(*p)).collect();
+    let order = |a: &[usize; 3], b: &[usize; 3]| grid.key(*a).cmp(&grid.key(*b));
+    cells.par_sort_unstable_by(order);
+    cells.dedup();
+    for _ in 0..reach {
+        let mut next: Vec<[usize; 3]> = cells
+            .par_iter()
+            .flat_map_iter(|c| {
+                let lo = |a: usize| c[a].saturating_sub(1);
+                let hi = |a: usize| (c[a] + 1).min(grid.dims[a] - 1);
+                let (x, y, z) = ((lo(0), hi(0)), (lo(1), hi(1)), (lo(2), hi(2)));
+                (x.0..=x.1).flat_map(move |i| (y.0..=y.1).flat_map(move |j| (z.0..=z.1).map(move |k| [i, j, k])))
+            })
+            .collect();
+        next.par_sort_unstable_by(order);
+        next.dedup();
+        cells = next;
+    }
+    cells
+}
+
+/// The literal peer algorithm with kiddo: [`candidate_cells`], nearest dense point of every
+/// candidate centre from an `ImmutableKdTree`, kept when [`centre_distance2`] `< keep²`. Same
+/// rows as [`uniform_hair_points`] (up to the tangent on exact distance ties); the oracle and
+/// the baseline of the benchmark.
+pub fn uniform_hair_points_kdtree(
+    dense: &DensePoints,
+    box_min: Vec3,
+    box_max: Vec3,
+    cell_m: f32,
+    keep_m: f32,
+) -> Vec<[f32; 7]> {
+    let Some(grid) = UniformGrid::new(box_min, box_max, cell_m) else { return Vec::new() };
+    if keep_m <= 0.0 || !keep_m.is_finite() || dense.is_empty() {
+        return Vec::new();
+    }
+    let finite: Vec<u32> = (0..dense.len() as u32).filter(|&i| dense.positions[i as usize].is_finite()).collect();
+    let pts: Vec<[f32; 3]> = finite.iter().map(|&i| dense.positions[i as usize].to_array()).collect();
+    let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(&pts) else { return Vec::new() };
+    let keep2 = keep_m * keep_m;
+    candidate_cells(&dense.positions, &grid, keep_m)
+        .par_iter()
+        .filter_map(|&c| {
+            let q = grid.centre(c);
+            let nn = tree.query(&q.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute();
+            let i = finite[nn.item as usize] as usize;
+            (centre_distance2(q, dense.positions[i]) < keep2).then(|| row(&grid, c, dense.tangents[i]))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_dense(n: usize, lo: Vec3, hi: Vec3, seed: u64) -> DensePoints {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let positions: Vec<Vec3> = (0..n)
+            .map(|_| {
+                Vec3::new(rng.random_range(lo.x..hi.x), rng.random_range(lo.y..hi.y), rng.random_range(lo.z..hi.z))
+            })
+            .collect();
+        let tangents = positions.iter().map(|p| (*p - lo).normalize_or_zero()).collect();
+        DensePoints { positions, tangents }
+    }
+
+    /// Linear scan: nearest dense point (lowest index on ties) and its d².
+    fn linear_nearest(q: Vec3, pts: &[Vec3]) -> (usize, f32) {
+        let mut best = (usize::MAX, f32::INFINITY);
+        for (i, p) in pts.iter().enumerate() {
+            let d = centre_distance2(q, *p);
+            if d < best.1 {
+                best = (i, d);
+            }
+        }
+        best
+    }
+
+    fn all_cells(grid: &UniformGrid) -> impl Iterator<Item = [usize; 3]> + '_ {
+        (0..grid.dims[0])
+            .flat_map(move |i| (0..grid.dims[1]).flat_map(move |j| (0..grid.dims[2]).map(move |k| [i, j, k])))
+    }
+
+    #[test]
+    fn scatter_equals_a_linear_scan_on_every_cell() {
+        // Points spill past the box on every side: clipping and out-of-box reach.
+        let (lo, hi) = (Vec3::new(-0.02, 0.0, 0.01), Vec3::new(0.03, 0.04, 0.05));
+        let dense = random_dense(3000, lo - 0.004, hi + 0.004, 1);
+        for (cell, keep) in [(0.002f32, 0.002f32), (0.002, 0.0013), (0.0015, 0.0035), (0.003, 0.001)] {
+            let grid = UniformGrid::new(lo, hi, cell).unwrap();
+            let got = nearest_within(&dense.positions, &grid, keep);
+            let mut expect = Vec::new();
+            for c in all_cells(&grid) {
+                let (i, d) = linear_nearest(grid.centre(c), &dense.positions);
+                if d < keep * keep {
+                    expect.push((c, i as u32, d));
+                }
+            }
+            assert_eq!(got, expect, "cell {cell}, keep {keep}");
+            // C order.
+            assert!(got.windows(2).all(|w| grid.key(w[0].0) < grid.key(w[1].0)));
+        }
+    }
+
+    #[test]
+    fn kiddo_nearest_equals_a_linear_scan() {
+        let dense = random_dense(5000, Vec3::ZERO, Vec3::ONE, 2);
+        let pts: Vec<[f32; 3]> = dense.positions.iter().map(|p| p.to_array()).collect();
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..5000 {
+            let q = Vec3::new(rng.random_range(-0.5..1.5), rng.random_range(-0.5..1.5), rng.random_range(-0.5..1.5));
+            let nn = tree.query(&q.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute();
+            let (_, d) = linear_nearest(q, &dense.positions);
+            assert!((centre_distance2(q, dense.positions[nn.item as usize]) - d).abs() <= 1e-6 * d.max(1e-12), "{q}");
+        }
+    }
+
+    #[test]
+    fn scatter_and_kdtree_give_the_same_rows_and_candidates_cover_them() {
+        let (lo, hi) = (Vec3::new(-0.05, 1.0, -0.05), Vec3::new(0.05, 1.1, 0.06));
+        let dense = random_dense(20_000, lo + 0.01, hi - 0.01, 4);
+        let fast = uniform_hair_points(&dense, lo, hi, 0.002, 0.002);
+        let slow = uniform_hair_points_kdtree(&dense, lo, hi, 0.002, 0.002);
+        assert!(!fast.is_empty());
+        assert_eq!(fast, slow);
+        let grid = UniformGrid::new(lo, hi, 0.002).unwrap();
+        let cand = candidate_cells(&dense.positions, &grid, 0.002);
+        assert!(cand.len() > fast.len());
+        // Kept rows satisfy the rule exactly (a linear scan over all dense points).
+        for r in fast.iter().step_by(7) {
+            let (i, d) = linear_nearest(Vec3::new(r[0], r[1], r[2]), &dense.positions);
+            assert!(d < 0.002 * 0.002);
+            assert_eq!(&r[3..6], &dense.tangents[i].to_array());
+        }
+    }
+
+    #[test]
+    fn a_straight_line_keeps_the_cells_within_keep_of_it() {
+        // Box [0, 20 mm]³ of 1 mm cells, a line along x through the cell corners at
+        // y = z = 10 mm, running past both ends of the box, sampled every 0.01 mm. Centre
+        // offsets from the line are (±0.5, ±0.5) → 0.71 mm, (±1.5, ±0.5) → 1.58 mm,
+        // (±1.5, ±1.5) → 2.12 mm, (±2.5, ±0.5) → 2.55 mm: per x cell, 4 cells within 1.5 mm,
+        // 12 within 2 mm and 16 within 2.2 mm.
+        let positions: Vec<Vec3> = (0..2600).map(|s| Vec3::new(-0.003 + s as f32 * 1e-5, 0.01, 0.01)).collect();
+        let dense = DensePoints { tangents: vec![Vec3::X; positions.len()], positions };
+        let (lo, hi) = (Vec3::ZERO, Vec3::splat(0.02));
+        for (keep, per_x) in [(0.0015f32, 4usize), (0.002, 12), (0.0022, 16)] {
+            let rows = uniform_hair_points(&dense, lo, hi, 0.001, keep);
+            assert_eq!(rows.len(), 20 * per_x, "keep {keep}");
+            assert!(rows.iter().all(|r| r[3..7] == [1.0, 0.0, 0.0, 1.0]));
+            assert_eq!(uniform_hair_points_kdtree(&dense, lo, hi, 0.001, keep).len(), 20 * per_x);
+        }
+    }
+
+    #[test]
+    fn grid_dims_and_degenerate_inputs() {
+        let g = UniformGrid::new(Vec3::new(-0.30, 1.00, -0.30), Vec3::new(0.30, 2.00, 0.35), 0.002).unwrap();
+        assert_eq!(g.dims, [300, 500, 325]);
+        assert!((g.centre([0, 0, 0]) - Vec3::new(-0.299, 1.001, -0.299)).length() < 1e-6);
+        assert!(UniformGrid::new(Vec3::ZERO, Vec3::ONE, 0.0).is_none());
+        assert!(UniformGrid::new(Vec3::ONE, Vec3::ZERO, 0.1).is_none());
+        let dense = DensePoints { positions: vec![Vec3::NAN, Vec3::splat(0.5)], tangents: vec![Vec3::X, Vec3::Y] };
+        let rows = uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.1);
+        // The centre (0.55, 0.55, 0.55) etc.: the 8 cells around (0.5, 0.5, 0.5) at 0.087.
+        assert_eq!(rows.len(), 8);
+        assert!(uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.0).is_empty());
+        assert!(uniform_hair_points(&DensePoints::default(), Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
+    }
+}

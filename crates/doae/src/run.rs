@@ -1,0 +1,143 @@
+//! What `hairtool train` and `hairtool eval` do, as library calls (the CLI files only parse
+//! arguments).
+
+use std::path::{Path, PathBuf};
+
+use hairtool_dataset::Split;
+
+use crate::backend::{self, BackendKind};
+use crate::checkpoint;
+use crate::config::TrainConfig;
+use crate::data::{Hdf5Source, TupleSource};
+use crate::error::{io_err, DoaeError, Result};
+use crate::eval::{evaluate, EvalOptions, EvalReport};
+use crate::train::{train, TrainOptions, TrainReport};
+
+/// A `hairtool train` invocation.
+#[derive(Debug, Clone)]
+pub struct TrainRun {
+    /// Dataset folder with `manifest.json`.
+    pub data: PathBuf,
+    /// Training configuration; `None` with `resume` takes the run's own `config.json`.
+    pub config: Option<PathBuf>,
+    pub out: PathBuf,
+    pub resume: bool,
+    pub backend: BackendKind,
+    /// Device indices (`--devices 0,1,2,3`); empty: device 0.
+    pub devices: Vec<usize>,
+    pub progress: bool,
+}
+
+/// Runs a training from the dataset's train split (validating on its val split).
+pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
+    tune_allocator();
+    let config_path = match (&run.config, run.resume) {
+        (Some(p), _) => p.clone(),
+        (None, true) => run.out.join(checkpoint::CONFIG_FILE),
+        (None, false) => {
+            return Err(DoaeError::Config {
+                what: "a training configuration is needed (--config FILE) unless resuming".into(),
+            })
+        }
+    };
+    let config = TrainConfig::load(&config_path)?;
+    let devices = backend::training_devices(run.backend, &run.devices)?;
+    let train_source = Hdf5Source::open(&run.data, Split::Train, &config.sampling, config.cache_tuples)?;
+    if train_source.is_empty() {
+        return Err(DoaeError::Data {
+            what: format!("the manifest lists no train hairstyles, in {}", run.data.join("manifest.json").display()),
+        });
+    }
+    let val_source = Hdf5Source::open(&run.data, Split::Val, &config.sampling, config.cache_tuples)?;
+    let val: Option<&dyn TupleSource> = if val_source.is_empty() { None } else { Some(&val_source) };
+    let options =
+        TrainOptions { out: run.out.clone(), resume: run.resume, devices, progress: run.progress, stop_after: None };
+    train(&config, &train_source, val, &options)
+}
+
+/// A `hairtool eval` invocation.
+#[derive(Debug, Clone)]
+pub struct EvalRun {
+    /// A run folder (its latest checkpoint) or a checkpoint folder.
+    pub checkpoint: PathBuf,
+    pub data: PathBuf,
+    pub split: Split,
+    pub backend: BackendKind,
+    pub device: usize,
+    pub options: EvalOptions,
+    /// Where the JSON and markdown go (default: the checkpoint folder, `eval-<split>.json|md`).
+    pub out: Option<PathBuf>,
+}
+
+/// Evaluates a checkpoint on a split and writes `eval-<split>.json` and `.md`; returns the
+/// report and the two paths.
+pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
+    tune_allocator();
+    let dir = checkpoint::latest_checkpoint(&run.checkpoint)?.ok_or_else(|| DoaeError::Checkpoint {
+        what: "has no complete checkpoint".into(),
+        path: run.checkpoint.clone(),
+    })?;
+    let device = backend::devices(run.backend, &[run.device])?.remove(0);
+    let loaded = checkpoint::load_checkpoint(&dir, &device)?;
+    let source = Hdf5Source::open(&run.data, run.split, &loaded.config.sampling, 1)?;
+    if source.is_empty() {
+        return Err(DoaeError::Data {
+            what: format!(
+                "the manifest lists no {} hairstyles, in {}",
+                run.split.name(),
+                run.data.join("manifest.json").display()
+            ),
+        });
+    }
+    let report = evaluate(
+        &loaded.model,
+        &source,
+        &loaded.config,
+        &run.options,
+        &device,
+        run.split.name(),
+        &dir.display().to_string(),
+    )?;
+    let out = run.out.clone().unwrap_or_else(|| dir.clone());
+    std::fs::create_dir_all(&out).map_err(io_err("creating the output folder", &out))?;
+    let json = out.join(format!("eval-{}.json", run.split.name()));
+    let md = out.join(format!("eval-{}.md", run.split.name()));
+    let text = serde_json::to_string_pretty(&report).map_err(|e| DoaeError::Data { what: e.to_string() })?;
+    std::fs::write(&json, text).map_err(io_err("writing the evaluation", &json))?;
+    std::fs::write(&md, report.to_markdown()).map_err(io_err("writing the evaluation", &md))?;
+    Ok((report, json, md))
+}
+
+/// Keeps freed memory in the process (glibc): training allocates and frees the same large
+/// buffers every step, and glibc serves those above 32 MiB with fresh `mmap`s whose pages the
+/// kernel zeroes on every touch (a quarter of a step's time was page faults). No-op elsewhere.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        extern "C" {
+            fn mallopt(param: i32, value: i32) -> i32;
+        }
+        const M_TRIM_THRESHOLD: i32 = -1;
+        const M_MMAP_MAX: i32 = -4;
+        // SAFETY: mallopt only changes glibc's allocation policy; it is safe to call at any time.
+        unsafe {
+            mallopt(M_MMAP_MAX, 0);
+            mallopt(M_TRIM_THRESHOLD, i32::MAX);
+        }
+    }
+}
+
+/// The dataset split of a name (`train`, `val`, `test`).
+pub fn parse_split(s: &str) -> std::result::Result<Split, String> {
+    match s.to_ascii_lowercase().as_str() {
+        "train" => Ok(Split::Train),
+        "val" | "validation" => Ok(Split::Val),
+        "test" => Ok(Split::Test),
+        other => Err(format!("unknown split `{other}` (train, val or test)")),
+    }
+}
+
+/// Whether `path` holds a run or checkpoint (for CLI messages).
+pub fn has_checkpoint(path: &Path) -> bool {
+    checkpoint::latest_checkpoint(path).ok().flatten().is_some()
+}

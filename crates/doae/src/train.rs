@@ -1,0 +1,472 @@
+//! Training: the step (single device or data-parallel over several), the loop with
+//! validation, metrics, checkpoints and resumption, and the mean latent code.
+//!
+//! Determinism: the initial weights come from `device.seed(seed)`; every iteration's
+//! hairstyle order, draws and KL noise are stateless functions of `(seed, iteration)`; the
+//! checkpoint stores weights and Adam's moments in f32. A run stopped after any iteration and
+//! resumed with `resume` therefore repeats exactly the losses of an uninterrupted run (bit for
+//! bit on the flex CPU backend; tested).
+//!
+//! Several devices: the batch is split into contiguous shares, one per device (`--devices
+//! 0,1,2,3`); each device runs forward and backward on a fork of the model with its share's
+//! loss scaled by `share / batch`, the gradients are moved to the first device and summed
+//! there (= the gradient of the whole batch's mean loss), Adam steps on the first device, and
+//! the next iteration forks the updated model again.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer, MultiGradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use rayon::prelude::*;
+
+use crate::batch::HostBatch;
+use crate::checkpoint::{self, CheckpointData, TrainState};
+use crate::config::{LossWeights, TrainConfig};
+use crate::data::TupleSource;
+use crate::error::{io_err, DoaeError, Result};
+use crate::loss::{kl_divergence, loss, LossValues};
+use crate::metrics::{plot_loss_curve, read_metrics, MetricsLine, MetricsLog};
+use crate::model::{tensor_vec, Doae};
+use crate::sampling::{draw, epoch_order, standard_normal, stream_rng, streams, Draw, PreparedTuple};
+
+/// The hairstyles of iteration `iteration`: consecutive positions of a seeded permutation per
+/// epoch, so every hairstyle is seen once per epoch.
+pub fn batch_indices(seed: u64, iteration: usize, batch: usize, n: usize) -> Vec<usize> {
+    let mut orders: Vec<(u64, Vec<usize>)> = Vec::new();
+    (0..batch)
+        .map(|b| {
+            let p = (iteration * batch + b) as u64;
+            let epoch = p / n as u64;
+            if !orders.iter().any(|(e, _)| *e == epoch) {
+                orders.push((epoch, epoch_order(seed, epoch, n)));
+            }
+            let order = orders.iter().find(|(e, _)| *e == epoch).map(|(_, o)| o);
+            order.map_or(0, |o| o[(p % n as u64) as usize])
+        })
+        .collect()
+}
+
+/// The CPU batch and the KL noise of one iteration.
+pub fn iteration_batch(
+    source: &dyn TupleSource,
+    config: &TrainConfig,
+    iteration: usize,
+) -> Result<(HostBatch, Vec<f32>)> {
+    if source.is_empty() {
+        return Err(DoaeError::Data { what: "the training split has no hairstyles".into() });
+    }
+    let model = config.model()?;
+    let indices = batch_indices(config.seed, iteration, config.batch_size, source.len());
+    let drawn: Vec<(Arc<PreparedTuple>, Draw)> = indices
+        .par_iter()
+        .enumerate()
+        .map(|(b, &i)| {
+            let t = source.get(i)?;
+            let mut rng = stream_rng(config.seed, iteration as u64, b as u64);
+            let d = draw(&t, &config.sampling, model.tokens, &mut rng);
+            Ok((t, d))
+        })
+        .collect::<Result<_>>()?;
+    let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
+    let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
+    let batch = HostBatch::from_draws(&tuples, &draws);
+    let noise = standard_normal(
+        config.batch_size * model.latent_tokens() * model.latent_channels,
+        &mut stream_rng(config.seed, iteration as u64, streams::NOISE),
+    );
+    Ok((batch, noise))
+}
+
+/// Forward and backward of one share: the loss values (unscaled) and the gradients of
+/// `scale · loss`.
+fn forward_backward(
+    model: &Doae,
+    batch: &HostBatch,
+    noise: &[f32],
+    weights: &LossWeights,
+    scale: f32,
+    device: &Device,
+) -> (LossValues, GradientsParams) {
+    let db = batch.to_device(device);
+    let (mean, logvar) = model.encode(db.uniform, db.salient); // [b, 2T, latent] ×2
+    let [b, t, l] = mean.dims();
+    let noise = Tensor::<3>::from_data(TensorData::new(noise.to_vec(), [b, t, l]), device);
+    let z = Doae::reparameterise(mean.clone(), logvar.clone(), noise);
+    let kl = kl_divergence(mean, logvar);
+    let decoded = model.decode(z, db.queries);
+    let terms = loss(&decoded, &db.targets, weights, Some(kl));
+    let values = terms.values();
+    let total = if scale == 1.0 { terms.total } else { terms.total.mul_scalar(scale) };
+    let grads = GradientsParams::from_grads(total.backward(), model);
+    (values, grads)
+}
+
+/// The model, its optimiser and the devices: one training step at a time.
+pub struct Trainer {
+    config: TrainConfig,
+    model: Option<Doae>,
+    optimizer: ModuleOptimizer,
+    devices: Vec<Device>,
+}
+
+impl Trainer {
+    /// A freshly initialised model (weights seeded by `config.seed`) on the first of
+    /// `devices` (autodiff devices, see [`crate::backend::training_devices`]).
+    pub fn new(config: &TrainConfig, devices: Vec<Device>) -> Result<Self> {
+        config.validate()?;
+        let device = devices.first().ok_or_else(|| DoaeError::Config { what: "no training device".into() })?;
+        let model = config.model()?.init_seeded(device, config.seed);
+        Ok(Self {
+            config: config.clone(),
+            model: Some(model),
+            optimizer: config.optimizer.adam_config().init(),
+            devices,
+        })
+    }
+
+    /// Replaces model and optimiser with a checkpoint's.
+    pub fn restore(&mut self, dir: &Path) -> Result<TrainState> {
+        let device = self.main_device().clone();
+        let loaded = checkpoint::load_checkpoint(dir, &device)?;
+        let model = loaded.model;
+        self.model = Some(model);
+        self.optimizer = checkpoint::load_optimizer(dir, self.config.optimizer.adam_config().init())?;
+        Ok(loaded.state)
+    }
+
+    fn main_device(&self) -> &Device {
+        &self.devices[0]
+    }
+
+    /// The model being trained.
+    pub fn model(&self) -> &Doae {
+        // Only `step` takes the model out, and it always puts one back.
+        self.model.as_ref().expect("the trainer always holds a model between steps")
+    }
+
+    /// The optimiser (for checkpoints).
+    pub fn optimizer(&self) -> &ModuleOptimizer {
+        &self.optimizer
+    }
+
+    /// One optimisation step on `batch` with the KL `noise` (`batch·2T·latent` normals).
+    pub fn step(&mut self, batch: &HostBatch, noise: &[f32]) -> LossValues {
+        let model = self.model.take().expect("the trainer always holds a model between steps");
+        let lr = self.config.optimizer.learning_rate;
+        let weights = self.config.loss;
+        let n_dev = self.devices.len().min(batch.batch).max(1);
+        let (model, values) = if n_dev == 1 {
+            let (values, grads) = forward_backward(&model, batch, noise, &weights, 1.0, &self.devices[0]);
+            (self.optimizer.step(lr, model, grads), values)
+        } else {
+            let per_noise = noise.len() / batch.batch;
+            let shares: Vec<(usize, usize)> = (0..n_dev)
+                .map(|d| (d * batch.batch / n_dev, (d + 1) * batch.batch / n_dev - d * batch.batch / n_dev))
+                .collect();
+            let results: Vec<(LossValues, GradientsParams, f32)> = std::thread::scope(|scope| {
+                let handles: Vec<_> = shares
+                    .iter()
+                    .zip(&self.devices)
+                    .map(|(&(start, len), device)| {
+                        let replica = model.clone().fork(device);
+                        let part = batch.slice(start, len);
+                        let part_noise = &noise[start * per_noise..(start + len) * per_noise];
+                        let scale = len as f32 / batch.batch as f32;
+                        scope.spawn(move || {
+                            let (v, g) = forward_backward(&replica, &part, part_noise, &weights, scale, device);
+                            (v, g, scale)
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().expect("a device worker panicked")).collect()
+            });
+            let main = self.devices[0].clone();
+            let mut values = LossValues::default();
+            let mut multi = MultiGradientsParams::default();
+            for (v, g, s) in results {
+                values.total += v.total * s;
+                values.sdf += v.sdf * s;
+                values.orientation += v.orientation * s;
+                values.class += v.class * s;
+                values.kl += v.kl * s;
+                multi.grads.push((g.to_device(&main, &model), main.clone()));
+            }
+            (self.optimizer.step_multi(lr, model, multi), values)
+        };
+        self.model = Some(model);
+        values
+    }
+}
+
+/// How [`train`] runs.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// The run folder (created).
+    pub out: PathBuf,
+    /// Continue from the run's last checkpoint (with its optimiser and sampler state).
+    pub resume: bool,
+    /// Autodiff devices; the first holds the model (see [`crate::backend`]).
+    pub devices: Vec<Device>,
+    /// Show an indicatif progress bar.
+    pub progress: bool,
+    /// Stop after this many iterations of this call, without the final checkpoint (what a
+    /// kill does; for tests of resumption).
+    pub stop_after: Option<usize>,
+}
+
+/// What a finished (or stopped) [`train`] call reports.
+#[derive(Debug, Clone)]
+pub struct TrainReport {
+    pub run: PathBuf,
+    /// Completed iterations.
+    pub iterations: usize,
+    pub last_train: Option<LossValues>,
+    pub last_val: Option<LossValues>,
+    /// The newest checkpoint folder.
+    pub checkpoint: Option<PathBuf>,
+    /// Whether the run reached `config.iterations` (the checkpoint then has the mean latent).
+    pub finished: bool,
+}
+
+/// The losses of the validation hairstyles (the first `val_hairstyles`, or all), each with
+/// the same fixed draw at every validation, the latent mean as code (no noise).
+pub fn validate(model: &Doae, source: &dyn TupleSource, config: &TrainConfig, device: &Device) -> Result<LossValues> {
+    let n = if config.val_hairstyles == 0 { source.len() } else { config.val_hairstyles.min(source.len()) };
+    let tokens = config.model()?.tokens;
+    let mut sum = LossValues::default();
+    let mut count = 0usize;
+    let indices: Vec<usize> = (0..n).collect();
+    for chunk in indices.chunks(config.batch_size.max(1)) {
+        let drawn: Vec<(Arc<PreparedTuple>, Draw)> = chunk
+            .par_iter()
+            .map(|&i| {
+                let t = source.get(i)?;
+                let d = draw(&t, &config.sampling, tokens, &mut stream_rng(config.seed, i as u64, streams::VALIDATION));
+                Ok((t, d))
+            })
+            .collect::<Result<_>>()?;
+        let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
+        let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
+        let db = HostBatch::from_draws(&tuples, &draws).to_device(device);
+        let (mean, logvar) = model.encode(db.uniform, db.salient);
+        let kl = kl_divergence(mean.clone(), logvar);
+        let decoded = model.decode(mean, db.queries);
+        let v = loss(&decoded, &db.targets, &config.loss, Some(kl)).values();
+        let w = chunk.len() as f32;
+        sum.total += v.total * w;
+        sum.sdf += v.sdf * w;
+        sum.orientation += v.orientation * w;
+        sum.class += v.class * w;
+        sum.kl += v.kl * w;
+        count += chunk.len();
+    }
+    let c = count.max(1) as f32;
+    Ok(LossValues {
+        total: sum.total / c,
+        sdf: sum.sdf / c,
+        orientation: sum.orientation / c,
+        class: sum.class / c,
+        kl: sum.kl / c,
+    })
+}
+
+/// The mean over the training hairstyles of the encoder's mean, `[1, 2T, latent]`: where the
+/// latent optimisation of inference starts. Each hairstyle is encoded from one fixed draw of
+/// the configured sizes, FPS from the first drawn point.
+pub fn mean_latent(model: &Doae, source: &dyn TupleSource, config: &TrainConfig, device: &Device) -> Result<Tensor<3>> {
+    let m = config.model()?;
+    let mut sampling = config.sampling.clone();
+    sampling.random_fps_start = false;
+    sampling.queries_per_iter = 1;
+    let mut sum = vec![0f64; m.latent_tokens() * m.latent_channels];
+    let indices: Vec<usize> = (0..source.len()).collect();
+    for chunk in indices.chunks(config.mean_latent_batch.max(1)) {
+        let drawn: Vec<(Arc<PreparedTuple>, Draw)> = chunk
+            .par_iter()
+            .map(|&i| {
+                let t = source.get(i)?;
+                let d = draw(&t, &sampling, m.tokens, &mut stream_rng(config.seed, i as u64, streams::INFERENCE));
+                Ok((t, d))
+            })
+            .collect::<Result<_>>()?;
+        let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
+        let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
+        let db = HostBatch::from_draws(&tuples, &draws).to_device(device);
+        let (mean, _) = model.encode(db.uniform, db.salient);
+        let values = tensor_vec(mean);
+        for row in values.chunks_exact(sum.len()) {
+            for (s, v) in sum.iter_mut().zip(row) {
+                *s += *v as f64;
+            }
+        }
+    }
+    let n = source.len().max(1) as f64;
+    let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+    Ok(checkpoint::latent_tensor(mean, m.latent_tokens(), m.latent_channels, device))
+}
+
+/// Whether two configurations may share a run (everything that shapes the trajectory is
+/// equal; `iterations`, `val_every`, `checkpoint_every`, `log_every` may change on resume).
+fn resumable_with(saved: &TrainConfig, given: &TrainConfig) -> bool {
+    let mut a = saved.clone();
+    a.iterations = given.iterations;
+    a.val_every = given.val_every;
+    a.checkpoint_every = given.checkpoint_every;
+    a.log_every = given.log_every;
+    a.val_hairstyles = given.val_hairstyles;
+    a.cache_tuples = given.cache_tuples;
+    &a == given
+}
+
+fn progress_bar(enabled: bool, total: usize, start: usize) -> indicatif::ProgressBar {
+    if !enabled {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total as u64);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ({per_sec}, eta {eta}) {msg}")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_position(start as u64);
+    bar
+}
+
+fn loss_message(v: &LossValues, val: Option<&LossValues>) -> String {
+    let mut s = format!(
+        "loss {:.3e} (sdf {:.2e} ori {:.2e} cls {:.2e} kl {:.2e})",
+        v.total, v.sdf, v.orientation, v.class, v.kl
+    );
+    if let Some(val) = val {
+        s.push_str(&format!(" val {:.3e}", val.total));
+    }
+    s
+}
+
+/// Trains `config` on `train` (validating on `val` every `val_every` iterations), writing the
+/// run folder described in [`crate::checkpoint`].
+pub fn train(
+    config: &TrainConfig,
+    train: &dyn TupleSource,
+    val: Option<&dyn TupleSource>,
+    options: &TrainOptions,
+) -> Result<TrainReport> {
+    config.validate()?;
+    let run = &options.out;
+    std::fs::create_dir_all(run).map_err(io_err("creating the run folder", run))?;
+    checkpoint::remove_temporaries(run)?;
+    let mut trainer = Trainer::new(config, options.devices.clone())?;
+    let device = trainer.main_device().clone();
+    let existing = checkpoint::latest_checkpoint(run)?;
+    let mut start = 0usize;
+    let mut metrics_keep = 0usize;
+    let mut checkpoint_dir = None;
+    match (&existing, options.resume) {
+        (Some(dir), true) => {
+            let (saved, _) = checkpoint::read_state(dir)?;
+            if !resumable_with(&saved, config) {
+                return Err(DoaeError::Checkpoint {
+                    what: "was written with another configuration (model, seed, batch, sampling, loss or optimiser differ); resume with the run's own config.json".into(),
+                    path: dir.clone(),
+                });
+            }
+            let state = trainer.restore(dir)?;
+            start = state.iteration;
+            metrics_keep = state.metrics_lines;
+            checkpoint_dir = Some(dir.clone());
+        }
+        (Some(dir), false) => {
+            return Err(DoaeError::Checkpoint {
+                what: "exists already; pass --resume to continue that run or choose another --out".into(),
+                path: dir.clone(),
+            });
+        }
+        (None, _) => {}
+    }
+    config.save_json(&run.join(checkpoint::CONFIG_FILE))?;
+    let metrics_path = run.join("metrics.jsonl");
+    let mut log = MetricsLog::open(&metrics_path, metrics_keep)?;
+    let bar = progress_bar(options.progress, config.iterations, start);
+    let mut report = TrainReport {
+        run: run.clone(),
+        iterations: start,
+        last_train: None,
+        last_val: None,
+        checkpoint: checkpoint_dir,
+        finished: false,
+    };
+    let save = |trainer: &Trainer, iteration: usize, lines: usize, mean: Option<&Tensor<3>>| -> Result<PathBuf> {
+        let p = (iteration * config.batch_size) as u64;
+        let n = train.len().max(1) as u64;
+        let state = TrainState {
+            iteration,
+            seed: config.seed,
+            sampler_epoch: p / n,
+            sampler_cursor: (p % n) as usize,
+            metrics_lines: lines,
+            finished: mean.is_some(),
+            hairtool_version: env!("CARGO_PKG_VERSION").to_string(),
+        };
+        checkpoint::save_checkpoint(
+            run,
+            CheckpointData {
+                model: trainer.model(),
+                optimizer: trainer.optimizer(),
+                state: &state,
+                config,
+                mean_latent: mean,
+            },
+        )
+    };
+    for (session, iteration) in (start..config.iterations).enumerate() {
+        if options.stop_after.is_some_and(|k| session >= k) {
+            bar.abandon();
+            return Ok(report);
+        }
+        let t0 = Instant::now();
+        let (batch, noise) = iteration_batch(train, config, iteration)?;
+        let values = trainer.step(&batch, &noise);
+        let done = iteration + 1;
+        report.iterations = done;
+        report.last_train = Some(values);
+        if done % config.log_every == 0 || done == config.iterations {
+            log.write(&MetricsLine {
+                split: "train".into(),
+                iteration: done,
+                loss: values,
+                seconds: t0.elapsed().as_secs_f64(),
+            })?;
+        }
+        if let Some(val) = val.filter(|v| config.val_every > 0 && done % config.val_every == 0 && !v.is_empty()) {
+            let tv = Instant::now();
+            let v = validate(&trainer.model().valid(), val, config, &device.clone().inner())?;
+            log.write(&MetricsLine {
+                split: "val".into(),
+                iteration: done,
+                loss: v,
+                seconds: tv.elapsed().as_secs_f64(),
+            })?;
+            report.last_val = Some(v);
+            plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
+        }
+        bar.set_position(done as u64);
+        bar.set_message(loss_message(&values, report.last_val.as_ref()));
+        if done % config.checkpoint_every == 0 && done != config.iterations {
+            report.checkpoint = Some(save(&trainer, done, log.lines(), None)?);
+            plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
+        }
+    }
+    bar.finish();
+    // The final checkpoint carries the mean latent code of the training set.
+    let plain = trainer.model().valid();
+    let inference_device = device.inner();
+    let mean = mean_latent(&plain, train, config, &inference_device)?;
+    report.checkpoint = Some(save(&trainer, config.iterations, log.lines(), Some(&mean))?);
+    report.iterations = config.iterations;
+    report.finished = true;
+    plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
+    Ok(report)
+}

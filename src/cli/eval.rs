@@ -1,0 +1,80 @@
+//! `hairtool eval`: the paper's Table 1 on held-out hairstyles.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use hairtool_dataset::Split;
+use hairtool_doae::run::{parse_split, run_eval, EvalRun};
+use hairtool_doae::{BackendKind, EvalOptions, EvalPoints};
+
+/// Field accuracy of a trained DOAE (paper Table 1): orientation MSE, mean and median angular
+/// error (degrees) at the held-out hair points of every hairstyle of a split, as mean ± std
+/// over hairstyles, for curly (tags.curl == "curly"), straight (straight and wavy) and in
+/// total. Writes eval-<split>.json and eval-<split>.md next to the checkpoint (or to --out).
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalCommand {
+    /// A run folder (its latest checkpoint) or one checkpoint folder.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Dataset folder with manifest.json.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Split to evaluate: test, val or train.
+    #[arg(long, value_parser = parse_split, default_value = "test")]
+    pub split: Split,
+    /// Points scored: hair-queries (supervision queries of class 1, default) or uniform-hair
+    /// (hair rows of the uniform cloud).
+    #[arg(long, value_enum, default_value = "hair-queries")]
+    pub points: PointsArg,
+    /// At most this many points per hairstyle (0: all).
+    #[arg(long, default_value_t = 100_000)]
+    pub max_points: usize,
+    /// Queries decoded at once.
+    #[arg(long, default_value_t = 16_384)]
+    pub chunk: usize,
+    /// Seed of the encoder draw and of the point subset.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// flex (CPU, default), wgpu or cuda.
+    #[arg(long, default_value = "flex")]
+    pub backend: BackendKind,
+    /// GPU index.
+    #[arg(long, default_value_t = 0)]
+    pub device: usize,
+    /// Output folder (default: the checkpoint folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Which points `hairtool eval` scores.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum PointsArg {
+    HairQueries,
+    UniformHair,
+}
+
+impl EvalCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        let run = EvalRun {
+            checkpoint: self.checkpoint.clone(),
+            data: self.data.clone(),
+            split: self.split,
+            backend: self.backend,
+            device: self.device,
+            options: EvalOptions {
+                points: match self.points {
+                    PointsArg::HairQueries => EvalPoints::HairQueries,
+                    PointsArg::UniformHair => EvalPoints::UniformHair,
+                },
+                max_points: self.max_points,
+                chunk: self.chunk,
+                seed: self.seed,
+            },
+            out: self.out.clone(),
+        };
+        let (report, json, md) = run_eval(&run).with_context(|| format!("evaluating {}", self.checkpoint.display()))?;
+        print!("{}", report.to_markdown());
+        println!("\nwritten: {} and {}", json.display(), md.display());
+        Ok(())
+    }
+}

@@ -5,12 +5,14 @@ mod bust;
 mod collection;
 mod convert;
 mod demo;
+mod eval;
 mod generate;
 mod info;
 mod inspect;
 mod mesh;
 mod render;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +38,8 @@ pub enum Command {
     Synth(synth::SynthCommand),
     Manifest(synth::ManifestCommand),
     Inspect(inspect::InspectCommand),
+    Train(train::TrainCommand),
+    Eval(eval::EvalCommand),
     Demo(demo::DemoCommand),
 }
 
@@ -51,6 +55,8 @@ impl Command {
             Command::Synth(c) => c.run(),
             Command::Manifest(c) => c.run(),
             Command::Inspect(c) => c.run(),
+            Command::Train(c) => c.run(),
+            Command::Eval(c) => c.run(),
             Command::Demo(c) => c.run(),
         }
     }

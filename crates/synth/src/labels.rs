@@ -41,9 +41,6 @@ pub const CLASS_HAIR: u8 = 1;
 /// Queries per parallel task of [`Labeller::label`] (each task walks them in Morton order).
 const QUERY_CHUNK: usize = 2048;
 
-/// Consecutive (Morton-sorted) queries searched together by [`Labeller::label`].
-const QUERY_BATCH: usize = 8;
-
 /// Squared distance in f32, the one formula of the labeller (`(dx² + dy²) + dz²`).
 #[inline(always)]
 pub fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -165,30 +162,6 @@ impl BoxGroup {
             // ±∞ of empty lanes, queries finite), so that the loop compiles to packed min/max.
             let axis = |a: usize| {
                 let (below, above) = (self.lo[a][l] - q[a], q[a] - self.hi[a][l]);
-                let m = if below > above { below } else { above };
-                if m > 0.0 {
-                    m
-                } else {
-                    0.0
-                }
-            };
-            let (x, y, z) = (axis(0), axis(1), axis(2));
-            out[l] = (x * x + y * y) + z * z;
-        }
-        out
-    }
-}
-
-impl BoxGroup {
-    /// Squared distance from the box `b` to every box (a lower bound of [`Self::distance2`]
-    /// for every query inside `b`).
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // lane loops, kept index-shaped for vectorisation
-    fn box_distance2(&self, b: &Aabb) -> [f32; WIDTH] {
-        let mut out = [0f32; WIDTH];
-        for l in 0..WIDTH {
-            let axis = |a: usize| {
-                let (below, above) = (self.lo[a][l] - b.hi[a], b.lo[a] - self.hi[a][l]);
                 let m = if below > above { below } else { above };
                 if m > 0.0 {
                     m
@@ -375,77 +348,6 @@ impl PointTree {
         }
         (best.2 != usize::MAX).then_some(best.2)
     }
-
-    /// [`Self::search`] for a batch of nearby queries at once: one traversal, pruned by the
-    /// distance from the batch's bounding box (a lower bound for each of its queries) against
-    /// the largest best distance of the batch; each leaf reached is scanned for every query.
-    /// `best[q]` holds `(d², caller index, slot)` of any known point (or `(∞, MAX, MAX)`) and
-    /// ends with the answer of query `q`, exactly as [`Self::search`] gives it.
-    fn search_batch(&self, qs: &[[f32; 3]], best: &mut [(f32, u32, usize)]) {
-        let Some(top) = self.levels.len().checked_sub(1) else { return };
-        let qbox = qs.iter().fold(Aabb::EMPTY, |b, p| b.union(Aabb { lo: *p, hi: *p }));
-        let worst = |best: &[(f32, u32, usize)]| best.iter().fold(0f32, |m, b| if b.0 > m { b.0 } else { m });
-        let mut bound = worst(best);
-        let mut stack = [(0f32, 0u32, 0u32); STACK];
-        let mut len = 0usize;
-        let push_children = |stack: &mut [(f32, u32, u32); STACK],
-                             len: &mut usize,
-                             group: &BoxGroup,
-                             level: u32,
-                             first: u32,
-                             bound: f32| {
-            let d = group.box_distance2(&qbox);
-            let mark = *len;
-            for (l, &dl) in d.iter().enumerate() {
-                if dl <= bound && dl < f32::INFINITY && *len < STACK {
-                    let mut k = *len;
-                    while k > mark && stack[k - 1].0 < dl {
-                        stack[k] = stack[k - 1];
-                        k -= 1;
-                    }
-                    stack[k] = (dl, level, first + l as u32);
-                    *len += 1;
-                }
-            }
-        };
-        push_children(&mut stack, &mut len, &self.levels[top][0], top as u32, 0, bound);
-        while len > 0 {
-            len -= 1;
-            let (bd, level, j) = stack[len];
-            if bd > bound {
-                continue;
-            }
-            if level == 0 {
-                let g = &self.leaves[j as usize];
-                for (q, b) in qs.iter().zip(best.iter_mut()) {
-                    let mut d = [0f32; WIDTH];
-                    for (l, dl) in d.iter_mut().enumerate() {
-                        *dl = distance2([g.p[0][l], g.p[1][l], g.p[2][l]], *q);
-                    }
-                    let nearest = d.iter().fold(f32::INFINITY, |m, &x| if x < m { x } else { m });
-                    if nearest > b.0 {
-                        continue;
-                    }
-                    for (l, (&dl, &id)) in d.iter().zip(&g.id).enumerate() {
-                        if dl < b.0 || (dl == b.0 && id < b.1) {
-                            *b = (dl, id, j as usize * WIDTH + l);
-                        }
-                    }
-                }
-                bound = worst(best);
-                continue;
-            }
-            let group = &self.levels[level as usize - 1][j as usize];
-            push_children(&mut stack, &mut len, group, level - 1, j * WIDTH as u32, bound);
-        }
-    }
-
-    /// `(d², caller index, slot)` of the point in `slot` seen from `q`.
-    #[inline]
-    fn candidate(&self, q: [f32; 3], slot: usize) -> (f32, u32, usize) {
-        let (g, l) = (&self.leaves[slot / WIDTH], slot % WIDTH);
-        (distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q), g.id[l], slot)
-    }
 }
 
 /// Nearest-labelled-point lookup over the dense hair points and the bust samples.
@@ -521,23 +423,12 @@ impl Labeller {
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
-                let mut out = Vec::with_capacity(chunk.len());
-                let mut previous: Option<usize> = None;
-                let mut qs = [[0f32; 3]; QUERY_BATCH];
-                let mut best = [(f32::INFINITY, u32::MAX, usize::MAX); QUERY_BATCH];
-                for batch in chunk.chunks(QUERY_BATCH) {
-                    let n = batch.len();
-                    for (k, &i) in batch.iter().enumerate() {
-                        qs[k] = points[i as usize].to_array();
-                        best[k] = previous.map_or((f32::INFINITY, u32::MAX, usize::MAX), |s| self.tree.candidate(qs[k], s));
-                    }
-                    self.tree.search_batch(&qs[..n], &mut best[..n]);
-                    for (k, &i) in batch.iter().enumerate() {
-                        out.push((i, if best[k].2 == usize::MAX { u32::MAX } else { best[k].1 }));
-                    }
-                    previous = (best[n - 1].2 != usize::MAX).then_some(best[n - 1].2);
-                }
-                out
+                let mut previous = None;
+                chunk.iter().map(move |&i| {
+                    let slot = self.tree.search(points[i as usize].to_array(), previous);
+                    previous = slot;
+                    (i, slot.map_or(u32::MAX, |s| self.tree.id(s)))
+                })
             })
             .collect();
         for (i, j) in nearest {
@@ -612,16 +503,6 @@ mod tests {
             }
             let nn = kd.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
             assert_eq!(distance2(pts[nn.item as usize], q), want.1);
-        }
-        // Batches of nearby and of scattered queries, with and without starting points.
-        let qs: Vec<[f32; 3]> = (0..4000).map(|k| if k % 3 == 0 { pts[k % pts.len()] } else { random_points(1, -0.3, 0.3, &mut rng)[0].to_array() }).collect();
-        for (b, batch) in qs.chunks(7).enumerate() {
-            let mut best: Vec<(f32, u32, usize)> =
-                batch.iter().map(|q| if b % 2 == 0 { tree.candidate(*q, b) } else { (f32::INFINITY, u32::MAX, usize::MAX) }).collect();
-            tree.search_batch(batch, &mut best);
-            for (q, got) in batch.iter().zip(&best) {
-                assert_eq!((got.1, got.0), linear_nearest(*q, &pts), "batch {b}, query {q:?}");
-            }
         }
         assert_eq!(PointTree::new(&[]).nearest([0.0; 3]), None);
         assert_eq!(PointTree::new(&[[1.0, 2.0, 3.0]]).nearest([0.0; 3]), Some((0, 14.0)));

@@ -164,10 +164,13 @@ pub fn synthesize(
     t = times.record("union_parallel", t);
 
     on_stage("queries");
-    let points = query_points(&surface, &dense.positions, cfg, seed);
-    let sdf = MeshSdf::new(&surface).map_err(|e| SynthError::Sdf(e.to_string()))?;
+    // Indexing the surface, drawing the points and building the label tree are independent.
+    let ((points, sdf), labeller) = rayon::join(
+        || rayon::join(|| query_points(&surface, &dense.positions, cfg, seed), || MeshSdf::new(&surface)),
+        || Labeller::new(&dense, &shared.bust_points),
+    );
+    let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
     let sdf_values = signed_distances(&sdf, &points);
-    let labeller = Labeller::new(&dense, &shared.bust_points);
     let (orientation, class) = labeller.label(&points);
     let bin = bins(&orientation, &class, &shared.anchors);
     times.record("queries", t);

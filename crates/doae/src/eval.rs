@@ -144,6 +144,10 @@ impl EvalReport {
         );
         s.push_str("| group | hairstyles | orientation MSE | mean angular error (°) | median angular error (°) |\n|---|---:|---:|---:|---:|\n");
         for (name, g) in [("curly", &self.curly), ("straight", &self.straight), ("total", &self.total)] {
+            if g.hairstyles == 0 {
+                s.push_str(&format!("| {name} | 0 | – | – | – |\n"));
+                continue;
+            }
             s.push_str(&format!(
                 "| {name} | {} | {:.4} ± {:.4} | {:.2} ± {:.2} | {:.2} ± {:.2} |\n",
                 g.hairstyles,

@@ -92,7 +92,7 @@ impl AnchorLookup {
     /// spherical quad) and `b` the anchor nearest to `c`, any direction `d` of the texel has
     /// `angle(d, a) ≥ angle(c, a) − ρ` and `angle(d, b) ≤ angle(c, b) + ρ`, so only anchors
     /// with `angle(c, a) ≤ angle(c, b) + 2ρ` can be nearest to `d`; those (plus a slack of
-    /// [`CANDIDATE_SLACK_RAD`]) are the texel's candidates.
+    /// `CANDIDATE_SLACK_RAD`, 10⁻³ rad) are the texel's candidates.
     pub fn new(anchors: &[Vec3]) -> Self {
         let n_texels = 6 * FACE_TEXELS * FACE_TEXELS;
         let mut offsets = Vec::with_capacity(n_texels + 1);
@@ -190,7 +190,7 @@ mod tests {
     }
 
     /// Bound on the ratio of the largest to the smallest Voronoi cell area of 64 Fibonacci
-    /// anchors, estimated with 1 M uniform directions (measured ≈ 1.1; counting noise ≈ 1 %).
+    /// anchors, estimated with 1 M uniform directions (measured 1.16; counting noise ≈ 1 %).
     const MAX_CELL_AREA_RATIO: f64 = 1.3;
 
     #[test]

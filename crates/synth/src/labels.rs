@@ -7,18 +7,23 @@
 //!
 //! Queries may be anywhere in the global box, far from every labelled point, so the search is
 //! an unbounded nearest neighbour. kiddo's `ImmutableKdTree` (the spec's suggestion, kept as
-//! the test oracle) bounds subtrees by their split planes only, so a leaf near the hair
-//! surface owns a region reaching out into the empty box, and a query 10–20 cm away overlaps
-//! thousands of them: measured on `wavy_10k` (4 M dense points), 1–3 µs per query near the
-//! hair but 100–190 µs per query 5–40 cm away, 4.4 s for 100 k box-uniform queries on 2
-//! threads. Yet only ~50 points lie within 2 mm of the nearest distance of such queries.
+//! the test oracle and the benchmark baseline) bounds subtrees by their split planes only, so
+//! a leaf near the hair surface owns a region reaching out into the empty box, and a query
+//! 10–20 cm away overlaps thousands of them: measured on `wavy_10k` (4 M dense points), 1–3 µs
+//! per query near the hair but 100–190 µs per query 5–40 cm away. Yet only ~50 points lie
+//! within 2 mm of the nearest distance of such queries.
 //!
 //! So the [`Labeller`] uses its own static tree with **tight** bounding boxes ([`PointTree`]):
-//! points sorted along a Morton curve (radix sort), leaves of [`WIDTH`] consecutive points, a
-//! [`WIDTH`]-ary hierarchy of the boxes of consecutive leaves (SIMD-friendly blocks); depth-first search, nearer child first, pruning
-//! boxes farther than the best point so far. Far queries then touch only the few leaves near
-//! their nearest point. Queries are sorted along a Morton curve too and each one starts from
-//! the distance to the previous query's answer, a tight upper bound.
+//! points sorted along a Morton curve, leaves of [`WIDTH`] consecutive points, a
+//! [`WIDTH`]-ary hierarchy of the boxes of consecutive leaves (SIMD-friendly blocks);
+//! depth-first search, nearer child first, pruning boxes farther than the best point so far.
+//! Far queries then touch only the few leaves near their nearest point. Queries are sorted
+//! along a Morton curve too and each one starts from the distance to the previous query's
+//! answer, a close upper bound. On `wavy_10k` + 100 k bust points, 2 cores (shared, load
+//! ≈ 1.2): build 0.23 s (kiddo 0.34 s), 500 k box-uniform queries 0.41 s (kiddo 10.2 s),
+//! 500 k queries mixed like the pipeline's 0.45 s (kiddo 2.4 s), with identical distances.
+//! (Tried and dropped: batching nearby queries into one traversal — Morton jumps make the
+//! batch boxes large, 20× slower; 4- or 16-wide nodes; AVX2 code generation — all slower.)
 //!
 //! **Exact and deterministic**: the answer is the labelled point with the smallest
 //! `(d², index)`, `d²` in f32 as `(dx² + dy²) + dz²`, labelled points indexed dense first,
@@ -86,36 +91,46 @@ fn morton30(g: [u32; 3]) -> u64 {
 }
 
 /// `ids` reordered along the Morton curve of their `points` over the box `[lo, hi]`, equal
-/// codes in input order: an LSD radix sort, 3 stable passes of 10 bits.
+/// codes in input order (a counting pass on the top 10 bits, then parallel sorts).
 fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u32> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
     let scale: [f32; 3] = std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20));
-    let mut keys: Vec<u64> = points
+    let keys: Vec<u64> = points
         .par_iter()
         .zip(ids.par_iter())
         .map(|(p, &i)| {
             (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
         })
         .collect();
-    let mut tmp = vec![0u64; keys.len()];
+    // Most significant digit first (one serial counting pass), then every bucket sorted on
+    // its own in parallel; keys are unique (the index is in the low bits), so the order is
+    // fully determined.
     const DIGIT: u32 = MORTON_BITS;
-    for pass in 0..3 {
-        let shift = 32 + DIGIT * pass;
-        let mut start = vec![0usize; 1 << DIGIT];
-        for k in &keys {
-            start[((k >> shift) & ((1 << DIGIT) - 1)) as usize] += 1;
-        }
-        let mut sum = 0;
-        for c in &mut start {
-            (*c, sum) = (sum, sum + *c);
-        }
-        for &k in &keys {
-            let d = ((k >> shift) & ((1 << DIGIT) - 1)) as usize;
-            tmp[start[d]] = k;
-            start[d] += 1;
-        }
-        std::mem::swap(&mut keys, &mut tmp);
+    let shift = 32 + 2 * DIGIT;
+    let mut start = vec![0usize; (1 << DIGIT) + 1];
+    for k in &keys {
+        start[(k >> shift) as usize + 1] += 1;
     }
+    for d in 0..1 << DIGIT {
+        start[d + 1] += start[d];
+    }
+    let mut sorted = vec![0u64; keys.len()];
+    let mut fill = start.clone();
+    for &k in &keys {
+        let d = (k >> shift) as usize;
+        sorted[fill[d]] = k;
+        fill[d] += 1;
+    }
+    drop(keys);
+    let mut buckets = Vec::with_capacity(1 << DIGIT);
+    let mut rest = sorted.as_mut_slice();
+    for d in 0..1 << DIGIT {
+        let (head, tail) = rest.split_at_mut(start[d + 1] - start[d]);
+        buckets.push(head);
+        rest = tail;
+    }
+    buckets.into_par_iter().for_each(|b| b.sort_unstable());
+    let keys = sorted;
     keys.into_iter().map(|k| k as u32).collect()
 }
 
@@ -365,23 +380,22 @@ impl Labeller {
     /// class 0); non-finite points are left out, and points past index `u32::MAX − 1`. With no
     /// point at all every query gets orientation 0 and class 0.
     pub fn new(dense: &DensePoints, bust: &[Vec3]) -> Self {
-        let n = dense.len() + bust.len();
-        let mut points = Vec::with_capacity(n);
-        let mut orientation = Vec::with_capacity(n);
-        let mut class = Vec::with_capacity(n);
-        for (p, t) in dense.positions.iter().zip(&dense.tangents) {
-            if p.is_finite() {
-                points.push(p.to_array());
-                orientation.push(t.to_array());
-                class.push(CLASS_HAIR);
-            }
-        }
-        for p in bust.iter().filter(|p| p.is_finite()) {
-            points.push(p.to_array());
-            orientation.push([0.0; 3]);
-            class.push(CLASS_BUST);
-        }
         let cap = (u32::MAX - 1) as usize;
+        let finite = |p: &Vec3| p.is_finite();
+        // Positions without a tangent (a malformed `DensePoints`) are left out too.
+        let n = dense.positions.len().min(dense.tangents.len());
+        let (positions, tangents) = (&dense.positions[..n], &dense.tangents[..n]);
+        let (mut points, mut orientation): (Vec<[f32; 3]>, Vec<[f32; 3]>) = if positions.par_iter().all(finite) {
+            // The usual case: indexed parallel copies.
+            (positions.par_iter().map(|p| p.to_array()).collect(), tangents.par_iter().map(|t| t.to_array()).collect())
+        } else {
+            positions.iter().zip(tangents).filter(|(p, _)| finite(p)).map(|(p, t)| (p.to_array(), t.to_array())).unzip()
+        };
+        let hair_points = points.len();
+        points.extend(bust.iter().filter(|p| finite(p)).map(|p| p.to_array()));
+        orientation.resize(points.len(), [0.0; 3]);
+        let mut class = vec![CLASS_HAIR; hair_points];
+        class.resize(points.len(), CLASS_BUST);
         points.truncate(cap);
         orientation.truncate(cap);
         class.truncate(cap);
@@ -410,6 +424,7 @@ impl Labeller {
 
     /// Orientation and class of every query from its nearest labelled point, in parallel.
     /// Non-finite queries (and all, without labelled points) get orientation 0 and class 0.
+    /// At most `u32::MAX` queries per call.
     pub fn label(&self, points: &[Vec3]) -> (Vec<[f32; 3]>, Vec<u8>) {
         let mut orientation = vec![[0.0f32; 3]; points.len()];
         let mut class = vec![CLASS_BUST; points.len()];

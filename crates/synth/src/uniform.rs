@@ -23,7 +23,7 @@
 //! ties, so the result does not depend on the thread count or schedule).
 //!
 //! Work and memory go slab by slab: the dense points are bucketed (counting sort) by the
-//! [`SLAB`]-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
+//! 8-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
 //! dense array over its own y/z bounding box only (≈ 5 MB at the defaults; never an array over
 //! the whole 49 M-cell box) and keeps the reached cells, so no atomics are needed. Output rows
 //! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
@@ -31,8 +31,10 @@
 //!
 //! [`uniform_hair_points_kdtree`] is the literal peer algorithm (sparse candidate set,
 //! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
-//! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells) the scatter is
-//! several times faster; see `examples/bench_sampling.rs` for the measured figures.
+//! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells, 2 shared cores):
+//! scatter 0.3–0.4 s, the same 3 196 319 rows as the kiddo version (5.2 s: 6 M candidate
+//! queries) and as the peer within 0.01 % (its densify differs slightly); peak memory of the
+//! scatter is the output (90 MB) plus ~80 MB of temporaries.
 
 use glam::{DVec3, Vec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -48,7 +50,7 @@ const EMPTY: u64 = u64::MAX;
 /// decimal does not get an extra layer from binary rounding of its f32 bounds.
 const DIMS_TOLERANCE_CELLS: f64 = 1e-4;
 /// Widening (in cells) of the per-point cell ranges, computed in f32, against rounding: at
-/// least this, and 2⁻¹⁹ of the longest axis (~4 ulp of the largest grid coordinate); the
+/// least this, and 2⁻¹⁹ of the longest axis (16 ulp of the largest grid coordinate); the
 /// exact distance test decides.
 const RANGE_SLACK_CELLS: f32 = 1e-3;
 
@@ -58,7 +60,7 @@ pub struct UniformGrid {
     /// Corner of cell (0, 0, 0), `box_min`.
     pub origin: DVec3,
     pub cell_m: f64,
-    /// Cells per axis: `ceil((box_max − box_min) / cell_m)` (see [`DIMS_TOLERANCE_CELLS`]).
+    /// Cells per axis: `ceil((box_max − box_min) / cell_m)` (a 10⁻⁴-cell tolerance, `DIMS_TOLERANCE_CELLS`).
     pub dims: [usize; 3],
     /// Cell centre coordinates per axis, f32 (every distance uses these).
     centres: [Vec<f32>; 3],
@@ -312,7 +314,9 @@ pub fn uniform_hair_points(
     keep_m: f32,
 ) -> Vec<[f32; 7]> {
     let Some(grid) = UniformGrid::new(box_min, box_max, cell_m) else { return Vec::new() };
-    let slabs = scatter(&dense.positions, &grid, keep_m);
+    // Positions without a tangent (a malformed `DensePoints`) are left out.
+    let n = dense.positions.len().min(dense.tangents.len());
+    let slabs = scatter(&dense.positions[..n], &grid, keep_m);
     emit_all(&slabs, |c, i, _| row(&grid, c, dense.tangents[i as usize]))
 }
 
@@ -357,11 +361,15 @@ pub fn uniform_hair_points_kdtree(
     if keep_m <= 0.0 || !keep_m.is_finite() || dense.is_empty() {
         return Vec::new();
     }
-    let finite: Vec<u32> = (0..dense.len() as u32).filter(|&i| dense.positions[i as usize].is_finite()).collect();
+    let n = dense.positions.len().min(dense.tangents.len());
+    let finite: Vec<u32> = (0..n as u32).filter(|&i| dense.positions[i as usize].is_finite()).collect();
     let pts: Vec<[f32; 3]> = finite.iter().map(|&i| dense.positions[i as usize].to_array()).collect();
+    if pts.is_empty() {
+        return Vec::new();
+    }
     let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(&pts) else { return Vec::new() };
     let keep2 = keep_m * keep_m;
-    candidate_cells(&dense.positions, &grid, keep_m)
+    candidate_cells(&dense.positions[..n], &grid, keep_m)
         .par_iter()
         .filter_map(|&c| {
             let q = grid.centre(c);
@@ -491,5 +499,10 @@ mod tests {
         assert_eq!(rows.len(), 8);
         assert!(uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.0).is_empty());
         assert!(uniform_hair_points(&DensePoints::default(), Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
+        let nan = DensePoints { positions: vec![Vec3::NAN; 3], tangents: vec![Vec3::X; 3] };
+        assert!(uniform_hair_points_kdtree(&nan, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
+        // A position without a tangent is left out rather than read past the tangents.
+        let short = DensePoints { positions: vec![Vec3::splat(0.5); 2], tangents: vec![Vec3::Y] };
+        assert_eq!(uniform_hair_points(&short, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).len(), 8);
     }
 }

@@ -149,6 +149,9 @@ mod tests {
         let v = m.vertices.len() as i64;
         let f = m.faces.len() as i64;
         assert_eq!(v - f * 3 / 2 + f, 2, "genus 0");
+        let report = crate::topology::TopologyReport::of(&m);
+        assert_eq!(report.degenerate_faces, 0, "no zero-area faces");
+        assert!(report.is_closed() && report.is_manifold() && report.is_oriented_outward());
     }
 
     #[test]

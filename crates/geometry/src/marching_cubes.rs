@@ -207,7 +207,9 @@ pub fn marching_cubes(field: &ScalarGrid, iso: f32) -> Mesh {
                         let id = &mut edge_vertex[axis][node];
                         if *id == u32::MAX {
                             let (v0, v1) = (vals[c0], vals[c1]);
-                            let t = ((iso - v0) / (v1 - v0)).clamp(0.0, 1.0);
+                            // Never exactly on a node: two edges meeting there would get coincident vertices
+                            // and zero-area triangles (which upset pseudo-normal signs).
+                            let t = ((iso - v0) / (v1 - v0)).clamp(1e-4, 1.0 - 1e-4);
                             let p0 = spec.node_position(i + ax, j + ay, k + az);
                             let mut off = Vec3::ZERO;
                             off[axis] = t * spec.cell_m;

@@ -20,7 +20,8 @@ pub const HEAD_CENTRE: Vec3 = Vec3::new(0.0, 1.775, -0.005);
 const CRANIUM_RADII: Vec3 = Vec3::new(0.097, 0.112, 0.114);
 const BOTTOM_Y: f32 = 1.42;
 
-fn ellipsoid(p: Vec3, c: Vec3, r: Vec3) -> f32 {
+/// Approximate signed distance to the ellipsoid of centre `c` and radii `r`.
+pub fn ellipsoid(p: Vec3, c: Vec3, r: Vec3) -> f32 {
     // Inigo Quilez's ellipsoid bound: exact on the surface, a good distance nearby.
     let q = p - c;
     let k0 = (q / r).length();

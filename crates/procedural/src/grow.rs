@@ -209,16 +209,7 @@ fn comb_direction(root: Vec3, normal: Vec3) -> Vec3 {
 /// A keep-out volume in front of the face used while growing (not a collider of the final
 /// strands): hair that would fall over the face slides to the sides instead.
 fn face_shield(p: Vec3) -> f32 {
-    let c = Vec3::new(0.0, 1.62, 0.10);
-    let r = Vec3::new(0.07, 0.17, 0.10);
-    let q = p - c;
-    let k0 = (q / r).length();
-    let k1 = (q / (r * r)).length();
-    if k1 == 0.0 {
-        -r.min_element()
-    } else {
-        k0 * (k0 - 1.0) / k1
-    }
+    hairtool_geometry::bust::ellipsoid(p, Vec3::new(0.0, 1.62, 0.10), Vec3::new(0.07, 0.17, 0.10))
 }
 
 /// The bust plus the face shield, for growing.

@@ -4,36 +4,15 @@
 //! so a reader never sees a partial image. Input guesses the format from the file's content,
 //! not its name: HairStep writes JPEG data into its `strand_map/*.png` files.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
 
 use image::codecs::png::PngEncoder;
 use image::{DynamicImage, ExtendedColorType, GrayImage, ImageEncoder, RgbImage};
 
 use crate::error::RenderError;
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, creating
-/// the folder when needed. On error the temporary file is removed.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp: PathBuf =
-        path.with_file_name(format!(".{name}.tmp{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
+/// Atomic output (temporary file + rename), shared with the strand writers.
+pub use hairtool_strands::atomic::write_atomic;
 
 fn save_raw(path: &Path, raw: &[u8], width: u32, height: u32, color: ExtendedColorType) -> Result<(), RenderError> {
     let mut bytes = Vec::new();

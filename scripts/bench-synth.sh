@@ -21,7 +21,7 @@ t = sys.argv[1]
 ht, hm = map(float, open(f"{t}/ht").read().split())
 pt, pm = map(float, open(f"{t}/pt").read().split())
 h = h5py.File(glob.glob(f"{t}/out/tuples/*.h5")[0])
-ours = json.loads(h.attrs["seconds"]); counts = json.loads(h.attrs["counts"])
+ours = json.loads(open(glob.glob(f"{t}/out/timings/*.json")[0]).read()); counts = json.loads(h.attrs["counts"])
 peer = json.loads(open(f"{t}/peer.json").read().strip().splitlines()[-1])
 print(f"hairtool: {ht:.2f} s wall, {hm/1e6:.2f} GB peak; stages {ours}")
 print(f"peer:     {pt:.2f} s wall, {pm/1e6:.2f} GB peak; stages {peer['seconds']}")

@@ -36,6 +36,8 @@ fn same_seed_same_tuples_and_reruns_resume() {
     assert_eq!(ta.mesh_faces, tb.mesh_faces);
     assert_eq!(ta.mesh_vertices, tb.mesh_vertices);
     assert_eq!(ta.info.params, tb.info.params);
+    // Byte-identical files (no timestamps, timings kept outside).
+    assert_eq!(std::fs::read(a.join("tuples/c.h5")).unwrap(), std::fs::read(b.join("tuples/c.h5")).unwrap());
     // A rerun skips the finished tuple.
     let again = run(&a);
     assert!(String::from_utf8_lossy(&again.stdout).contains("1 already there"));

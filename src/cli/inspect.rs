@@ -36,6 +36,11 @@ impl InspectCommand {
     pub fn run(&self) -> anyhow::Result<()> {
         let t = read_tuple(&self.file, Parts::ALL).with_context(|| format!("reading tuple {}", self.file.display()))?;
         print_counts(&t);
+        // Timings live beside tuples/ in timings/NAME.json.
+        let timings = self.file.parent().and_then(|d| d.parent()).map(|d| d.join("timings").join(format!("{}.json", t.info.name)));
+        if let Some(text) = timings.and_then(|p| std::fs::read_to_string(p).ok()) {
+            println!("seconds:  {}", text.trim());
+        }
         if self.no_pictures {
             return Ok(());
         }
@@ -107,5 +112,4 @@ fn print_counts(t: &Tuple) {
     );
     println!("surface:  {} vertices, {} faces", t.mesh_vertices.len(), t.mesh_faces.len());
     println!("tags:     {}", t.info.tags);
-    println!("seconds:  {}", t.info.seconds);
 }

@@ -55,7 +55,7 @@ fn write_2d<T: hdf5::H5Type + Copy, const N: usize>(
         what: format!("cannot shape {name}: {e}"),
         path: path.to_path_buf(),
     })?;
-    let mut b = group.new_dataset_builder();
+    let mut b = group.new_dataset_builder().obj_track_times(false);
     if compression > 0 && rows.len() > 1024 {
         b = b.chunk((rows.len().min(65_536), N)).deflate(compression);
     }
@@ -70,7 +70,7 @@ fn write_1d<T: hdf5::H5Type + Copy>(
     compression: u8,
     path: &Path,
 ) -> Result<(), DatasetError> {
-    let mut b = group.new_dataset_builder();
+    let mut b = group.new_dataset_builder().obj_track_times(false);
     if compression > 0 && values.len() > 1024 {
         b = b.chunk(values.len().min(262_144)).deflate(compression);
     }
@@ -102,7 +102,8 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
 }
 
-/// Writes `tuple` to `path` atomically: to a temporary file in the same folder, flushed and
+/// Writes `tuple` to `path` atomically (its `info.seconds` is not stored: timings would make
+/// the bytes differ between identical runs): to a temporary file in the same folder, flushed and
 /// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
 /// looks finished. `compression` is the gzip level of the large arrays (0 = none).
 pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), DatasetError> {
@@ -128,11 +129,15 @@ pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), Da
 }
 
 fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
-    let file = hdf5::File::create(path).map_err(h5err("creating the file", path))?;
+    // No object timestamps: the same tuple gives the same bytes.
+    let file = hdf5::File::with_options()
+        .with_fcpl(|p| p.obj_track_times(false))
+        .create(path)
+        .map_err(h5err("creating the file", path))?;
     let root: &hdf5::Group = &file;
     write_2d(root, "uniform", &t.uniform, compression, path)?;
     write_2d(root, "salient", &t.salient, compression, path)?;
-    let q = root.create_group("query").map_err(h5err("creating /query", path))?;
+    let q = root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
     let n = t.queries.len();
     let lens = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()];
     if lens.iter().any(|&l| l != n) {
@@ -146,7 +151,7 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     write_2d(&q, "orientation", &t.queries.orientation, compression, path)?;
     write_1d(&q, "class", &t.queries.class, compression, path)?;
     write_1d(&q, "bin", &t.queries.bin, compression, path)?;
-    let m = root.create_group("mesh").map_err(h5err("creating /mesh", path))?;
+    let m = root.create_group_builder().obj_track_times(false).create("mesh").map_err(h5err("creating /mesh", path))?;
     write_2d(&m, "vertices", &t.mesh_vertices, compression, path)?;
     write_2d(&m, "faces", &t.mesh_faces, compression, path)?;
     let i = &t.info;
@@ -162,7 +167,6 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     }
     write_str_attr(&file, "tags", &i.tags.to_string(), path)?;
     write_str_attr(&file, "counts", &i.counts.to_string(), path)?;
-    write_str_attr(&file, "seconds", &i.seconds.to_string(), path)?;
     file.flush().map_err(h5err("flushing", path))?;
     file.close().map_err(h5err("closing", path))?;
     Ok(())
@@ -222,7 +226,7 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
         params: json_attr(&file, "params", path)?,
         tags: json_attr(&file, "tags", path)?,
         counts: json_attr(&file, "counts", path)?,
-        seconds: json_attr(&file, "seconds", path)?,
+        seconds: serde_json::Value::Null,
     };
     let mut t = Tuple { info, ..Tuple::default() };
     if parts.clouds {
@@ -266,7 +270,7 @@ mod tests {
                 params: serde_json::json!({"queries": 3, "keep_dist_mm": 2.0}),
                 tags: serde_json::json!({"curl": "straight"}),
                 counts: serde_json::json!({"uniform": 2}),
-                seconds: serde_json::json!({"total": 0.1}),
+                seconds: serde_json::Value::Null,
             },
             uniform: vec![[0.0, 1.0, 2.0, 1.0, 0.0, 0.0, 1.0], [3.0, 4.0, 5.0, 0.0, 0.0, 0.0, 0.0]],
             salient: vec![[0.5; 7]],

@@ -17,7 +17,9 @@
 //!
 //! Root attributes (all strings; JSON where structured): `hairtool_version`, `name`,
 //! `source`, `frame`, `params` (every synthesis parameter as JSON), one attribute per parameter
-//! (`param_<name>`), `tags` (style tags), `counts`, `seconds` (per-stage times).
+//! (`param_<name>`), `tags` (style tags), `counts`. No timestamps and no timings are stored, so
+//! the same hairstyle, parameters and seed give a byte-identical file; `hairtool synth` writes
+//! per-stage times to `timings/NAME.json` beside `tuples/`.
 
 pub mod h5;
 pub mod manifest;

@@ -6,6 +6,8 @@
 //!   file that exists is complete and a rerun skips it;
 //! - `manifests/shard-I-of-N.json` — the manifest of one shard's finished tuples;
 //! - `failures/shard-I-of-N.json` — hairstyles that failed, with the reason;
+//! - `timings/NAME.json` — seconds per stage (kept out of the tuple, whose bytes are
+//!   deterministic);
 //! - `manifest.json` — the merged manifest (written directly when there is one shard, or by
 //!   [`merge_manifests`] / `hairtool manifest`).
 
@@ -154,6 +156,9 @@ fn one(
     let source = input.path.to_string_lossy();
     let tuple = synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
     on_stage("write");
+    let timings = out.join("timings").join(format!("{}.json", input.name));
+    hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())
+        .map_err(|e| format!("writing {}: {e}", timings.display()))?;
     write_tuple(&tuple_path(out, &input.name), &tuple, cfg.compression).map_err(|e| e.to_string())
 }
 

@@ -1,7 +1,9 @@
 //! The real binary on real files, in a temporary folder.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
+
+use hairtool_strands::fixtures::fixture;
 
 fn hairtool(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_hairtool")).args(args).output().expect("run hairtool")
@@ -13,20 +15,6 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-fn fixture(rel: &str) -> Option<PathBuf> {
-    let root = std::env::var("HAIRTOOL_FIXTURES").map(PathBuf::from).unwrap_or_else(|_| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures")
-    });
-    let p = root.join(rel);
-    if p.exists() {
-        return Some(p);
-    }
-    if std::env::var("CI").as_deref() == Ok("true") {
-        panic!("fixture {} is missing (CI=true)", p.display());
-    }
-    eprintln!("note: fixture {} missing, test skipped", p.display());
-    None
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

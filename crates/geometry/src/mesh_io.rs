@@ -536,27 +536,11 @@ fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), MeshError> {
 /// Test support shared by this crate's mesh tests.
 #[cfg(test)]
 pub(crate) mod test_support {
-    use std::path::{Path, PathBuf};
 
+    pub use hairtool_strands::fixtures::fixture;
     use crate::Mesh;
     use glam::Vec3;
 
-    /// A file of `shared/fixtures` (or `$HAIRTOOL_FIXTURES`). Missing: panics on CI
-    /// (`CI=true`), prints a notice and returns `None` elsewhere.
-    pub fn fixture(rel: &str) -> Option<PathBuf> {
-        let dir = std::env::var_os("HAIRTOOL_FIXTURES")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures"));
-        let path = dir.join(rel);
-        if path.is_file() {
-            return Some(path);
-        }
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("fixture {} is missing: CI needs shared/fixtures beside the project", path.display());
-        }
-        eprintln!("notice: fixture {} is missing, skipping this test", path.display());
-        None
-    }
 
     /// The unit cube [0,1]³: 8 vertices, 12 outward counter-clockwise triangles.
     pub fn cube() -> Mesh {

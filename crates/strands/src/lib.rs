@@ -7,6 +7,7 @@
 
 pub mod atomic;
 pub mod bytes;
+pub mod fixtures;
 pub mod formats;
 pub mod frames;
 pub mod hairstyle;

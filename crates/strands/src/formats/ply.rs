@@ -1229,25 +1229,9 @@ pub fn write_strands(hair: &Hairstyle, layout: PlyLayout, encoding: PlyEncoding)
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fixtures::fixture;
     use proptest::prelude::*;
-    use std::path::{Path, PathBuf};
 
-    /// A file of `shared/fixtures` (or `$HAIRTOOL_FIXTURES`). Missing: panics on CI
-    /// (`CI=true`), prints a notice and returns `None` elsewhere.
-    fn fixture(rel: &str) -> Option<PathBuf> {
-        let dir = std::env::var_os("HAIRTOOL_FIXTURES")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures"));
-        let path = dir.join(rel);
-        if path.is_file() {
-            return Some(path);
-        }
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("fixture {} is missing: CI needs shared/fixtures beside the project", path.display());
-        }
-        eprintln!("notice: fixture {} is missing, skipping this test", path.display());
-        None
-    }
 
     /// USC `.data`, parsed here so this test does not depend on the USC reader.
     fn read_usc_data(bytes: &[u8]) -> Hairstyle {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use hairtool_dataset::Split;
 use hairtool_doae::run::{parse_split, run_eval, EvalRun};
-use hairtool_doae::{BackendKind, EvalOptions, EvalPoints};
+use hairtool_doae::{BackendKind, EvalOptions, EvalPoints, Predictor};
 
 /// Field accuracy of a trained DOAE (paper Table 1): orientation MSE, mean and median angular
 /// error (degrees) at the held-out hair points of every hairstyle of a split, as mean ± std
@@ -41,9 +41,23 @@ pub struct EvalCommand {
     /// GPU index.
     #[arg(long, default_value_t = 0)]
     pub device: usize,
+    /// What predicts the field: the model, or a baseline — mean-latent (the decoder of the
+    /// training set's mean latent code) or nearest-training (the ground-truth field of the
+    /// training hairstyle whose hair occupancy overlaps most). Baselines write
+    /// eval-<split>-<predictor>.json|md.
+    #[arg(long, value_enum, default_value = "model")]
+    pub predictor: PredictorArg,
     /// Output folder (default: the checkpoint folder).
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// What `hairtool eval` scores.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum PredictorArg {
+    Model,
+    MeanLatent,
+    NearestTraining,
 }
 
 /// Which points `hairtool eval` scores.
@@ -69,6 +83,11 @@ impl EvalCommand {
                 max_points: self.max_points,
                 chunk: self.chunk,
                 seed: self.seed,
+                predictor: match self.predictor {
+                    PredictorArg::Model => Predictor::Model,
+                    PredictorArg::MeanLatent => Predictor::MeanLatent,
+                    PredictorArg::NearestTraining => Predictor::NearestTraining,
+                },
             },
             out: self.out.clone(),
         };

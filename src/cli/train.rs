@@ -31,6 +31,10 @@ pub struct TrainCommand {
     /// GPUs to train on, data-parallel: `0,1,2,3` (or `0-3`). The batch is split over them.
     #[arg(long, default_value = "0")]
     pub devices: DeviceList,
+    /// Wall-clock budget in minutes: the run ends after the first iteration past it, with the
+    /// final checkpoint (mean latent included), as if `iterations` were reached.
+    #[arg(long)]
+    pub minutes: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -43,6 +47,7 @@ impl TrainCommand {
             config: self.config.clone(),
             out: self.out.clone(),
             resume: self.resume,
+            minutes: self.minutes,
             backend: self.backend,
             devices: self.devices.0.clone(),
             progress: !self.quiet,

@@ -17,12 +17,14 @@
 //! other hairstyle: `straight` *and* `wavy`, the paper's curly/straight split has no third
 //! class), and **total**. `wavy` hairstyles are also counted separately in the report.
 
-use burn::tensor::Device;
+use std::collections::HashMap;
+
+use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::data::TupleSource;
-use crate::error::Result;
+use crate::error::{DoaeError, Result};
 use crate::model::Doae;
 use crate::sampling::{curl_is_curly, draw, stream_rng, streams};
 
@@ -37,6 +39,37 @@ pub enum EvalPoints {
     UniformHair,
 }
 
+/// What predicts the orientation at the held-out points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Predictor {
+    /// The trained model: encode the hairstyle, decode its latent mean (Table 1).
+    #[default]
+    Model,
+    /// Baseline: the decoder of the training set's mean latent code (what inference starts
+    /// from), the same code for every hairstyle.
+    MeanLatent,
+    /// Baseline: the ground-truth field of the nearest training hairstyle (largest IoU of the
+    /// two hair occupancies at [`NEAREST_CELL_M`]); the orientation at a point is the tangent
+    /// of that hairstyle's nearest hair row of `P_uniform`.
+    NearestTraining,
+}
+
+impl Predictor {
+    /// The name used in file names and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Predictor::Model => "model",
+            Predictor::MeanLatent => "mean-latent",
+            Predictor::NearestTraining => "nearest-training",
+        }
+    }
+}
+
+/// Cell of the hair occupancy that picks the nearest training hairstyle, and of the hash grid
+/// that finds its nearest hair row.
+pub const NEAREST_CELL_M: f32 = 0.01;
+
 /// How [`evaluate`] runs.
 #[derive(Debug, Clone)]
 pub struct EvalOptions {
@@ -47,11 +80,12 @@ pub struct EvalOptions {
     pub chunk: usize,
     /// Seeds the encoder draw and the point subset.
     pub seed: u64,
+    pub predictor: Predictor,
 }
 
 impl Default for EvalOptions {
     fn default() -> Self {
-        Self { points: EvalPoints::HairQueries, max_points: 100_000, chunk: 16_384, seed: 0 }
+        Self { points: EvalPoints::HairQueries, max_points: 100_000, chunk: 16_384, seed: 0, predictor: Predictor::Model }
     }
 }
 
@@ -120,6 +154,8 @@ pub struct EvalReport {
     pub split: String,
     pub checkpoint: String,
     pub points: EvalPoints,
+    #[serde(default)]
+    pub predictor: Predictor,
     pub curly: GroupMetrics,
     /// Straight and wavy.
     pub straight: GroupMetrics,
@@ -133,8 +169,13 @@ impl EvalReport {
     /// Table 1 as markdown.
     pub fn to_markdown(&self) -> String {
         let mut s = format!(
-            "# Field accuracy, split `{}`\n\nCheckpoint `{}`; points: {}; mean ± std over hairstyles. \"straight\" counts straight and wavy ({} wavy).\n\n",
+            "# Field accuracy, split `{}`\n\nPredictor: {}; checkpoint `{}`; points: {}; mean ± std over hairstyles. \"straight\" counts straight and wavy ({} wavy).\n\n",
             self.split,
+            match self.predictor {
+                Predictor::Model => "the model (encode → latent mean → decode)",
+                Predictor::MeanLatent => "baseline: decoder of the training set's mean latent",
+                Predictor::NearestTraining => "baseline: field of the nearest training hairstyle (hair-occupancy IoU)",
+            },
             self.checkpoint,
             match self.points {
                 EvalPoints::HairQueries => "held-out hair queries (class 1)",
@@ -185,7 +226,18 @@ pub fn orientation_errors(predicted: &[[f32; 3]], target: &[[f32; 3]]) -> (f64, 
     (sq / (3 * n) as f64, angles.iter().sum::<f64>() / n as f64, median)
 }
 
-/// Evaluates `model` (without autodiff: `model.valid()`) on every hairstyle of `source`.
+/// What the baselines need besides the model.
+#[derive(Default)]
+pub struct BaselineInputs<'a> {
+    /// The checkpoint's mean latent `[1, 2T, latent]` ([`Predictor::MeanLatent`]).
+    pub mean_latent: Option<Tensor<3>>,
+    /// The training split ([`Predictor::NearestTraining`]).
+    pub train: Option<&'a dyn TupleSource>,
+}
+
+/// Evaluates `options.predictor` (the model without autodiff: `model.valid()`, or a
+/// baseline) on every hairstyle of `source`.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     model: &Doae,
     source: &dyn TupleSource,
@@ -194,7 +246,24 @@ pub fn evaluate(
     device: &Device,
     split: &str,
     checkpoint: &str,
+    baselines: &BaselineInputs<'_>,
 ) -> Result<EvalReport> {
+    let nearest = match options.predictor {
+        Predictor::NearestTraining => {
+            let train = baselines.train.ok_or_else(|| DoaeError::Data {
+                what: "the nearest-training baseline needs the training split".into(),
+            })?;
+            Some(NearestIndex::new(train)?)
+        }
+        _ => None,
+    };
+    let mean_latent = match options.predictor {
+        Predictor::MeanLatent => Some(baselines.mean_latent.clone().ok_or_else(|| DoaeError::Data {
+            what: "the checkpoint has no mean latent (mean_latent.bpk; it is saved with the final checkpoint)"
+                .into(),
+        })?),
+        _ => None,
+    };
     let m = config.model()?;
     let mut sampling = config.sampling.clone();
     sampling.random_fps_start = false;
@@ -224,8 +293,18 @@ pub fn evaluate(
         } else {
             (points, target)
         };
-        let decoded = model.decode_chunked(mean, &points, options.chunk);
-        let (mse, mae, median) = orientation_errors(&decoded.orientation, &target);
+        let predicted = match options.predictor {
+            Predictor::Model => model.decode_chunked(mean, &points, options.chunk).orientation,
+            Predictor::MeanLatent => match &mean_latent {
+                Some(z) => model.decode_chunked(z.clone(), &points, options.chunk).orientation,
+                None => Vec::new(),
+            },
+            Predictor::NearestTraining => match &nearest {
+                Some(index) => index.predict(&t.uniform, &points),
+                None => Vec::new(),
+            },
+        };
+        let (mse, mae, median) = orientation_errors(&predicted, &target);
         let curl = t.tags.get("curl").and_then(|c| c.as_str()).unwrap_or("").to_string();
         rows.push(HairstyleMetrics {
             name: t.name.clone(),
@@ -244,12 +323,112 @@ pub fn evaluate(
         split: split.to_string(),
         checkpoint: checkpoint.to_string(),
         points: options.points,
+        predictor: options.predictor,
         curly: GroupMetrics::of(&curly),
         straight: GroupMetrics::of(&straight),
         total: GroupMetrics::of(&all),
         wavy_in_straight: straight.iter().filter(|r| r.curl.eq_ignore_ascii_case("wavy")).count(),
         hairstyles: rows,
     })
+}
+
+/// Hair occupancy cells of a cloud's hair rows (`c = 1`).
+fn hair_cells(rows: &[[f32; 7]]) -> Vec<[i32; 3]> {
+    let mut cells: Vec<[i32; 3]> = rows.iter().filter(|r| r[6] > 0.5).map(|r| cell_of([r[0], r[1], r[2]])).collect();
+    cells.sort_unstable();
+    cells.dedup();
+    cells
+}
+
+fn cell_of(p: [f32; 3]) -> [i32; 3] {
+    [0, 1, 2].map(|k| (p[k] / NEAREST_CELL_M).floor() as i32)
+}
+
+/// IoU of two sorted, deduplicated cell lists.
+fn cell_iou(a: &[[i32; 3]], b: &[[i32; 3]]) -> f64 {
+    let (mut i, mut j, mut both) = (0, 0, 0usize);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                both += 1;
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    let union = a.len() + b.len() - both;
+    if union == 0 {
+        0.0
+    } else {
+        both as f64 / union as f64
+    }
+}
+
+/// The training hairstyles' hair occupancies and hair rows, for the nearest-training baseline.
+struct NearestIndex {
+    /// Per training hairstyle: occupancy cells, and its hair rows hashed by cell.
+    hairstyles: Vec<(Vec<[i32; 3]>, HashMap<[i32; 3], Vec<[f32; 6]>>)>,
+}
+
+impl NearestIndex {
+    fn new(train: &dyn TupleSource) -> Result<Self> {
+        if train.is_empty() {
+            return Err(DoaeError::Data { what: "the training split is empty".into() });
+        }
+        let mut hairstyles = Vec::with_capacity(train.len());
+        for i in 0..train.len() {
+            let t = train.get(i)?;
+            let mut grid: HashMap<[i32; 3], Vec<[f32; 6]>> = HashMap::new();
+            for r in t.uniform.iter().filter(|r| r[6] > 0.5) {
+                grid.entry(cell_of([r[0], r[1], r[2]])).or_default().push([r[0], r[1], r[2], r[3], r[4], r[5]]);
+            }
+            hairstyles.push((hair_cells(&t.uniform), grid));
+        }
+        Ok(Self { hairstyles })
+    }
+
+    /// Tangents at `points` from the training hairstyle whose hair occupancy best matches
+    /// `uniform`'s; zero where it has no hair row within two cells.
+    fn predict(&self, uniform: &[[f32; 7]], points: &[[f32; 3]]) -> Vec<[f32; 3]> {
+        let cells = hair_cells(uniform);
+        let best = self
+            .hairstyles
+            .iter()
+            .map(|(c, _)| cell_iou(&cells, c))
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+            .unwrap_or(0);
+        let grid = &self.hairstyles[best].1;
+        points
+            .iter()
+            .map(|&p| {
+                let c = cell_of(p);
+                let mut found: Option<(f32, [f32; 3])> = None;
+                for reach in [1, 2] {
+                    for dz in -reach..=reach {
+                        for dy in -reach..=reach {
+                            for dx in -reach..=reach {
+                                let Some(rows) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else { continue };
+                                for r in rows {
+                                    let d = (r[0] - p[0]).powi(2) + (r[1] - p[1]).powi(2) + (r[2] - p[2]).powi(2);
+                                    if found.is_none_or(|(best, _)| d < best) {
+                                        found = Some((d, [r[3], r[4], r[5]]));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    if found.is_some() {
+                        break;
+                    }
+                }
+                found.map(|f| f.1).unwrap_or([0.0; 3])
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -267,5 +446,14 @@ mod tests {
         assert!(mse > 0.0);
         let s = MeanStd::of(&[1.0, 3.0]);
         assert_eq!((s.mean, s.std), (2.0, 2f64.sqrt()));
+    }
+
+    #[test]
+    fn cell_iou_counts_shared_cells() {
+        let a = vec![[0, 0, 0], [0, 0, 1], [1, 2, 3]];
+        let b = vec![[0, 0, 1], [1, 2, 3], [5, 5, 5], [6, 6, 6]];
+        assert!((cell_iou(&a, &b) - 2.0 / 5.0).abs() < 1e-12);
+        assert_eq!(cell_iou(&a, &a), 1.0);
+        assert_eq!(cell_iou(&[], &[]), 0.0);
     }
 }

@@ -6,7 +6,7 @@ use burn::optim::{Adam, AdamState, Optimizer};
 use burn::tensor::Tensor;
 
 use crate::config::{AdamSettings, LossWeights};
-use crate::loss::{loss, LossValues, Targets};
+use crate::loss::{loss, masked_loss, LossValues, MaskedTargets, Targets};
 use crate::model::Doae;
 
 /// Adam over one latent code.
@@ -47,6 +47,30 @@ impl LatentOptimizer {
     pub fn step(&mut self, model: &Doae, queries: Tensor<3>, targets: &Targets, weights: &LossWeights) -> LossValues {
         let decoded = model.decode(self.z.clone(), queries);
         let l = loss(&decoded, targets, weights, None);
+        let values = l.values();
+        let grads = l.total.backward();
+        if let Some(grad) = self.z.grad(&grads) {
+            let (z, state) = self.adam.step(self.learning_rate, self.z.clone().inner(), grad, self.state.take());
+            self.z = z.autodiff().require_grad();
+            self.state = state;
+        }
+        self.steps += 1;
+        values
+    }
+
+    /// One step of the inference objective ([`masked_loss`]): each term over its own queries.
+    ///
+    /// # Shapes
+    /// - `queries`: `[1, Q, 3]`; `targets`: `Q` queries
+    pub fn step_masked(
+        &mut self,
+        model: &Doae,
+        queries: Tensor<3>,
+        targets: &MaskedTargets,
+        weights: &LossWeights,
+    ) -> LossValues {
+        let decoded = model.decode(self.z.clone(), queries);
+        let l = masked_loss(&decoded, targets, weights);
         let values = l.values();
         let grads = l.total.backward();
         if let Some(grad) = self.z.grad(&grads) {

@@ -37,7 +37,7 @@ pub use backend::BackendKind;
 pub use config::{AdamSettings, DoaeConfig, LossWeights, SamplingConfig, TrainConfig};
 pub use data::{Hdf5Source, MemorySource, TupleSource};
 pub use error::{DoaeError, Result};
-pub use eval::{evaluate, EvalOptions, EvalPoints, EvalReport};
+pub use eval::{evaluate, BaselineInputs, EvalOptions, EvalPoints, EvalReport, Predictor};
 pub use latent::LatentOptimizer;
 pub use model::{Cloud, Decoded, DecodedPoints, Doae};
 pub use train::{train, TrainOptions, TrainReport, Trainer};

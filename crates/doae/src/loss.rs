@@ -97,3 +97,62 @@ pub fn loss(decoded: &Decoded, targets: &Targets, weights: &LossWeights, kl: Opt
     }
     LossTensors { total, sdf, orientation, class, kl }
 }
+
+/// Targets of the inference-time latent optimisation (SPEC §4 step 3), where each query
+/// supervises only some terms: random points the signed distance of the input mesh, lifted
+/// points the orientation, labelled points the class. Each term is a weighted mean over the
+/// queries whose weight for it is non-zero (a weight of 0 leaves a query out of the term;
+/// user strokes may weigh more than 1).
+#[derive(Debug, Clone)]
+pub struct MaskedTargets {
+    pub targets: Targets,
+    /// `[1, Q, 1]` per-query weights of the three terms.
+    pub sdf_weight: Tensor<3>,
+    pub orientation_weight: Tensor<3>,
+    pub class_weight: Tensor<3>,
+}
+
+impl MaskedTargets {
+    /// From CPU arrays of `q` queries (batch 1); weights per query and term.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_slices(
+        sdf: &[f32],
+        orientation: &[f32],
+        class: &[u8],
+        sdf_weight: &[f32],
+        orientation_weight: &[f32],
+        class_weight: &[f32],
+        device: &Device,
+    ) -> Self {
+        let q = sdf.len();
+        let w = |v: &[f32]| Tensor::from_data(TensorData::new(v.to_vec(), [1, q, 1]), device);
+        Self {
+            targets: Targets::from_slices(1, q, sdf, orientation, class, device),
+            sdf_weight: w(sdf_weight),
+            orientation_weight: w(orientation_weight),
+            class_weight: w(class_weight),
+        }
+    }
+}
+
+/// `Σ w·e / max(Σ w, ε)` over queries, `e`: `[1, Q, 1]`.
+fn weighted_mean(e: Tensor<3>, w: Tensor<3>) -> Tensor<1> {
+    let denom = w.clone().sum().clamp_min(1e-6);
+    (e * w).sum() / denom
+}
+
+/// The weighted loss of the latent optimisation: `λ_D·MSE(D) + λ_O·MSE(O) + λ_C·CE(C)`, each
+/// term over its own queries (see [`MaskedTargets`]); no KL.
+pub fn masked_loss(decoded: &Decoded, targets: &MaskedTargets, weights: &LossWeights) -> LossTensors {
+    let t = &targets.targets;
+    let sdf = weighted_mean((decoded.sdf.clone() - t.sdf.clone()).square(), targets.sdf_weight.clone());
+    let ori_err = (decoded.orientation.clone() - t.orientation.clone()).square().mean_dim(2);
+    let orientation = weighted_mean(ori_err, targets.orientation_weight.clone());
+    let log_p = log_softmax(decoded.class_logits.clone(), 2);
+    let ce = (log_p * t.class_one_hot.clone()).sum_dim(2).neg();
+    let class = weighted_mean(ce, targets.class_weight.clone());
+    let total = sdf.clone().mul_scalar(weights.sdf)
+        + orientation.clone().mul_scalar(weights.orientation)
+        + class.clone().mul_scalar(weights.class);
+    LossTensors { total, sdf, orientation, class, kl: None }
+}

@@ -10,12 +10,14 @@ use crate::checkpoint;
 use crate::config::TrainConfig;
 use crate::data::{Hdf5Source, TupleSource};
 use crate::error::{io_err, DoaeError, Result};
-use crate::eval::{evaluate, EvalOptions, EvalReport};
+use crate::eval::{evaluate, BaselineInputs, EvalOptions, EvalReport, Predictor};
 use crate::train::{train, TrainOptions, TrainReport};
 
 /// A `hairtool train` invocation.
 #[derive(Debug, Clone)]
 pub struct TrainRun {
+    /// Wall-clock budget in minutes (the run ends after the iteration that passes it).
+    pub minutes: Option<f64>,
     /// Dataset folder with `manifest.json`.
     pub data: PathBuf,
     /// Training configuration; `None` with `resume` takes the run's own `config.json`.
@@ -51,7 +53,14 @@ pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
     let val_source = Hdf5Source::open(&run.data, Split::Val, &config.sampling, config.cache_tuples)?;
     let val: Option<&dyn TupleSource> = if val_source.is_empty() { None } else { Some(&val_source) };
     let options =
-        TrainOptions { out: run.out.clone(), resume: run.resume, devices, progress: run.progress, stop_after: None };
+        TrainOptions {
+        out: run.out.clone(),
+        resume: run.resume,
+        devices,
+        progress: run.progress,
+        stop_after: None,
+        time_budget: run.minutes.map(|m| std::time::Duration::from_secs_f64(m * 60.0)),
+    };
     train(&config, &train_source, val, &options)
 }
 
@@ -89,6 +98,14 @@ pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
             ),
         });
     }
+    let train = match run.options.predictor {
+        Predictor::NearestTraining => Some(Hdf5Source::open(&run.data, Split::Train, &loaded.config.sampling, 0)?),
+        _ => None,
+    };
+    let baselines = BaselineInputs {
+        mean_latent: loaded.mean_latent.clone(),
+        train: train.as_ref().map(|t| t as &dyn crate::data::TupleSource),
+    };
     let report = evaluate(
         &loaded.model,
         &source,
@@ -97,11 +114,16 @@ pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
         &device,
         run.split.name(),
         &dir.display().to_string(),
+        &baselines,
     )?;
     let out = run.out.clone().unwrap_or_else(|| dir.clone());
     std::fs::create_dir_all(&out).map_err(io_err("creating the output folder", &out))?;
-    let json = out.join(format!("eval-{}.json", run.split.name()));
-    let md = out.join(format!("eval-{}.md", run.split.name()));
+    let stem = match run.options.predictor {
+        Predictor::Model => format!("eval-{}", run.split.name()),
+        p => format!("eval-{}-{}", run.split.name(), p.name()),
+    };
+    let json = out.join(format!("{stem}.json"));
+    let md = out.join(format!("{stem}.md"));
     let text = serde_json::to_string_pretty(&report).map_err(|e| DoaeError::Data { what: e.to_string() })?;
     std::fs::write(&json, text).map_err(io_err("writing the evaluation", &json))?;
     std::fs::write(&md, report.to_markdown()).map_err(io_err("writing the evaluation", &md))?;

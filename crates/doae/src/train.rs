@@ -215,6 +215,9 @@ pub struct TrainOptions {
     /// Stop after this many iterations of this call, without the final checkpoint (what a
     /// kill does; for tests of resumption).
     pub stop_after: Option<usize>,
+    /// Wall-clock budget of this call (at least one iteration runs): after the first iteration that ends past it the run
+    /// finishes there (final checkpoint with the mean latent), as if `iterations` were reached.
+    pub time_budget: Option<std::time::Duration>,
 }
 
 /// What a finished (or stopped) [`train`] call reports.
@@ -421,7 +424,13 @@ pub fn train(
             },
         )
     };
+    let started = Instant::now();
+    let mut last = config.iterations;
     for (session, iteration) in (start..config.iterations).enumerate() {
+        if session > 0 && options.time_budget.is_some_and(|b| started.elapsed() >= b) {
+            last = iteration;
+            break;
+        }
         if options.stop_after.is_some_and(|k| session >= k) {
             bar.abandon();
             return Ok(report);
@@ -432,7 +441,8 @@ pub fn train(
         let done = iteration + 1;
         report.iterations = done;
         report.last_train = Some(values);
-        if done % config.log_every == 0 || done == config.iterations {
+        let out_of_time = options.time_budget.is_some_and(|b| started.elapsed() >= b);
+        if done % config.log_every == 0 || done == config.iterations || out_of_time {
             log.write(&MetricsLine {
                 split: "train".into(),
                 iteration: done,
@@ -454,7 +464,7 @@ pub fn train(
         }
         bar.set_position(done as u64);
         bar.set_message(loss_message(&values, report.last_val.as_ref()));
-        if done % config.checkpoint_every == 0 && done != config.iterations {
+        if done % config.checkpoint_every == 0 && done != config.iterations && !out_of_time {
             report.checkpoint = Some(save(&trainer, done, log.lines(), None)?);
             plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
         }
@@ -464,8 +474,8 @@ pub fn train(
     let plain = trainer.model().valid();
     let inference_device = device.inner();
     let mean = mean_latent(&plain, train, config, &inference_device)?;
-    report.checkpoint = Some(save(&trainer, config.iterations, log.lines(), Some(&mean))?);
-    report.iterations = config.iterations;
+    report.checkpoint = Some(save(&trainer, last, log.lines(), Some(&mean))?);
+    report.iterations = last;
     report.finished = true;
     plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
     Ok(report)

@@ -18,7 +18,7 @@ use hairtool_doae::metrics::read_metrics;
 use hairtool_doae::model::{tensor_vec, Cloud, Doae};
 use hairtool_doae::run::{run_eval, run_train, EvalRun, TrainRun};
 use hairtool_doae::train::{iteration_batch, train, TrainOptions, Trainer};
-use hairtool_doae::{evaluate, BackendKind, EvalOptions, MemorySource, TupleSource};
+use hairtool_doae::{evaluate, BackendKind, BaselineInputs, EvalOptions, MemorySource, Predictor, TupleSource};
 
 const BUST_CENTRE: [f32; 3] = [0.0, 1.70, 0.0];
 const BUST_RADIUS: f32 = 0.08;
@@ -343,6 +343,7 @@ fn killed_and_resumed_run_repeats_the_uninterrupted_loss_curve() {
         devices: vec![autodiff()],
         progress: false,
         stop_after,
+        time_budget: None,
     };
     let whole = tempfile::tempdir().unwrap();
     let report = train(&config, &source, Some(&val), &options(whole.path(), false, None)).unwrap();
@@ -399,6 +400,41 @@ fn latent_optimisation_moves_only_the_latent() {
     assert_eq!(outputs_params(&model), before, "the decoder must not change");
 }
 
+/// The inference objective: with every weight 1 it is the training loss without KL; with the
+/// terms on disjoint queries it still optimises and leaves the decoder alone.
+#[test]
+fn masked_latent_objective() {
+    use hairtool_doae::loss::{loss, masked_loss, MaskedTargets};
+    let config = test_config(1);
+    let device = autodiff();
+    let model = config.model().unwrap().init_seeded(&device, 2).frozen();
+    let before = outputs_params(&model);
+    let t = synthetic_tuple("b", 6, false, 0.0);
+    let n = 240;
+    let q: Vec<f32> = t.queries.points[..n].iter().flatten().copied().collect();
+    let queries = Tensor::<3>::from_data(TensorData::new(q, [1, n, 3]), &device);
+    let ori: Vec<f32> = t.queries.orientation[..n].iter().flatten().copied().collect();
+    let (sdf, class) = (&t.queries.sdf[..n], &t.queries.class[..n]);
+    let ones = vec![1.0; n];
+    let all = MaskedTargets::from_slices(sdf, &ori, class, &ones, &ones, &ones, &device);
+    let z0 = Tensor::<3>::zeros([1, 32, 8], &device);
+    let decoded = model.decode(z0.clone(), queries.clone());
+    let plain = loss(&decoded, &all.targets, &config.loss, None).values();
+    let masked = masked_loss(&decoded, &all, &config.loss).values();
+    assert!((plain.total - masked.total).abs() <= 1e-5 * plain.total.abs().max(1.0), "{plain:?} vs {masked:?}");
+    // Disjoint thirds: sdf on the first, orientation on the second, class on the last.
+    let third = |k: usize| (0..n).map(|i| if i * 3 / n == k { 1.0 } else { 0.0 }).collect::<Vec<f32>>();
+    let split = MaskedTargets::from_slices(sdf, &ori, class, &third(0), &third(1), &third(2), &device);
+    let mut opt = LatentOptimizer::new(z0, &AdamSettings { learning_rate: 5e-2, ..Default::default() });
+    let first = opt.step_masked(&model, queries.clone(), &split, &config.loss).total;
+    let mut last = first;
+    for _ in 0..30 {
+        last = opt.step_masked(&model, queries.clone(), &split, &config.loss).total;
+    }
+    assert!(last < first, "masked latent loss {first} -> {last}");
+    assert_eq!(outputs_params(&model), before, "the decoder must not change");
+}
+
 /// Every parameter value, as bits.
 fn outputs_params(model: &Doae) -> Vec<u32> {
     struct Collect(Vec<u32>);
@@ -425,6 +461,7 @@ fn evaluation_splits_curly_and_straight() {
         &Device::flex(),
         "test",
         "untrained",
+        &BaselineInputs::default(),
     )
     .unwrap();
     assert_eq!((report.curly.hairstyles, report.straight.hairstyles, report.total.hairstyles), (2, 2, 4));
@@ -469,9 +506,17 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
         backend: BackendKind::Flex,
         devices: vec![],
         progress: false,
+        minutes: None,
     };
     let report = run_train(&run).unwrap();
     assert!(report.finished && report.last_val.is_some());
+    // A time budget ends the run early with a final checkpoint (mean latent included).
+    let budget_out = dir.path().join("budget");
+    let budget = run_train(&TrainRun { out: budget_out.clone(), minutes: Some(0.0), ..run.clone() }).unwrap();
+    assert!(budget.finished);
+    assert_eq!(budget.iterations, 1);
+    let last = hairtool_doae::checkpoint::latest_checkpoint(&budget_out).unwrap().unwrap();
+    assert!(last.join(hairtool_doae::checkpoint::MEAN_LATENT_FILE).exists());
     let lines = read_metrics(&out.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.iter().filter(|l| l.split == "val").count(), 1);
     let source = hairtool_doae::Hdf5Source::open(&data, Split::Train, &config.sampling, 1).unwrap();
@@ -531,4 +576,55 @@ fn training_attention_path_matches_the_inference_path() {
     for (a, b) in train_path.iter().zip(&infer_path) {
         assert!((a - b).abs() < 1e-4, "{a} vs {b}");
     }
+}
+
+/// The baselines: the nearest training hairstyle of a hairstyle that is itself in the training
+/// set is itself, so its field is close to the truth (not exact: uniform rows are cell centres,
+/// queries are elsewhere); the mean-latent decoder needs the latent and runs on it.
+#[test]
+fn baselines_nearest_training_and_mean_latent() {
+    let config = test_config(1);
+    let source = MemorySource::new(dataset(4), &config.sampling).unwrap();
+    let model = config.model().unwrap().init(&Device::flex());
+    let options = EvalOptions { max_points: 200, predictor: Predictor::NearestTraining, ..Default::default() };
+    let nearest = evaluate(
+        &model,
+        &source,
+        &config,
+        &options,
+        &Device::flex(),
+        "test",
+        "-",
+        &BaselineInputs { mean_latent: None, train: Some(&source) },
+    )
+    .unwrap();
+    assert!(nearest.total.mean_angle_deg.mean < 25.0, "{:?}", nearest.total);
+    let missing = evaluate(
+        &model,
+        &source,
+        &config,
+        &options,
+        &Device::flex(),
+        "test",
+        "-",
+        &BaselineInputs::default(),
+    );
+    assert!(missing.is_err());
+    let m = config.model().unwrap();
+    let z = hairtool_doae::checkpoint::latent_tensor(vec![0.0; 2 * m.tokens * m.latent_channels], 2 * m.tokens, m.latent_channels, &Device::flex());
+    let options = EvalOptions { max_points: 100, predictor: Predictor::MeanLatent, ..Default::default() };
+    let mean = evaluate(
+        &model,
+        &source,
+        &config,
+        &options,
+        &Device::flex(),
+        "test",
+        "-",
+        &BaselineInputs { mean_latent: Some(z), train: None },
+    )
+    .unwrap();
+    assert_eq!(mean.total.hairstyles, 4);
+    assert!(mean.total.mean_angle_deg.mean.is_finite());
+    assert!(mean.total.mean_angle_deg.mean > nearest.total.mean_angle_deg.mean);
 }

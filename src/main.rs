@@ -1,6 +1,7 @@
 //! `hairtool`: strand-based hair modelling from the command line.
 
 mod cli;
+mod infer;
 
 use std::process::ExitCode;
 

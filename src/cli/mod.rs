@@ -1,12 +1,16 @@
 //! The subcommands. Each module holds one command: its arguments (doc comments are the help
 //! text) and its `run`.
 
-mod bust;
+pub(crate) mod bust;
+mod case;
 mod collection;
+mod compare;
 mod convert;
 mod demo;
 mod eval;
 mod generate;
+mod infer;
+mod interpolate;
 mod info;
 mod inspect;
 mod mesh;
@@ -40,6 +44,10 @@ pub enum Command {
     Inspect(inspect::InspectCommand),
     Train(train::TrainCommand),
     Eval(eval::EvalCommand),
+    Infer(infer::InferCommand),
+    Case(case::CaseCommand),
+    Compare(compare::CompareCommand),
+    Interpolate(interpolate::InterpolateCommand),
     Demo(demo::DemoCommand),
 }
 
@@ -57,6 +65,10 @@ impl Command {
             Command::Inspect(c) => c.run(),
             Command::Train(c) => c.run(),
             Command::Eval(c) => c.run(),
+            Command::Infer(c) => c.run(),
+            Command::Case(c) => c.run(),
+            Command::Compare(c) => c.run(),
+            Command::Interpolate(c) => c.run(),
             Command::Demo(c) => c.run(),
         }
     }

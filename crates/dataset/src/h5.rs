@@ -172,6 +172,73 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     Ok(())
 }
 
+/// A decoded orientation field, as `hairtool infer` writes it (`field.h5`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FieldFile {
+    /// `/points [N,3] f32`: node positions (metres, bust frame).
+    pub points: Vec<[f32; 3]>,
+    /// `/orientation [N,3] f32`: unit root→tip orientation, zero where not hair.
+    pub orientation: Vec<[f32; 3]>,
+    /// `/hair [N] u8`: 1 where the decoded class is hair.
+    pub hair: Vec<u8>,
+    /// Attributes (`grid_origin`, `cell_mm`, `dims`, stage settings …) as a JSON object.
+    pub attributes: serde_json::Value,
+}
+
+/// Writes a field file atomically (temporary file + rename), gzip level `compression`.
+pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<(), DatasetError> {
+    let n = field.points.len();
+    if field.orientation.len() != n || field.hair.len() != n {
+        return Err(DatasetError::Invalid {
+            what: format!(
+                "field arrays disagree in length: points {n}, orientation {}, hair {}",
+                field.orientation.len(),
+                field.hair.len()
+            ),
+            path: path.to_path_buf(),
+        });
+    }
+    let tmp = temp_path(path);
+    let result = (|| {
+        let file = hdf5::File::with_options()
+            .with_fcpl(|p| p.obj_track_times(false))
+            .create(&tmp)
+            .map_err(h5err("creating the file", &tmp))?;
+        let root: &hdf5::Group = &file;
+        write_2d(root, "points", &field.points, compression, &tmp)?;
+        write_2d(root, "orientation", &field.orientation, compression, &tmp)?;
+        write_1d(root, "hair", &field.hair, compression, &tmp)?;
+        if let Some(obj) = field.attributes.as_object() {
+            for (k, v) in obj {
+                write_str_attr(&file, k, &v.to_string(), &tmp)?;
+            }
+        }
+        file.flush().map_err(h5err("flushing", &tmp))?;
+        file.close().map_err(h5err("closing", &tmp))?;
+        std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
+            action: "renaming the finished field",
+            source,
+            path: path.to_path_buf(),
+        })
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Reads a field file written by [`write_field`] (attributes not read back).
+pub fn read_field(path: &Path) -> Result<FieldFile, DatasetError> {
+    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    let points = read_2d::<f32, 3>(&file, "points", path)?;
+    let orientation = read_2d::<f32, 3>(&file, "orientation", path)?;
+    let hair = read_1d::<u8>(&file, "hair", path)?;
+    if orientation.len() != points.len() || hair.len() != points.len() {
+        return Err(DatasetError::Invalid { what: "field arrays disagree in length".into(), path: path.to_path_buf() });
+    }
+    Ok(FieldFile { points, orientation, hair, attributes: serde_json::Value::Null })
+}
+
 fn read_2d<T: hdf5::H5Type + Copy + Default, const N: usize>(
     file: &hdf5::File,
     name: &str,

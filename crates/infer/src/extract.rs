@@ -1,0 +1,895 @@
+//! Hybrid strand extraction from the (corrected) orientation field (SPEC §4 step 6, the
+//! paper's "Strands Extraction"): guide strands `G` grown CT2Hair-style from the field's point
+//! cloud, plus extra strands `E` advected from the scalp roots that `G` leaves uncovered.
+//!
+//! 1. **Mean-shift** (CT2Hair, after Nam et al. 2019). Each hair sample `(x, o)` is shifted
+//!    towards the weighted mean of the hair samples within `mean_shift_radius_mm` whose
+//!    orientation is within `mean_shift_max_angle_deg` of `o` as lines, with an Epanechnikov
+//!    kernel on the distance **perpendicular** to `o`, and only perpendicular to `o` (points
+//!    slide across strands onto their centre-lines, not along them). The orientation becomes
+//!    the kernel-weighted mean of the sign-aligned neighbour orientations, and its sign the
+//!    sign of the un-aligned (decoded) mean: a sample whose decoded sign is the odd one out in
+//!    its neighbourhood is flipped. `mean_shift_iterations` rounds at most, fewer once a round
+//!    moves the sample by less than 1 % of a voxel and turns it by less than 0.5°
+//!    (non-blurring: neighbours are always the original samples, read through the field's
+//!    dense lookup, no search structure). On a decoded field the voxel density is uniform inside the hair, so the
+//!    shift mostly pulls the boundary layer inwards and the orientation smoothing dominates.
+//! 2. **Segment tracing.** Hair samples are visited in a seeded random order; a sample whose
+//!    cell of a `segment_spacing_mm` grid no segment has crossed yet (and whose mean-shifted
+//!    position is outside the bust) seeds a segment: traced both ways from its mean-shifted
+//!    position along the mean-shifted field, `segment_points` steps each way at most, under
+//!    the stopping rules below. Every cell a segment crosses is marked, so segments tile the
+//!    hair volume about `segment_spacing_mm` apart. Each segment is oriented root → tip by the
+//!    vote `Σ tangent · decoded orientation` along it.
+//! 3. **Guided growing.** Candidate links tail(a) → head(b) join segment ends within
+//!    `connect_radius_mm` whose tangents agree within `connect_max_angle_deg`, with the gap
+//!    going forward and its straight fill inside the hair and outside the bust; links are
+//!    accepted greedily by cost (gap / radius + tangent disagreement + gap bend), each end at
+//!    most once, never closing a cycle (union-find). The chains are then grown at both ends
+//!    by advection in the mean-shifted field until a stopping rule fires (towards the root
+//!    that is normally the scalp: growing towards the root stops at the bust, it does not
+//!    glide). The root is the end nearer a scalp root; a chain becomes a guide when that end
+//!    is within `scalp_snap_mm` of a scalp root not claimed by a longer guide (longest
+//!    first: complete strands beat fragments). Guides cover the scalp roots within
+//!    `coverage_radius_mm` of their own root. Guide roots are where the growing met the
+//!    scalp, not moved onto the root they claim.
+//! 4. **Extra strands.** From every root not covered, forward advection in the field as given
+//!    (the corrected field, SPEC §4 step 6), in parallel.
+//!
+//! **Advection** (both for growing and for the extra strands) is a midpoint (RK2) step of
+//! `step_mm` in the line field aligned with the current heading (trilinear, see
+//! [`Field::orientation_near`]), and stops when the next point leaves the hair volume (its
+//! nearest node is not a hair sample), when the new direction turns from the current one by
+//! more than `acos(min_dot)` (MonoHair's 0.8), when the next point is inside the bust
+//! (`bust_sdf < 0`), where the field is absent, or at `max_points`. Tracing towards the tip,
+//! a next point less than half a voxel inside the bust is pushed back onto its surface
+//! (along the gradient of `bust_sdf`) instead: near the scalp the corrected field is
+//! tangent to it and a straight step is a chord, so hair lying on the head glides along it;
+//! deeper, the trace stops. Near a root the scalp is where the decoded class changes from
+//! body to hair, so for the first two voxels of arc length from a root the hair test is
+//! waived (and, where no field is there yet, the step goes straight on).
+//!
+//! **Initial heading at a root.** The field's line at the root (its samples aligned with the
+//! heaviest one), with its sign taken from the geometry when that is unambiguous
+//! (`|o·n| > 0.3` for the bust's outward normal `n = ∇bust_sdf`: hair leaves the scalp, never
+//! enters it) and otherwise (hair lying tangent on the scalp) from the vote of the decoded
+//! signs of the hair samples within two voxels. Roots whose surroundings (up to two voxels
+//! outwards) hold no hair get no strand.
+//!
+//! **Cost.** Mean-shift is `O(hair samples · (2·radius / voxel + 1)³ · iterations)` reading the
+//! dense lookup (the default 4 mm radius suits 2 mm voxels: 125 nodes per sample; at 1 mm
+//! voxels it is 729, so scale the radius with the voxel); tracing, linking and advection are
+//! linear in the samples, segments and roots (hash grids and a dense bitset, no all-pairs
+//! search; only the candidate links, a few per segment, are sorted); the stages are parallel
+//! where the work is independent (mean-shift, linking, growing, extra strands).
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use glam::{IVec3, Vec3};
+use hairtool_strands::Hairstyle;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::field::Field;
+
+/// Parameters of [`extract_strands`]. Lengths in millimetres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExtractConfig {
+    /// Advection and tracing step (about one voxel of the field).
+    pub step_mm: f32,
+    /// Most points of a strand (root included).
+    pub max_points: usize,
+    /// Stop when the next step direction · the current one falls below this (MonoHair: 0.8).
+    pub min_dot: f32,
+    /// Strands with fewer points are dropped.
+    pub min_strand_points: usize,
+    /// At most this many of the given roots are used (an even stride through them).
+    pub roots: usize,
+    /// Grow guide strands `G` (steps 1–3); when false only the advected strands `E` are made.
+    pub guide_strands: bool,
+    /// Mean-shift kernel radius.
+    pub mean_shift_radius_mm: f32,
+    /// Mean-shift rounds.
+    pub mean_shift_iterations: usize,
+    /// Neighbours whose line orientation differs more are ignored by the mean-shift.
+    pub mean_shift_max_angle_deg: f32,
+    /// Most steps of a segment each way from its seed.
+    pub segment_points: usize,
+    /// Cell of the grid whose crossed cells seed no further segment (spacing of the segments).
+    pub segment_spacing_mm: f32,
+    /// Segment ends farther apart are not linked.
+    pub connect_radius_mm: f32,
+    /// Segment ends whose tangents differ more (or whose gap bends more) are not linked.
+    pub connect_max_angle_deg: f32,
+    /// A grown chain is a guide when its root end is this close to a scalp root.
+    pub scalp_snap_mm: f32,
+    /// Scalp roots this close to a guide's root get no extra strand.
+    pub coverage_radius_mm: f32,
+    /// Seed of the segment seeding order.
+    pub seed: u64,
+}
+
+impl Default for ExtractConfig {
+    fn default() -> Self {
+        Self {
+            step_mm: 2.0,
+            max_points: 300,
+            min_dot: 0.8,
+            min_strand_points: 5,
+            roots: 10_000,
+            guide_strands: true,
+            mean_shift_radius_mm: 4.0,
+            mean_shift_iterations: 3,
+            mean_shift_max_angle_deg: 30.0,
+            segment_points: 12,
+            segment_spacing_mm: 4.0,
+            connect_radius_mm: 6.0,
+            connect_max_angle_deg: 30.0,
+            scalp_snap_mm: 4.0,
+            coverage_radius_mm: 2.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Why an advected strand stopped (counted in [`ExtractReport`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// The next point's nearest node is not a hair sample.
+    LeftHair,
+    /// The next direction turned more than `acos(min_dot)` from the current one.
+    Turned,
+    /// The next point is inside the bust.
+    Bust,
+    /// No hair sample around the current point.
+    NoField,
+    /// The strand has `max_points` points (or the segment its steps).
+    MaxPoints,
+}
+
+/// Counts of [`StopReason`]s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StopCounts {
+    pub left_hair: usize,
+    pub turned: usize,
+    pub bust: usize,
+    pub no_field: usize,
+    pub max_points: usize,
+}
+
+impl StopCounts {
+    fn add(&mut self, r: StopReason) {
+        match r {
+            StopReason::LeftHair => self.left_hair += 1,
+            StopReason::Turned => self.turned += 1,
+            StopReason::Bust => self.bust += 1,
+            StopReason::NoField => self.no_field += 1,
+            StopReason::MaxPoints => self.max_points += 1,
+        }
+    }
+}
+
+/// What [`extract_strands`] did, stage by stage.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ExtractReport {
+    /// Hair samples of the field.
+    pub hair_samples: usize,
+    /// Roots used (after the `roots` cap).
+    pub roots_used: usize,
+    /// Mean distance the mean-shift moved the hair samples.
+    pub mean_shift_mean_move_mm: f32,
+    /// Mean angle between decoded and mean-shifted orientations (as lines).
+    pub mean_shift_mean_turn_deg: f32,
+    /// Decoded signs the mean-shift flipped to agree with their neighbourhood.
+    pub mean_shift_sign_flips: usize,
+    /// Segments traced.
+    pub segments: usize,
+    /// Links accepted between segments.
+    pub links: usize,
+    /// Chains of linked segments (guide candidates).
+    pub chains: usize,
+    /// Chains dropped because their root end is not near a scalp root.
+    pub chains_unrooted: usize,
+    /// Chains dropped because a longer guide claimed the same root.
+    pub chains_duplicate: usize,
+    /// Roots covered by the guides (no extra strand).
+    pub roots_covered_by_guides: usize,
+    /// Roots with no hair around them (no strand).
+    pub roots_without_hair: usize,
+    /// Roots whose advected strand was shorter than `min_strand_points` (dropped).
+    pub extra_too_short: usize,
+    /// Why the extra strands stopped.
+    pub extra_stops: StopCounts,
+    /// Points of the output.
+    pub points: usize,
+    pub mean_shift_ms: f64,
+    pub segments_ms: f64,
+    pub guides_ms: f64,
+    pub extra_ms: f64,
+}
+
+/// The extracted hairstyle: guides first, then the extra strands.
+#[derive(Debug, Clone)]
+pub struct ExtractResult {
+    /// `G ∪ E`, root → tip, metres; strands `0..guide_count` are the guides.
+    pub hairstyle: Hairstyle,
+    pub guide_count: usize,
+    pub extra_count: usize,
+    pub report: ExtractReport,
+}
+
+/// A field's sample lattice read with replacement orientations (the decoded ones, or the
+/// mean-shifted ones), as a line field.
+#[derive(Clone, Copy)]
+struct LineField<'a> {
+    field: &'a Field,
+    orientation: &'a [Vec3],
+}
+
+impl LineField<'_> {
+    /// Trilinear blend over the hair nodes around `p`; each orientation flipped to agree with
+    /// `heading` unless `heading` is zero (then the signs are kept as they are). Unnormalised.
+    fn blend(&self, p: Vec3, heading: Vec3) -> Vec3 {
+        let grid = &self.field.grid;
+        let g = grid.grid_from_world(p);
+        let base = g.floor();
+        let f = g - base;
+        let mut acc = Vec3::ZERO;
+        if !(base.x.is_finite() && base.y.is_finite() && base.z.is_finite()) {
+            return acc;
+        }
+        for corner in 0..8u32 {
+            let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+            let (ix, iy, iz) = (base.x as i64 + dx as i64, base.y as i64 + dy as i64, base.z as i64 + dz as i64);
+            if ix < 0 || iy < 0 || iz < 0 {
+                continue;
+            }
+            let Some(s) = self.field.sample_at(ix as usize, iy as usize, iz as usize) else { continue };
+            if !self.field.hair[s] {
+                continue;
+            }
+            let w = (if dx == 1 { f.x } else { 1.0 - f.x })
+                * (if dy == 1 { f.y } else { 1.0 - f.y })
+                * (if dz == 1 { f.z } else { 1.0 - f.z });
+            let o = self.orientation[s];
+            acc += w * if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o };
+        }
+        acc
+    }
+
+    /// Decoded orientation of the heaviest hair node around `p` (a reference to align the
+    /// others with where no heading is known yet).
+    fn dominant(&self, p: Vec3) -> Option<Vec3> {
+        let g = self.field.grid.grid_from_world(p);
+        let base = g.floor();
+        let f = g - base;
+        let mut best: Option<(f32, Vec3)> = None;
+        for corner in 0..8u32 {
+            let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+            let (ix, iy, iz) = (base.x as i64 + dx as i64, base.y as i64 + dy as i64, base.z as i64 + dz as i64);
+            if ix < 0 || iy < 0 || iz < 0 {
+                continue;
+            }
+            let Some(s) = self.field.sample_at(ix as usize, iy as usize, iz as usize) else { continue };
+            if !self.field.hair[s] {
+                continue;
+            }
+            let w = (if dx == 1 { f.x } else { 1.0 - f.x })
+                * (if dy == 1 { f.y } else { 1.0 - f.y })
+                * (if dz == 1 { f.z } else { 1.0 - f.z });
+            if best.is_none_or(|(bw, _)| w > bw) {
+                best = Some((w, self.orientation[s]));
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    /// Vote of the decoded signs of the hair nodes within `reach` nodes of `p` on the line
+    /// `o`: positive when most agree with `o` (each weighted by how parallel it is).
+    fn sign_vote(&self, p: Vec3, o: Vec3, reach: i64) -> f32 {
+        let grid = &self.field.grid;
+        let g = grid.grid_from_world(p).round();
+        let (gx, gy, gz) = (g.x as i64, g.y as i64, g.z as i64);
+        let mut vote = 0.0;
+        for k in (gz - reach).max(0)..=(gz + reach).min(grid.dims[2] as i64 - 1) {
+            for j in (gy - reach).max(0)..=(gy + reach).min(grid.dims[1] as i64 - 1) {
+                for i in (gx - reach).max(0)..=(gx + reach).min(grid.dims[0] as i64 - 1) {
+                    if let Some(s) = self.field.sample_at(i as usize, j as usize, k as usize) {
+                        if self.field.hair[s] {
+                            vote += self.orientation[s].dot(o);
+                        }
+                    }
+                }
+            }
+        }
+        vote
+    }
+
+    /// Unit line-field direction at `p` agreeing with `heading`.
+    fn aligned(&self, p: Vec3, heading: Vec3) -> Option<Vec3> {
+        let acc = self.blend(p, heading);
+        let len = acc.length();
+        (len > 1e-6).then(|| acc / len)
+    }
+}
+
+/// Advection in a line field with the stopping rules of the module docs.
+struct Tracer<'a> {
+    lines: LineField<'a>,
+    bust_sdf: &'a (dyn Fn(Vec3) -> f32 + Sync),
+    step_m: f32,
+    min_dot: f32,
+    /// Penetrations of the bust up to this deep are pushed back onto its surface.
+    glide_m: f32,
+}
+
+impl Tracer<'_> {
+    /// Extends `points` (non-empty; its last point is the current one, `heading` the current
+    /// direction) until a stopping rule fires or it holds `max_len` points. Within `grace` of
+    /// `grace.0` (a root), leaving the hair volume is allowed and where the field is absent
+    /// the step goes straight on. With `glide`, shallow penetrations of the bust are pushed
+    /// back onto its surface (tracing towards the tip); without, they stop the trace (growing
+    /// towards the root, which is where the strand meets the scalp).
+    fn trace(
+        &self,
+        points: &mut Vec<Vec3>,
+        heading: Vec3,
+        max_len: usize,
+        grace: Option<(Vec3, f32)>,
+        glide: bool,
+    ) -> StopReason {
+        let h = self.step_m;
+        let mut t = heading.normalize_or_zero();
+        let Some(&start) = points.last() else { return StopReason::NoField };
+        let mut p = start;
+        let in_grace = |q: Vec3| grace.is_some_and(|(root, r)| (q - root).length() <= r);
+        loop {
+            if points.len() >= max_len {
+                return StopReason::MaxPoints;
+            }
+            let dir = match self.lines.aligned(p, t) {
+                Some(o1) => {
+                    let mid = p + 0.5 * h * o1;
+                    let o2 = self.lines.aligned(mid, o1).unwrap_or(o1);
+                    if t != Vec3::ZERO && (o1.dot(t) < self.min_dot || o2.dot(t) < self.min_dot) {
+                        return StopReason::Turned;
+                    }
+                    o2
+                }
+                None if in_grace(p) && t != Vec3::ZERO => t,
+                None => return StopReason::NoField,
+            };
+            let mut next = p + h * dir;
+            let depth = -(self.bust_sdf)(next);
+            if depth > 0.0 {
+                // Hair lying on the scalp glides along it: shallow penetrations (the field
+                // is tangent there, the step is a chord) are pushed back onto the surface.
+                if !glide || depth > self.glide_m {
+                    return StopReason::Bust;
+                }
+                let n = bust_normal(self.bust_sdf, next, 0.25 * self.glide_m.max(1e-4));
+                next += n * (depth + 1e-5);
+                if (self.bust_sdf)(next) < 0.0 {
+                    return StopReason::Bust;
+                }
+            }
+            if !self.lines.field.is_hair_at(next) && !in_grace(next) {
+                return StopReason::LeftHair;
+            }
+            points.push(next);
+            p = next;
+            t = dir;
+        }
+    }
+}
+
+/// Points bucketed in a hash grid of cubic cells (for neighbour queries up to one cell).
+struct PointHash {
+    cell_m: f32,
+    cells: HashMap<IVec3, Vec<u32>>,
+}
+
+impl PointHash {
+    fn new(points: impl Iterator<Item = Vec3>, cell_m: f32) -> Self {
+        let mut cells: HashMap<IVec3, Vec<u32>> = HashMap::new();
+        let cell_m = cell_m.max(1e-6);
+        for (i, p) in points.enumerate() {
+            cells.entry(Self::key_of(p, cell_m)).or_default().push(i as u32);
+        }
+        Self { cell_m, cells }
+    }
+
+    fn key_of(p: Vec3, cell_m: f32) -> IVec3 {
+        (p / cell_m).floor().as_ivec3()
+    }
+
+    /// Calls `f` with every point index in the 27 cells around `p` (a superset of those within
+    /// one cell of `p`).
+    fn for_each_near(&self, p: Vec3, mut f: impl FnMut(u32)) {
+        let k = Self::key_of(p, self.cell_m);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(v) = self.cells.get(&(k + IVec3::new(dx, dy, dz))) {
+                        v.iter().for_each(|&i| f(i));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Nearest of `points` to `p` within `radius_m` (≤ the cell).
+    fn nearest_within(&self, points: &[Vec3], p: Vec3, radius_m: f32) -> Option<(u32, f32)> {
+        let mut best: Option<(u32, f32)> = None;
+        self.for_each_near(p, |i| {
+            let d = (points[i as usize] - p).length();
+            if d <= radius_m && best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((i, d));
+            }
+        });
+        best
+    }
+}
+
+/// A dense bitset over a grid of cubic cells covering the field (cells outside count as set).
+struct CellBits {
+    origin: Vec3,
+    cell_m: f32,
+    dims: [usize; 3],
+    bits: Vec<u64>,
+}
+
+impl CellBits {
+    fn covering(field: &Field, cell_m: f32) -> Self {
+        let (lo, hi) = field.grid.bounds();
+        let cell_m = cell_m.max(field.grid.cell_m * 0.5);
+        let n = |e: f32| (e / cell_m).floor() as usize + 1;
+        let dims = [n(hi.x - lo.x), n(hi.y - lo.y), n(hi.z - lo.z)];
+        let len = dims[0] * dims[1] * dims[2];
+        Self { origin: lo, cell_m, dims, bits: vec![0; len.div_ceil(64)] }
+    }
+
+    fn index(&self, p: Vec3) -> Option<usize> {
+        let g = ((p - self.origin) / self.cell_m).floor();
+        let ok = |v: f32, d: usize| v >= 0.0 && (v as usize) < d;
+        (ok(g.x, self.dims[0]) && ok(g.y, self.dims[1]) && ok(g.z, self.dims[2]))
+            .then(|| g.x as usize + self.dims[0] * (g.y as usize + self.dims[1] * g.z as usize))
+    }
+
+    fn get(&self, p: Vec3) -> bool {
+        self.index(p).is_none_or(|i| self.bits[i / 64] >> (i % 64) & 1 == 1)
+    }
+
+    fn set(&mut self, p: Vec3) {
+        if let Some(i) = self.index(p) {
+            self.bits[i / 64] |= 1 << (i % 64);
+        }
+    }
+}
+
+/// Step 1: mean-shifted positions and orientations of every sample (non-hair samples keep
+/// theirs). Returns also (mean move, mean turn in degrees, sign flips).
+fn mean_shift(
+    field: &Field,
+    bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
+    cfg: &ExtractConfig,
+) -> (Vec<Vec3>, Vec<Vec3>, (f32, f32, usize)) {
+    let grid = field.grid;
+    let r = cfg.mean_shift_radius_mm / 1000.0;
+    let reach = (r / grid.cell_m).ceil() as i64;
+    let cos_max = cfg.mean_shift_max_angle_deg.to_radians().cos();
+    let dims = [grid.dims[0] as i64, grid.dims[1] as i64, grid.dims[2] as i64];
+    let shifted: Vec<(Vec3, Vec3, f32, f32, bool)> = (0..field.len())
+        .into_par_iter()
+        .map(|i| {
+            let x0 = field.position(i);
+            let o0 = field.orientation[i];
+            if !field.hair[i] || cfg.mean_shift_iterations == 0 || r <= 0.0 {
+                return (x0, o0, 0.0, 0.0, false);
+            }
+            let (mut q, mut o) = (x0, o0);
+            let mut raw = o0;
+            for _ in 0..cfg.mean_shift_iterations {
+                let g = grid.grid_from_world(q).round();
+                let (gx, gy, gz) = (g.x as i64, g.y as i64, g.z as i64);
+                let (mut acc_shift, mut acc_w, mut acc_o, mut acc_raw) = (Vec3::ZERO, 0.0f32, Vec3::ZERO, Vec3::ZERO);
+                for k in (gz - reach).max(0)..=(gz + reach).min(dims[2] - 1) {
+                    for j in (gy - reach).max(0)..=(gy + reach).min(dims[1] - 1) {
+                        for ii in (gx - reach).max(0)..=(gx + reach).min(dims[0] - 1) {
+                            let Some(s) = field.sample_at(ii as usize, j as usize, k as usize) else { continue };
+                            if !field.hair[s] {
+                                continue;
+                            }
+                            let os = field.orientation[s];
+                            let c = os.dot(o);
+                            if c.abs() < cos_max {
+                                continue;
+                            }
+                            let d = grid.node_position(ii as usize, j as usize, k as usize) - q;
+                            if d.length_squared() > r * r {
+                                continue;
+                            }
+                            let perp = d - d.dot(o) * o;
+                            let w = 1.0 - perp.length_squared() / (r * r);
+                            acc_shift += w * perp;
+                            acc_w += w;
+                            acc_o += w * if c < 0.0 { -os } else { os };
+                            acc_raw += w * os;
+                        }
+                    }
+                }
+                if acc_w <= 0.0 {
+                    break;
+                }
+                let shift = acc_shift / acc_w;
+                let o_new = acc_o.normalize_or(o);
+                q += shift;
+                let settled = shift.length() < 0.01 * grid.cell_m && o_new.dot(o) > 0.99996;
+                o = o_new;
+                raw = acc_raw;
+                if settled {
+                    break; // converged (inside uniform hair: at once)
+                }
+            }
+            // The sign of the neighbourhood's decoded orientations.
+            let flipped = raw.dot(o) < 0.0;
+            if flipped {
+                o = -o;
+            }
+            if !field.is_hair_at(q) || bust_sdf(q) < 0.0 {
+                q = x0;
+            }
+            let turn = o.dot(o0).abs().min(1.0).acos().to_degrees();
+            (q, o, (q - x0).length(), turn, flipped && o.dot(o0) < 0.0)
+        })
+        .collect();
+    let hair = field.hair_count().max(1) as f64;
+    let (mut mv, mut turn, mut flips) = (0.0f64, 0.0f64, 0usize);
+    for (i, s) in shifted.iter().enumerate() {
+        if field.hair[i] {
+            mv += s.2 as f64;
+            turn += s.3 as f64;
+            flips += s.4 as usize;
+        }
+    }
+    let positions = shifted.iter().map(|s| s.0).collect();
+    let orientations = shifted.iter().map(|s| s.1).collect();
+    (positions, orientations, ((mv / hair * 1000.0) as f32, (turn / hair) as f32, flips))
+}
+
+/// Unit tangents at the start of `s` and at its end, over up to 3 steps (the last step
+/// before a stop is often already bent by whatever stopped the trace).
+fn end_tangents(s: &[Vec3]) -> (Vec3, Vec3) {
+    let n = s.len();
+    if n < 2 {
+        return (Vec3::ZERO, Vec3::ZERO);
+    }
+    let k = 3.min(n - 1);
+    let head = (s[k] - s[0]).normalize_or_zero();
+    let tail = (s[n - 1] - s[n - 1 - k]).normalize_or_zero();
+    (head, tail)
+}
+
+/// Straight fill points strictly between `a` and `b` at about `step_m` spacing.
+fn gap_fill(a: Vec3, b: Vec3, step_m: f32) -> Vec<Vec3> {
+    let d = (b - a).length();
+    let n = (d / step_m).round() as usize;
+    (1..n).map(|k| a.lerp(b, k as f32 / n as f32)).collect()
+}
+
+fn find(parent: &mut [u32], mut a: u32) -> u32 {
+    while parent[a as usize] != a {
+        let up = parent[parent[a as usize] as usize];
+        parent[a as usize] = up;
+        a = up;
+    }
+    a
+}
+
+/// Outward bust normal at `p` (central differences of step `h`).
+fn bust_normal(bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync), p: Vec3, h: f32) -> Vec3 {
+    Vec3::new(
+        bust_sdf(p + Vec3::X * h) - bust_sdf(p - Vec3::X * h),
+        bust_sdf(p + Vec3::Y * h) - bust_sdf(p - Vec3::Y * h),
+        bust_sdf(p + Vec3::Z * h) - bust_sdf(p - Vec3::Z * h),
+    )
+    .normalize_or_zero()
+}
+
+/// Steps 2–3: guide strands (root → tip) and the indices of the roots they cover.
+fn guides(
+    field: &Field,
+    ms_pos: &[Vec3],
+    ms_orient: &[Vec3],
+    roots: &[Vec3],
+    bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
+    cfg: &ExtractConfig,
+    report: &mut ExtractReport,
+) -> (Vec<Vec<Vec3>>, Vec<bool>) {
+    let mut covered = vec![false; roots.len()];
+    let step_m = cfg.step_mm / 1000.0;
+    let lines = LineField { field, orientation: ms_orient };
+    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m };
+    let t = Instant::now();
+
+    // Segment tracing.
+    let mut order: Vec<u32> = (0..field.len() as u32).filter(|&i| field.hair[i as usize]).collect();
+    order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed));
+    let mut crossed = CellBits::covering(field, cfg.segment_spacing_mm / 1000.0);
+    let mut segments: Vec<Vec<Vec3>> = Vec::new();
+    for &i in &order {
+        let (q, o) = (ms_pos[i as usize], ms_orient[i as usize]);
+        if crossed.get(q) || bust_sdf(q) < 0.0 {
+            continue;
+        }
+        crossed.set(q);
+        let mut fwd = vec![q];
+        tracer.trace(&mut fwd, o, cfg.segment_points + 1, None, false);
+        let mut bwd = vec![q];
+        tracer.trace(&mut bwd, -o, cfg.segment_points + 1, None, false);
+        let mut seg: Vec<Vec3> = bwd.into_iter().rev().collect();
+        seg.extend_from_slice(&fwd[1..]);
+        if seg.len() < 3 {
+            continue;
+        }
+        for &p in &seg {
+            crossed.set(p);
+        }
+        // Root → tip by the decoded (sign-denoised) orientations along the segment.
+        let vote: f32 = seg.windows(2).map(|w| (w[1] - w[0]).dot(lines.blend(0.5 * (w[0] + w[1]), Vec3::ZERO))).sum();
+        if vote < 0.0 {
+            seg.reverse();
+        }
+        segments.push(seg);
+    }
+    report.segments = segments.len();
+    report.segments_ms = t.elapsed().as_secs_f64() * 1000.0;
+    let t = Instant::now();
+    if segments.is_empty() || roots.is_empty() {
+        report.chains = 0;
+        report.guides_ms = t.elapsed().as_secs_f64() * 1000.0;
+        return (Vec::new(), covered);
+    }
+
+    // Candidate links tail(a) → head(b), accepted greedily by cost.
+    let connect_m = cfg.connect_radius_mm / 1000.0;
+    let cos_link = cfg.connect_max_angle_deg.to_radians().cos();
+    let ends: Vec<(Vec3, Vec3)> = segments.iter().map(|s| end_tangents(s)).collect();
+    let heads = PointHash::new(segments.iter().map(|s| s[0]), connect_m);
+    let mut candidates: Vec<(f32, u32, u32)> = (0..segments.len())
+        .into_par_iter()
+        .flat_map_iter(|a| {
+            let tail = *segments[a].last().unwrap_or(&segments[a][0]);
+            let te = ends[a].1;
+            let mut found = Vec::new();
+            heads.for_each_near(tail, |b| {
+                let b = b as usize;
+                if b == a {
+                    return;
+                }
+                let th = ends[b].0;
+                let gap = segments[b][0] - tail;
+                let dist = gap.length();
+                if dist > connect_m || te.dot(th) < cos_link {
+                    return;
+                }
+                let bend = if dist > 0.5 * step_m { gap.dot(te) / dist } else { 1.0 };
+                if bend < cos_link {
+                    return;
+                }
+                let fill_ok =
+                    gap_fill(tail, segments[b][0], step_m).iter().all(|&p| field.is_hair_at(p) && bust_sdf(p) >= 0.0);
+                if fill_ok {
+                    let cost = dist / connect_m + (1.0 - te.dot(th)) + (1.0 - bend);
+                    found.push((cost, a as u32, b as u32));
+                }
+            });
+            found
+        })
+        .collect();
+    candidates.sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let n = segments.len();
+    let (mut succ, mut has_pred) = (vec![u32::MAX; n], vec![false; n]);
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    for &(_, a, b) in &candidates {
+        if succ[a as usize] != u32::MAX || has_pred[b as usize] {
+            continue;
+        }
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra == rb {
+            continue;
+        }
+        parent[ra as usize] = rb;
+        succ[a as usize] = b;
+        has_pred[b as usize] = true;
+        report.links += 1;
+    }
+    // Chains (paths: every segment has at most one successor and predecessor, no cycles).
+    let mut chains: Vec<Vec<Vec3>> = Vec::new();
+    for start in 0..n {
+        if has_pred[start] {
+            continue;
+        }
+        let mut poly = segments[start].clone();
+        let mut s = succ[start];
+        while s != u32::MAX {
+            let next = &segments[s as usize];
+            let last = *poly.last().unwrap_or(&next[0]);
+            if (next[0] - last).length() < 0.5 * step_m {
+                poly.extend_from_slice(&next[1..]);
+            } else {
+                poly.extend(gap_fill(last, next[0], step_m));
+                poly.extend_from_slice(next);
+            }
+            s = succ[s as usize];
+        }
+        chains.push(poly);
+    }
+    report.chains = chains.len();
+
+    // Growing at both ends, then the root end is the one nearer a scalp root.
+    let snap_m = cfg.scalp_snap_mm / 1000.0;
+    let root_hash = PointHash::new(roots.iter().copied(), snap_m.max(cfg.coverage_radius_mm / 1000.0));
+    let max_points = cfg.max_points.max(2);
+    // Per chain: the grown polyline, and the scalp root near its root end (index, distance).
+    type Grown = (Vec<Vec3>, Option<(u32, f32)>);
+    let mut grown: Vec<Grown> = chains
+        .into_par_iter()
+        .map(|chain| {
+            let (th, _) = end_tangents(&chain);
+            let mut back = vec![chain[0]];
+            let budget = max_points.saturating_sub(chain.len()) + 1;
+            tracer.trace(&mut back, -th, budget, None, false);
+            let mut poly: Vec<Vec3> = back.into_iter().rev().collect();
+            poly.extend_from_slice(&chain[1..]);
+            let (_, te) = end_tangents(&poly);
+            if poly.len() < max_points {
+                tracer.trace(&mut poly, te, max_points, None, true);
+            }
+            let first = root_hash.nearest_within(roots, poly[0], snap_m);
+            let last = root_hash.nearest_within(roots, poly[poly.len() - 1], snap_m);
+            let root = match (first, last) {
+                (Some(f), Some(l)) if l.1 < f.1 => {
+                    poly.reverse();
+                    Some(l)
+                }
+                (None, Some(l)) => {
+                    poly.reverse();
+                    Some(l)
+                }
+                (f, _) => f,
+            };
+            poly.truncate(max_points);
+            (poly, root)
+        })
+        .collect();
+    // Longest first: each scalp root is claimed by at most one guide.
+    grown.sort_by_key(|g| std::cmp::Reverse(g.0.len()));
+    let mut claimed = vec![false; roots.len()];
+    let cover_m = cfg.coverage_radius_mm / 1000.0;
+    let mut out = Vec::new();
+    for (poly, root) in grown {
+        let Some((r, _)) = root else {
+            report.chains_unrooted += 1;
+            continue;
+        };
+        if poly.len() < cfg.min_strand_points.max(2) {
+            report.chains_unrooted += 1;
+            continue;
+        }
+        if claimed[r as usize] {
+            report.chains_duplicate += 1;
+            continue;
+        }
+        claimed[r as usize] = true;
+        covered[r as usize] = true;
+        root_hash.for_each_near(poly[0], |i| {
+            if (roots[i as usize] - poly[0]).length() <= cover_m {
+                covered[i as usize] = true;
+            }
+        });
+        out.push(poly);
+    }
+    report.roots_covered_by_guides = covered.iter().filter(|&&c| c).count();
+    report.guides_ms = t.elapsed().as_secs_f64() * 1000.0;
+    (out, covered)
+}
+
+/// Initial heading at `root` (see the module docs), or `None` without hair nearby.
+fn root_heading(lines: LineField<'_>, bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync), root: Vec3) -> Option<Vec3> {
+    let cell = lines.field.grid.cell_m;
+    let n = bust_normal(bust_sdf, root, 0.5 * cell);
+    let (probe, reference) =
+        (0..=4).map(|k| root + n * (0.5 * cell * k as f32)).find_map(|p| lines.dominant(p).map(|o| (p, o)))?;
+    // The line through the root, its samples aligned with one of them (aligning with the
+    // normal would split a field tangent to the scalp).
+    let o = lines.aligned(probe, reference)?;
+    let geometric = o.dot(n);
+    if geometric.abs() > 0.3 {
+        return Some(if geometric < 0.0 { -o } else { o });
+    }
+    let decoded = lines.sign_vote(probe, o, 2);
+    Some(if decoded < 0.0 || (decoded == 0.0 && geometric < 0.0) { -o } else { o })
+}
+
+/// Extracts `G ∪ E` from `field` (see the module docs). `roots` are scalp positions in the
+/// bust frame (e.g. [`hairtool_geometry::bust::sample_roots`] on the bust, or the points of
+/// HairStep's `roots10k.obj`); `bust_sdf` is the bust's signed distance (negative inside),
+/// e.g. [`hairtool_geometry::bust::bust_sdf`] or a sampled mesh SDF.
+pub fn extract_strands(
+    field: &Field,
+    roots: &[Vec3],
+    bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
+    cfg: &ExtractConfig,
+) -> ExtractResult {
+    let mut report = ExtractReport { hair_samples: field.hair_count(), ..Default::default() };
+    // The roots cap: an even stride.
+    let roots: Vec<Vec3> = if roots.len() > cfg.roots {
+        (0..cfg.roots).map(|k| roots[k * roots.len() / cfg.roots]).collect()
+    } else {
+        roots.to_vec()
+    };
+    report.roots_used = roots.len();
+    let step_m = cfg.step_mm / 1000.0;
+    if report.hair_samples == 0 || !step_m.is_finite() || step_m <= 0.0 {
+        return ExtractResult { hairstyle: Hairstyle::new(), guide_count: 0, extra_count: 0, report };
+    }
+
+    let (guide_strands, covered) = if cfg.guide_strands {
+        let t = Instant::now();
+        let (ms_pos, ms_orient, (mv, turn, flips)) = mean_shift(field, bust_sdf, cfg);
+        report.mean_shift_ms = t.elapsed().as_secs_f64() * 1000.0;
+        report.mean_shift_mean_move_mm = mv;
+        report.mean_shift_mean_turn_deg = turn;
+        report.mean_shift_sign_flips = flips;
+        guides(field, &ms_pos, &ms_orient, &roots, bust_sdf, cfg, &mut report)
+    } else {
+        (Vec::new(), vec![false; roots.len()])
+    };
+
+    let t = Instant::now();
+    let lines = LineField { field, orientation: &field.orientation };
+    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m };
+    let grace_m = 2.0 * field.grid.cell_m;
+    let max_points = cfg.max_points.max(1);
+    let extra: Vec<Option<(Vec<Vec3>, StopReason)>> = roots
+        .par_iter()
+        .zip(covered.par_iter())
+        .map(|(&root, &cov)| {
+            if cov {
+                return None;
+            }
+            let Some(heading) = root_heading(lines, bust_sdf, root) else {
+                return Some((Vec::new(), StopReason::NoField));
+            };
+            let mut points = vec![root];
+            let stop = tracer.trace(&mut points, heading, max_points, Some((root, grace_m)), true);
+            Some((points, stop))
+        })
+        .collect();
+    let mut hairstyle = Hairstyle::new();
+    for g in &guide_strands {
+        hairstyle.push_strand(g);
+    }
+    let mut extra_count = 0;
+    for (points, stop) in extra.into_iter().flatten() {
+        if points.is_empty() {
+            report.roots_without_hair += 1;
+            continue;
+        }
+        if points.len() < cfg.min_strand_points.max(2) {
+            report.extra_too_short += 1;
+            continue;
+        }
+        report.extra_stops.add(stop);
+        hairstyle.push_strand(&points);
+        extra_count += 1;
+    }
+    report.extra_ms = t.elapsed().as_secs_f64() * 1000.0;
+    report.points = hairstyle.num_points();
+    ExtractResult { hairstyle, guide_count: guide_strands.len(), extra_count, report }
+}

@@ -1,0 +1,74 @@
+//! `hairtool compare`: the paper's Table 2 metrics for any strands against 2D labels.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use hairtool_strands::frames::{FramePreset, FrameSpec};
+use hairtool_strands::{read_strands, ReadOptions};
+
+use crate::infer::load_labels;
+use crate::infer::metrics::image_agreement;
+
+/// Image agreement of strands with a strand map and mask under a camera (Table 2): render
+/// the strands' 2D orientation map and silhouette (occluded by the bust when given), then the
+/// IoU with the mask and the mean angular error against the map where both are hair. Works
+/// for any tool's strands (any supported format).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompareCommand {
+    /// Strands (any supported format).
+    #[arg(long)]
+    pub strands: PathBuf,
+    /// Strand map PNG (HairStep encoding).
+    #[arg(long)]
+    pub strand_map: PathBuf,
+    /// Hair mask PNG (default: the strand map's R channel).
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+    /// Camera JSON or HairStep param.npy.
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// Frame of the strands: usc, difflocks, ct2hair, mm, cm.
+    #[arg(long, default_value = "usc")]
+    pub frame: FramePreset,
+    /// Occluding mesh in the camera's frame (e.g. the bust).
+    #[arg(long)]
+    pub bust: Option<PathBuf>,
+    /// Line width of the rendered strands in pixels.
+    #[arg(long, default_value_t = 2.0)]
+    pub line_px: f32,
+    /// Also write the rendered strand map here.
+    #[arg(long)]
+    pub rendered_map: Option<PathBuf>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl CompareCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        let (mut hair, _) = read_strands(&self.strands, &ReadOptions::default())
+            .with_context(|| format!("reading {}", self.strands.display()))?;
+        FrameSpec::preset(self.frame).apply(&mut hair)?;
+        let labels = load_labels(&self.strand_map, self.mask.as_deref(), &self.camera)?;
+        let bust = match &self.bust {
+            Some(p) => Some(crate::cli::bust::load_bust(Some(p))?),
+            None => None,
+        };
+        let (a, rendered) =
+            image_agreement(&hair, bust.as_ref(), &labels.camera, &labels.map, &labels.mask, self.line_px)?;
+        if let Some(p) = &self.rendered_map {
+            rendered.save_strand_map(p, hairtool_render::orientation::StrandMapAxes::default())?;
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&a)?);
+        } else {
+            let deg = |v: Option<f64>| v.map(|e| format!("{e:.2}°")).unwrap_or_else(|| "–".into());
+            println!("IoU                      {:.4}", a.iou);
+            println!("orientation error        {} (median {})", deg(a.orientation_error_deg), deg(a.orientation_median_deg));
+            println!("line orientation error   {}", deg(a.line_orientation_error_deg));
+            println!("pixels compared          {}", a.pixels_compared);
+            println!("hair pixels (rendered / input) {} / {}", a.rendered_hair_pixels, a.input_hair_pixels);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,119 @@
+//! `hairtool infer`: strands from an LRM mesh, a strand map, a mask and a camera.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::infer::{run_infer, FitMode, InferConfig, InferInputs};
+
+/// Reconstruct strands from an LRM mesh plus 2D labels (SPEC §4): fit the mesh into the bust
+/// frame, lift the strand map onto it, optimise the latent code from the checkpoint's mean
+/// latent, decode the field inside the mesh, correct it along the surface, extract strands from
+/// the scalp, refine once. Writes strands (.data .hair .ply .usda), field.h5, previews and
+/// report.json into --out.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InferCommand {
+    /// The LRM mesh (OBJ, PLY, STL): hair + head (+ shoulders), any units and pose.
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// The strand map PNG (HairStep encoding: R = hair + 0.5·body, G,B = 2D direction).
+    #[arg(long)]
+    pub strand_map: PathBuf,
+    /// Hair mask PNG (default: the strand map's R channel).
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+    /// Camera JSON (see docs/conventions.md) or HairStep's param.npy.
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// A training run folder (its final checkpoint, with the mean latent).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// User strokes JSON: {"strokes": [{"camera": {...} | "cam.json", "points": [[x, y], ...]}]}.
+    #[arg(long)]
+    pub strokes: Option<PathBuf>,
+    /// 3D landmarks JSON {"mesh": [[x,y,z],...], "template": [[x,y,z],...]} for the coarse fit.
+    #[arg(long)]
+    pub landmarks: Option<PathBuf>,
+    /// Template bust (default: the procedural bust).
+    #[arg(long)]
+    pub bust: Option<PathBuf>,
+    /// Scalp roots (OBJ/PLY vertices, e.g. HairStep's roots10k.obj; default: sampled on the bust's scalp).
+    #[arg(long)]
+    pub roots: Option<PathBuf>,
+    /// Settings (TOML; see configs/infer.toml). Flags below override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// auto (ICP, keep the frame if that fails and the mesh is around the bust), icp, none.
+    #[arg(long, value_enum)]
+    pub fit: Option<FitMode>,
+    /// Latent optimisation steps per pass.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Field grid spacing in millimetres.
+    #[arg(long)]
+    pub grid_mm: Option<f32>,
+    /// Ablation: no refinement loop.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Ablation: no surface-guided correction.
+    #[arg(long)]
+    pub no_correct: bool,
+    /// Ablation: no 2D labels (the SDF term only).
+    #[arg(long)]
+    pub no_labels: bool,
+    /// No progress display.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl InferCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        let mut config = match &self.config {
+            Some(p) => InferConfig::load(p)?,
+            None => InferConfig::default(),
+        };
+        if let Some(f) = self.fit {
+            config.fit_mode = f;
+        }
+        if let Some(i) = self.iterations {
+            config.optimise.iterations = i;
+        }
+        if let Some(g) = self.grid_mm {
+            config.field_cell_mm = g;
+        }
+        config.refine &= !self.no_refine;
+        config.correct &= !self.no_correct;
+        config.use_labels &= !self.no_labels;
+        let inputs = InferInputs {
+            mesh: self.mesh.clone(),
+            strand_map: self.strand_map.clone(),
+            mask: self.mask.clone(),
+            camera: self.camera.clone(),
+            checkpoint: self.checkpoint.clone(),
+            out: self.out.clone(),
+            strokes: self.strokes.clone(),
+            landmarks: self.landmarks.clone(),
+            bust: self.bust.clone(),
+            roots: self.roots.clone(),
+            config,
+            progress: !self.quiet,
+        };
+        let report = run_infer(&inputs).with_context(|| format!("reconstructing {}", self.mesh.display()))?;
+        let a = &report.image_agreement;
+        println!(
+            "{} strands; IoU {:.3}, orientation error {} (Table 2, input view); {:.1} s",
+            report.refined.as_ref().unwrap_or(&report.first).strands,
+            a.iou,
+            a.orientation_error_deg.map(|e| format!("{e:.1}°")).unwrap_or_else(|| "–".into()),
+            report.total_seconds
+        );
+        for w in &report.warnings {
+            println!("warning: {w}");
+        }
+        println!("written: {}", self.out.join("report.json").display());
+        Ok(())
+    }
+}

@@ -1,0 +1,213 @@
+//! `hairtool infer` end to end on a synthetic case (CPU, a briefly trained tiny model): the
+//! procedural dataset is synthesised, a model trained for a few steps, one held-out hairstyle
+//! made into a case (its surface moved by a random similarity, its strand map, mask and
+//! camera rendered), and `infer` must recover the similarity and write every output.
+//! Reconstruction quality needs a trained model: see docs/infer.md for the benchmark figures.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn hairtool(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hairtool")).args(args).output().expect("run hairtool")
+}
+
+fn ok(out: std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A tiny dataset and a model trained on it for a few steps (shared by the tests of this file).
+fn trained(dir: &Path) -> (PathBuf, PathBuf) {
+    let coll = dir.join("collection");
+    ok(hairtool(&["collection", "--count", "4", "--strands", "500", "--points-per-strand", "32", "--out", s(&coll)]));
+    let synth_cfg = dir.join("synth.toml");
+    std::fs::write(
+        &synth_cfg,
+        "queries = 20000\nbust_points = 4000\nsalient_points = 2048\nclusters = 16\nuniform_cell_mm = 4.0\nkeep_dist_mm = 4.0\nval_fraction = 0.0\ntest_fraction = 0.0\n",
+    )
+    .unwrap();
+    let data = dir.join("synth");
+    ok(hairtool(&["synth", s(&coll), "--out", s(&data), "--config", s(&synth_cfg), "--jobs", "2"]));
+    let train_cfg = dir.join("train.toml");
+    std::fs::write(
+        &train_cfg,
+        r#"batch_size = 2
+iterations = 12
+seed = 0
+checkpoint_every = 12
+[model]
+width = 32
+heads = 2
+encoder_layers = 1
+decoder_layers = 1
+latent_channels = 8
+tokens = 32
+fourier_frequencies = 8
+mlp_ratio = 2
+logvar_min = -30.0
+logvar_max = 20.0
+layer_norm_eps = 1e-5
+[optimizer]
+learning_rate = 3e-3
+[sampling]
+uniform_points = 256
+salient_points = 128
+queries_per_iter = 512
+"#,
+    )
+    .unwrap();
+    let run = dir.join("run");
+    ok(hairtool(&["train", "--data", s(&data), "--config", s(&train_cfg), "--out", s(&run), "--quiet"]));
+    (data, run)
+}
+
+#[test]
+fn infer_recovers_the_similarity_and_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, run) = trained(dir.path());
+    let name = "curly_0002";
+    let case = dir.path().join("case");
+    ok(hairtool(&[
+        "case",
+        "--strands",
+        s(&dir.path().join(format!("collection/{name}.data"))),
+        "--tuple",
+        s(&data.join(format!("tuples/{name}.h5"))),
+        "--out",
+        s(&case),
+        "--rotate-deg",
+        "25",
+        "--seed",
+        "3",
+        "--size",
+        "256",
+    ]));
+    let out = dir.path().join("out");
+    let text = ok(hairtool(&[
+        "infer",
+        "--mesh",
+        s(&case.join("lrm.obj")),
+        "--strand-map",
+        s(&case.join("strand_map.png")),
+        "--mask",
+        s(&case.join("mask.png")),
+        "--camera",
+        s(&case.join("camera.json")),
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&out),
+        "--iterations",
+        "8",
+        "--grid-mm",
+        "8",
+        "--fit",
+        "icp",
+        "--quiet",
+    ]));
+    assert!(text.contains("IoU"), "{text}");
+    for f in [
+        "strands.data",
+        "strands.hair",
+        "strands.ply",
+        "strands.usda",
+        "field.h5",
+        "preview_input_view.png",
+        "preview_views.png",
+        "maps.png",
+        "report.json",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(case.join("truth.json")).unwrap()).unwrap();
+    let found = &report["transform"];
+    let want = &truth["bust_from_lrm"];
+    let scale = |v: &serde_json::Value| v["scale"].as_f64().unwrap();
+    assert!((scale(found) / scale(want) - 1.0).abs() < 0.02, "scale {found} vs {want}");
+    let q = |v: &serde_json::Value| -> [f64; 4] {
+        let a = v["rotation_wxyz"].as_array().unwrap();
+        [0, 1, 2, 3].map(|k| a[k].as_f64().unwrap())
+    };
+    let (a, b) = (q(found), q(want));
+    let dot = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]).abs().min(1.0);
+    let angle = 2.0 * dot.acos().to_degrees();
+    assert!(angle < 2.0, "rotation off by {angle}°");
+    // Every stage is timed; the refinement ran; Table 2 is reported.
+    let stages: Vec<&str> = report["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    for st in ["fit", "lift", "surface", "optimise", "field", "correct", "extract", "refine-optimise", "outputs"] {
+        assert!(stages.contains(&st), "stage {st} missing from {stages:?}");
+    }
+    assert!(report["image_agreement"]["iou"].as_f64().unwrap().is_finite());
+    assert!(report["lift"]["hair_points"].as_u64().unwrap() > 100);
+    let field = hairtool_dataset::read_field(&out.join("field.h5")).unwrap();
+    assert!(!field.points.is_empty());
+
+    // The same case again without labels, correction and refinement (the ablations run).
+    let ablation = dir.path().join("ablation");
+    ok(hairtool(&[
+        "infer",
+        "--mesh",
+        s(&case.join("lrm.obj")),
+        "--strand-map",
+        s(&case.join("strand_map.png")),
+        "--camera",
+        s(&case.join("camera.json")),
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&ablation),
+        "--iterations",
+        "4",
+        "--grid-mm",
+        "10",
+        "--no-labels",
+        "--no-correct",
+        "--no-refine",
+        "--quiet",
+    ]));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ablation.join("report.json")).unwrap()).unwrap();
+    assert!(report["refined"].is_null());
+    assert!(report["first"]["correction"].is_null());
+
+    // Compare: the ground truth against its own labels agrees well.
+    let cmp = ok(hairtool(&[
+        "compare",
+        "--strands",
+        s(&case.join("truth.data")),
+        "--strand-map",
+        s(&case.join("strand_map.png")),
+        "--camera",
+        s(&case.join("camera_bust.json")),
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&cmp).unwrap();
+    assert!(v["iou"].as_f64().unwrap() > 0.5, "{v}");
+
+    // Bad input: a missing mesh is named, nothing is written.
+    let bad = hairtool(&[
+        "infer",
+        "--mesh",
+        s(&dir.path().join("nope.obj")),
+        "--strand-map",
+        s(&case.join("strand_map.png")),
+        "--camera",
+        s(&case.join("camera.json")),
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&dir.path().join("bad")),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("nope.obj"));
+}

@@ -55,9 +55,41 @@ pub fn nodes_below(spec: &GridSpec, sdf: &MeshSdf, offset_m: f32) -> Vec<bool> {
         .collect()
 }
 
-/// Ω: the nodes of `spec` inside `input` and not deeper than `bust_margin_m` inside `bust`.
-pub fn omega_nodes(spec: &GridSpec, input: &MeshSdf, bust: &MeshSdf, bust_margin_m: f32) -> Vec<u32> {
-    let inside = nodes_below(spec, input, 0.0);
+/// Ω: the nodes of `spec` inside `input`, plus those within `band_m` of a scalp root (so that
+/// every root starts in the field even where the input mesh does not reach the scalp), and
+/// not deeper than `bust_margin_m` inside `bust`.
+pub fn omega_nodes(
+    spec: &GridSpec,
+    input: &MeshSdf,
+    bust: &MeshSdf,
+    bust_margin_m: f32,
+    roots: &[Vec3],
+    band_m: f32,
+) -> Vec<u32> {
+    let mut inside = nodes_below(spec, input, 0.0);
+    if band_m > 0.0 {
+        let r = (band_m / spec.cell_m).ceil() as i64;
+        for &p in roots {
+            let g = spec.grid_from_world(p).round();
+            for dz in -r..=r {
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let (i, j, k) = (g.x as i64 + dx, g.y as i64 + dy, g.z as i64 + dz);
+                        if i < 0 || j < 0 || k < 0 {
+                            continue;
+                        }
+                        let (i, j, k) = (i as usize, j as usize, k as usize);
+                        if i >= spec.dims[0] || j >= spec.dims[1] || k >= spec.dims[2] {
+                            continue;
+                        }
+                        if (spec.node_position(i, j, k) - p).length() <= band_m {
+                            inside[spec.index(i, j, k)] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
     let deep = nodes_below(spec, bust, bust_margin_m);
     (0..spec.len() as u32).filter(|&n| inside[n as usize] && !deep[n as usize]).collect()
 }

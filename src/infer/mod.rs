@@ -91,6 +91,9 @@ pub struct InferConfig {
     pub field_cell_mm: f32,
     /// Nodes deeper than this inside the bust are not decoded.
     pub bust_margin_mm: f32,
+    /// Ω also takes the nodes this close to a scalp root, so every root starts in the field
+    /// (an input mesh that does not reach the scalp would otherwise grow no strand).
+    pub scalp_band_mm: f32,
     /// Queries decoded at once.
     pub decode_chunk: usize,
     /// Surface-guided correction (false: ablation).
@@ -130,6 +133,7 @@ impl Default for InferConfig {
             optimise: OptimiseConfig::default(),
             field_cell_mm: 4.0,
             bust_margin_mm: 4.0,
+            scalp_band_mm: 12.0,
             decode_chunk: 8192,
             correct: true,
             correction: CorrectionConfig::default(),
@@ -520,11 +524,20 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
     let (pool, spec, omega) = stages.run("prepare", |_| {
         let pool = SdfPool::new(&surface.surface, &surface.surface_sdf, cfg.optimise.sdf_pool, cfg.optimise.seed);
         let Some((lo, hi)) = surface.input.bounds() else { bail!("the input mesh is empty") };
+        let (lo, hi) = roots.iter().fold((lo, hi), |(a, b), &p| (a.min(p), b.max(p)));
+        let (lo, hi) = (lo - Vec3::splat(cfg.scalp_band_mm / 1000.0), hi + Vec3::splat(cfg.scalp_band_mm / 1000.0));
         let spec = GridSpec::covering(lo, hi, cfg.field_cell_mm / 1000.0, 1);
         if spec.len() > 60_000_000 {
             bail!("the field grid would have {} nodes at {} mm: use a larger field_cell_mm", spec.len(), cfg.field_cell_mm);
         }
-        let omega = omega_nodes(&spec, &surface.input_sdf, &bust_sdf, cfg.bust_margin_mm / 1000.0);
+        let omega = omega_nodes(
+            &spec,
+            &surface.input_sdf,
+            &bust_sdf,
+            cfg.bust_margin_mm / 1000.0,
+            &roots,
+            cfg.scalp_band_mm / 1000.0,
+        );
         Ok((pool, spec, omega))
     })?;
     if omega.is_empty() {
@@ -613,5 +626,28 @@ fn in_bust_box(mesh: &Mesh, bust: &Mesh) -> bool {
             a0.cmple(b1 + Vec3::splat(ext)).all() && a1.cmpge(b0 - Vec3::splat(ext)).all() && (a1 - a0).max_element() < 4.0 * ext
         }
         _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// configs/infer.toml holds the defaults (regenerate it with HAIRTOOL_WRITE_CONFIG=1).
+    #[test]
+    fn shipped_config_is_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/infer.toml");
+        let defaults = InferConfig::default();
+        if std::env::var_os("HAIRTOOL_WRITE_CONFIG").is_some() {
+            let body = toml::to_string(&defaults).expect("serialise");
+            let head = "# hairtool infer: every setting with its default (SPEC §4). Pass a copy with --config;\n# missing fields keep these values. Lengths carry their unit in the name.\n\n";
+            std::fs::write(&path, format!("{head}{body}")).expect("write");
+        }
+        let shipped = InferConfig::load(&path).expect("configs/infer.toml parses");
+        assert_eq!(
+            serde_json::to_value(&shipped).expect("json"),
+            serde_json::to_value(&defaults).expect("json"),
+            "configs/infer.toml differs from InferConfig::default()"
+        );
     }
 }

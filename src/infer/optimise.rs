@@ -44,7 +44,7 @@ impl Default for OptimiseConfig {
             sdf_points: 4096,
             orientation_points: 2048,
             label_points: 1024,
-            sdf_pool: 200_000,
+            sdf_pool: 100_000,
             learning_rate: 1e-2,
             early_stop_patience: 40,
             early_stop_relative: 1e-3,

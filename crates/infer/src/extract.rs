@@ -12,8 +12,10 @@
 //!    its neighbourhood is flipped. `mean_shift_iterations` rounds at most, fewer once a round
 //!    moves the sample by less than 1 % of a voxel and turns it by less than 0.5°
 //!    (non-blurring: neighbours are always the original samples, read through the field's
-//!    dense lookup, no search structure). On a decoded field the voxel density is uniform inside the hair, so the
-//!    shift mostly pulls the boundary layer inwards and the orientation smoothing dominates.
+//!    dense lookup, no search structure). On a decoded field the voxel density is uniform
+//!    inside the hair, so the shift mostly pulls the boundary layer inwards and the
+//!    orientation smoothing and sign vote dominate (unlike CT2Hair's CT density, which
+//!    concentrates on the strands).
 //! 2. **Segment tracing.** Hair samples are visited in a seeded random order; a sample whose
 //!    cell of a `segment_spacing_mm` grid no segment has crossed yet (and whose mean-shifted
 //!    position is outside the bust) seeds a segment: traced both ways from its mean-shifted
@@ -45,7 +47,8 @@
 //! a next point less than half a voxel inside the bust is pushed back onto its surface
 //! (along the gradient of `bust_sdf`) instead: near the scalp the corrected field is
 //! tangent to it and a straight step is a chord, so hair lying on the head glides along it;
-//! deeper, the trace stops. Near a root the scalp is where the decoded class changes from
+//! deeper, the trace stops. The bust is asked only where the strand may have come within
+//! reach of it (80 % of the last distance it returned, minus the steps since). Near a root the scalp is where the decoded class changes from
 //! body to hair, so for the first two voxels of arc length from a root the hair test is
 //! waived (and, where no field is there yet, the step goes straight on).
 //!
@@ -317,6 +320,10 @@ impl LineField<'_> {
     }
 }
 
+/// Fraction of a bust distance trusted as free space (bust SDFs of meshes sampled on grids,
+/// or analytic bounds like the procedural bust's, are only about 1-Lipschitz).
+const SDF_SAFETY: f32 = 0.8;
+
 /// Advection in a line field with the stopping rules of the module docs.
 struct Tracer<'a> {
     lines: LineField<'a>,
@@ -346,6 +353,7 @@ impl Tracer<'_> {
         let mut t = heading.normalize_or_zero();
         let Some(&start) = points.last() else { return StopReason::NoField };
         let mut p = start;
+        let mut clearance = 0.0f32;
         let in_grace = |q: Vec3| grace.is_some_and(|(root, r)| (q - root).length() <= r);
         loop {
             if points.len() >= max_len {
@@ -364,17 +372,25 @@ impl Tracer<'_> {
                 None => return StopReason::NoField,
             };
             let mut next = p + h * dir;
-            let depth = -(self.bust_sdf)(next);
-            if depth > 0.0 {
-                // Hair lying on the scalp glides along it: shallow penetrations (the field
-                // is tangent there, the step is a chord) are pushed back onto the surface.
-                if !glide || depth > self.glide_m {
-                    return StopReason::Bust;
-                }
-                let n = bust_normal(self.bust_sdf, next, 0.25 * self.glide_m.max(1e-4));
-                next += n * (depth + 1e-5);
-                if (self.bust_sdf)(next) < 0.0 {
-                    return StopReason::Bust;
+            // The bust is only asked where the strand may have come within reach of it:
+            // `clearance` is what is left of the last distance after the steps since.
+            clearance -= h;
+            if clearance <= 0.0 {
+                let sdf = (self.bust_sdf)(next);
+                if sdf < 0.0 {
+                    // Hair lying on the scalp glides along it: shallow penetrations (the field
+                    // is tangent there, the step is a chord) are pushed back onto the surface.
+                    if !glide || -sdf > self.glide_m {
+                        return StopReason::Bust;
+                    }
+                    let n = bust_normal(self.bust_sdf, next, 0.25 * self.glide_m.max(1e-4));
+                    next += n * (1e-5 - sdf);
+                    if (self.bust_sdf)(next) < 0.0 {
+                        return StopReason::Bust;
+                    }
+                    clearance = 0.0;
+                } else {
+                    clearance = SDF_SAFETY * sdf;
                 }
             }
             if !self.lines.field.is_hair_at(next) && !in_grace(next) {
@@ -473,11 +489,7 @@ impl CellBits {
 
 /// Step 1: mean-shifted positions and orientations of every sample (non-hair samples keep
 /// theirs). Returns also (mean move, mean turn in degrees, sign flips).
-fn mean_shift(
-    field: &Field,
-    bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
-    cfg: &ExtractConfig,
-) -> (Vec<Vec3>, Vec<Vec3>, (f32, f32, usize)) {
+fn mean_shift(field: &Field, cfg: &ExtractConfig) -> (Vec<Vec3>, Vec<Vec3>, (f32, f32, usize)) {
     let grid = field.grid;
     let r = cfg.mean_shift_radius_mm / 1000.0;
     let reach = (r / grid.cell_m).ceil() as i64;
@@ -540,7 +552,7 @@ fn mean_shift(
             if flipped {
                 o = -o;
             }
-            if !field.is_hair_at(q) || bust_sdf(q) < 0.0 {
+            if !field.is_hair_at(q) {
                 q = x0;
             }
             let turn = o.dot(o0).abs().min(1.0).acos().to_degrees();
@@ -819,7 +831,10 @@ fn root_heading(lines: LineField<'_>, bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync), r
 /// Extracts `G ∪ E` from `field` (see the module docs). `roots` are scalp positions in the
 /// bust frame (e.g. [`hairtool_geometry::bust::sample_roots`] on the bust, or the points of
 /// HairStep's `roots10k.obj`); `bust_sdf` is the bust's signed distance (negative inside),
-/// e.g. [`hairtool_geometry::bust::bust_sdf`] or a sampled mesh SDF.
+/// e.g. [`hairtool_geometry::bust::bust_sdf`] or a mesh SDF. It should be about a distance
+/// (1-Lipschitz): advection asks it only once the strand may have come within 80 % of the
+/// last distance it returned, so away from the bust it is rarely called and an exact but
+/// slow mesh query is affordable.
 pub fn extract_strands(
     field: &Field,
     roots: &[Vec3],
@@ -841,7 +856,7 @@ pub fn extract_strands(
 
     let (guide_strands, covered) = if cfg.guide_strands {
         let t = Instant::now();
-        let (ms_pos, ms_orient, (mv, turn, flips)) = mean_shift(field, bust_sdf, cfg);
+        let (ms_pos, ms_orient, (mv, turn, flips)) = mean_shift(field, cfg);
         report.mean_shift_ms = t.elapsed().as_secs_f64() * 1000.0;
         report.mean_shift_mean_move_mm = mv;
         report.mean_shift_mean_turn_deg = turn;

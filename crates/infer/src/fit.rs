@@ -315,16 +315,15 @@ fn jacobi_eigen<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N
                 let t = if theta == 0.0 { 1.0 } else { t };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
-                for k in 0..N {
-                    let (akp, akq) = (a[k][p], a[k][q]);
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
+                // a ← Jᵀ a J: the columns p, q, then the rows p, q.
+                for row in a.iter_mut() {
+                    let (akp, akq) = (row[p], row[q]);
+                    row[p] = c * akp - s * akq;
+                    row[q] = s * akp + c * akq;
                 }
-                for k in 0..N {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
+                let (row_p, row_q) = (a[p], a[q]);
+                a[p] = std::array::from_fn(|k| c * row_p[k] - s * row_q[k]);
+                a[q] = std::array::from_fn(|k| s * row_p[k] + c * row_q[k]);
                 for row in v.iter_mut() {
                     let (vp, vq) = (row[p], row[q]);
                     row[p] = c * vp - s * vq;
@@ -485,7 +484,7 @@ pub fn ransac_similarity(src: &[Vec3], dst: &[Vec3], cfg: &RansacConfig) -> Resu
 pub struct FitConfig {
     /// Points sampled on the template's body region for the final ICP.
     pub region_points: usize,
-    /// Of these, the points each start of the multi-start search uses.
+    /// Of these, the points each short ICP of the start search uses.
     pub coarse_points: usize,
     /// The body region holds the template's surface below this fraction of its height
     /// (from the bottom of its bounding box): neck, shoulders, chin.
@@ -503,14 +502,17 @@ pub struct FitConfig {
     /// The fraction of pairs with the largest distance dropped at each iteration.
     pub trim_fraction: f32,
     /// With a larger value, the trimmed fraction adapts between `trim_fraction` and this
-    /// (to the input's overlap with the body region, by the fractional RMSD).
+    /// (to the input's overlap with the body region, by the fractional RMSD); equal (the
+    /// default): a fixed trim.
     pub max_trim_fraction: f32,
     /// A pair is dropped when the offset to its closest point is farther than this from the
     /// template's normal there (it joins different surfaces); 90 keeps every pair.
     pub max_normal_angle_deg: f32,
     /// A region point is overlapping when the input surface is within this distance.
     pub inlier_mm: f32,
-    /// The multi-start search covers rotations up to this angle about any axis.
+    /// The input is upright within this angle about any axis (landmarks lift the limit): the
+    /// search covers it, and a fit without landmarks rotated 15° beyond it is a
+    /// [`FitError::PoorFit`].
     pub max_rotation_deg: f32,
     /// Starts (after the short ICP) refined in full; the lowest error wins.
     pub refine_starts: usize,
@@ -649,7 +651,7 @@ pub struct FitReport {
     /// Points sampled on the template's body region.
     pub region_points: usize,
     pub method: FitMethod,
-    /// Starts tried by the multi-start search (1 with landmarks).
+    /// Poses of the global search that started a short ICP (1 with landmarks: RANSAC's).
     pub starts: usize,
     /// RANSAC on the landmarks, when given.
     pub landmarks: Option<LandmarkReport>,
@@ -671,9 +673,9 @@ pub struct LandmarkReport {
 /// Why a mesh cannot be fitted.
 #[derive(Debug, thiserror::Error)]
 pub enum FitError {
-    #[error("nothing to fit: {why}; the {what} mesh")]
+    #[error("nothing to fit: {why}, in the {what} mesh")]
     EmptyMesh { what: &'static str, why: String },
-    #[error("the closest-point index cannot be built: {source}; the {what} mesh")]
+    #[error("the closest-point index cannot be built: {source}, in the {what} mesh")]
     Index { what: &'static str, source: SdfError },
     #[error(
         "the template has no surface in the body region below the head ({got} of {wanted} sample points): raise \
@@ -698,17 +700,16 @@ pub enum FitError {
     )]
     LandmarkConsensus { inliers: usize, total: usize, needed_fraction: f32, inlier_mm: f32 },
     #[error(
-        "the mesh does not fit the template bust: trimmed RMS distance {rms_mm:.1} mm (limit {max_rms_mm:.1} mm), \
-         {overlap_pct:.0} % of the body region within reach (limit {min_overlap_pct:.0} %); {hint}, or skip fitting \
-         (--fit none) if the mesh is already in the bust frame",
-        overlap_pct = overlap_fraction * 100.0,
-        min_overlap_pct = min_overlap_fraction * 100.0
+        "the mesh does not fit the template bust ({problems}); {hint}, or skip fitting (--fit none) if the mesh is \
+         already in the bust frame"
     )]
     PoorFit {
         rms_mm: f32,
         overlap_fraction: f32,
-        max_rms_mm: f32,
-        min_overlap_fraction: f32,
+        /// The rotation's angle from upright (the identity), degrees.
+        rotation_deg: f32,
+        /// What is wrong, in words (each measure against its limit).
+        problems: String,
         /// What to try: landmarks, or (with landmarks) checking them.
         hint: &'static str,
         /// The fit anyway, for callers that go on regardless.
@@ -904,7 +905,8 @@ fn icp(
     let mut failed = false;
     for _ in 0..iterations {
         let pairs = correspond(points, &t, input, min_cos);
-        let k: Vec<usize> = nearest(&pairs, keep_count(&pairs, cfg)).into_iter().filter(|&i| pairs[i].aligned).collect();
+        let k: Vec<usize> =
+            nearest(&pairs, keep_count(&pairs, cfg)).into_iter().filter(|&i| pairs[i].aligned).collect();
         // Too few pairs left to pin a similarity down: nothing of the body is there.
         if k.len() < 10.max(n / 20) {
             failed = true;
@@ -1057,15 +1059,17 @@ fn point_to_plane_step(
 fn solve7(mut h: [[f64; 7]; 7], mut g: [f64; 7]) -> Option<[f64; 7]> {
     for col in 0..7 {
         let pivot = (col..7).max_by(|&a, &b| h[a][col].abs().total_cmp(&h[b][col].abs()))?;
-        if !(h[pivot][col].abs() > 1e-300) {
+        let size = h[pivot][col].abs();
+        if size.is_nan() || size <= 1e-300 {
             return None;
         }
         h.swap(col, pivot);
         g.swap(col, pivot);
+        let pivot_row = h[col];
         for row in col + 1..7 {
-            let f = h[row][col] / h[col][col];
-            for k in col..7 {
-                h[row][k] -= f * h[col][k];
+            let f = h[row][col] / pivot_row[col];
+            for (x, p) in h[row].iter_mut().zip(pivot_row).skip(col) {
+                *x -= f * p;
             }
             g[row] -= f * g[col];
         }
@@ -1276,6 +1280,10 @@ fn search_starts(
     best
 }
 
+/// How far beyond `max_rotation_deg` a fit without landmarks may rotate the input before it
+/// counts as implausible.
+const UPRIGHT_SLACK_DEG: f32 = 15.0;
+
 /// Start rotations of the multi-start search: the identity and rotations by 0.7·`max_deg`
 /// about the 6 axis and 8 diagonal directions (any rotation within `max_deg` is then within
 /// about 0.6·`max_deg` of a start).
@@ -1354,8 +1362,10 @@ pub fn fit_to_bust(
     let best = if n_starts == 1 {
         starts[0]
     } else {
-        let mut tried: Vec<IcpResult> =
-            starts.iter().map(|s| icp(&coarse, &input_sdf, *s, None, cfg.coarse_iterations, scale_range, cfg)).collect();
+        let mut tried: Vec<IcpResult> = starts
+            .iter()
+            .map(|s| icp(&coarse, &input_sdf, *s, None, cfg.coarse_iterations, scale_range, cfg))
+            .collect();
         tried.sort_by(|a, b| a.score.total_cmp(&b.score));
         tried.truncate(cfg.refine_starts.max(1));
         let refined = tried
@@ -1389,13 +1399,31 @@ pub fn fit_to_bust(
         landmark_rms_mm,
         input_weld: input.weld,
     };
-    let poor = !(report.rms_mm <= cfg.max_rms_mm) || report.overlap_fraction < cfg.min_overlap_fraction;
-    if poor {
+    // Without landmarks the input is taken to be upright within max_rotation_deg; a fit far
+    // beyond that found some other surface.
+    let rotation_deg = report.transform.rotation_angle_deg_to(&Similarity::identity());
+    let max_rotation_deg = cfg.max_rotation_deg + UPRIGHT_SLACK_DEG;
+    let mut problems = Vec::new();
+    if report.rms_mm.is_nan() || report.rms_mm > cfg.max_rms_mm {
+        problems.push(format!("trimmed RMS distance {:.1} mm, limit {:.1} mm", report.rms_mm, cfg.max_rms_mm));
+    }
+    if report.overlap_fraction < cfg.min_overlap_fraction {
+        problems.push(format!(
+            "{:.0} % of the body region within {} mm, limit {:.0} %",
+            report.overlap_fraction * 100.0,
+            cfg.inlier_mm,
+            cfg.min_overlap_fraction * 100.0
+        ));
+    }
+    if landmarks.is_none() && rotation_deg > max_rotation_deg {
+        problems.push(format!("rotated {rotation_deg:.0}° from upright, limit {max_rotation_deg:.0}°"));
+    }
+    if !problems.is_empty() {
         return Err(FitError::PoorFit {
             rms_mm: report.rms_mm,
             overlap_fraction: report.overlap_fraction,
-            max_rms_mm: cfg.max_rms_mm,
-            min_overlap_fraction: cfg.min_overlap_fraction,
+            rotation_deg,
+            problems: problems.join("; "),
             hint: if landmarks.is_some() {
                 "check the landmarks (the same points, in the same order, on the input and on the template)"
             } else {
@@ -1421,7 +1449,7 @@ mod tests {
             let occupied: Vec<bool> = (0..n).map(|_| rand::Rng::random::<f64>(&mut rng) < density).collect();
             let got = squared_distance_transform(&occupied, dims);
             let coords = |i: usize| [i % dims[0], (i / dims[0]) % dims[1], i / (dims[0] * dims[1])].map(|c| c as f32);
-            for i in 0..n {
+            for (i, got) in got.iter().enumerate() {
                 let [x, y, z] = coords(i);
                 let want = (0..n)
                     .filter(|&j| occupied[j])
@@ -1430,7 +1458,7 @@ mod tests {
                         (a - x).powi(2) + (b - y).powi(2) + (c - z).powi(2)
                     })
                     .fold(1e20f32, f32::min);
-                assert_eq!(got[i], want, "density {density}, cell {i}");
+                assert_eq!(*got, want, "density {density}, cell {i}");
             }
         }
     }

@@ -41,6 +41,8 @@
 //! zeroes occupancy outside `uv ∈ [−1, 1]`): with calib_size 1024 and `R` as stored the
 //! mesh's projection starts at (−0.4, −0.5) px, within one voxel of the border, while
 //! calib_size 512 puts that cut at −257 px and an orthonormalised `R` at −142 px.
+//! (SPEC §1 reads "size = the loaded image size, 512 in the example"; HairStep's code and this
+//! oracle both say 1024 for 512² images.)
 //! The remaining sub-pixel difference: `align_corners=True` maps uv = ±1 to the *centres*
 //! of the border pixels, i.e. a scale of (size − 1)/size of ours (0.2 %, ≤ 0.5 px at the
 //! border), not reproduced.
@@ -209,7 +211,7 @@ impl HairStepParam {
     }
 
     /// `‖R·Rᵀ − I‖` (Frobenius): 0 for a rotation. HairStep's landmark fit does not keep `R`
-    /// orthonormal (the fixture's: 0.94).
+    /// orthonormal (the fixture's: 1.31).
     pub fn orthonormality_error(&self) -> f32 {
         let m = self.rotation * self.rotation.transpose() - Mat3::IDENTITY;
         m.to_cols_array().iter().map(|x| x * x).sum::<f32>().sqrt()
@@ -265,8 +267,9 @@ fn npy_payload_start(bytes: &[u8]) -> Result<usize, PickleError> {
 // ---------------------------------------------------------------------------------------
 // A bounded pickle reader for numpy arrays in dicts.
 
-/// Most values one file may produce through memo look-ups (`BINGET` copies).
-const MAX_COPIED_NODES: usize = 1 << 16;
+/// Most bytes (approximately) one file may make the reader copy through the memo (`BINPUT`,
+/// `BINGET`, `DUP`): a few kilobytes for a real file.
+const MAX_COPIED_BYTES: usize = 16 << 20;
 /// Deepest nesting of containers accepted.
 const MAX_DEPTH: usize = 32;
 /// Largest memo index accepted.
@@ -446,13 +449,14 @@ impl Value {
         }
     }
 
-    /// Nodes in this value (for the copy budget) and nesting depth.
+    /// Approximate memory of this value in bytes (for the copy budget), and nesting depth.
     fn size_and_depth(&self) -> (usize, usize) {
+        const NODE: usize = 16;
         let children: &[Value] = match self {
             Value::Tuple(v) | Value::List(v) => v,
             Value::Array(Array { data: ArrayData::Objects(v), .. }) => v,
             Value::Dict(d) => {
-                let mut size = 1;
+                let mut size = NODE;
                 let mut depth = 0;
                 for (k, v) in d {
                     for x in [k, v] {
@@ -463,9 +467,14 @@ impl Value {
                 }
                 return (size, depth + 1);
             }
-            _ => return (1, 0),
+            Value::Str(s) => return (NODE + s.len(), 0),
+            Value::Bytes(b) => return (NODE + b.len(), 0),
+            Value::Array(Array { shape, data: ArrayData::Numbers(v) }) => {
+                return (NODE + 8 * (v.len() + shape.len()), 0)
+            }
+            _ => return (NODE, 0),
         };
-        children.iter().fold((1, 1), |(s, d), c| {
+        children.iter().fold((NODE, 1), |(s, d), c| {
             let (cs, cd) = c.size_and_depth();
             (s + cs, d.max(cd + 1))
         })
@@ -484,12 +493,12 @@ struct Unpickler<'a> {
     op_at: usize,
     stack: Vec<StackItem>,
     memo: HashMap<usize, Value>,
-    copied_nodes: usize,
+    copied_bytes: usize,
 }
 
 impl<'a> Unpickler<'a> {
     fn new(bytes: &'a [u8], start: usize) -> Self {
-        Self { bytes, pos: start, op_at: start, stack: Vec::new(), memo: HashMap::new(), copied_nodes: 0 }
+        Self { bytes, pos: start, op_at: start, stack: Vec::new(), memo: HashMap::new(), copied_bytes: 0 }
     }
 
     fn err<T>(&self, message: impl Into<String>) -> Result<T, PickleError> {
@@ -598,7 +607,17 @@ impl<'a> Unpickler<'a> {
             return self.err(format!("memo index {index} above {MAX_MEMO}"));
         }
         let v = self.top()?.clone();
+        self.charge_copy(&v)?;
         self.memo.insert(index, v);
+        Ok(())
+    }
+
+    /// Counts a copy against [`MAX_COPIED_BYTES`].
+    fn charge_copy(&mut self, v: &Value) -> Result<(), PickleError> {
+        self.copied_bytes += v.size_and_depth().0;
+        if self.copied_bytes > MAX_COPIED_BYTES {
+            return self.err(format!("the pickle copies more than {MAX_COPIED_BYTES} bytes of values"));
+        }
         Ok(())
     }
     fn memo_get(&mut self, index: usize) -> Result<(), PickleError> {
@@ -606,10 +625,7 @@ impl<'a> Unpickler<'a> {
             return self.err(format!("memo index {index} was never stored"));
         };
         let v = v.clone();
-        self.copied_nodes += v.size_and_depth().0;
-        if self.copied_nodes > MAX_COPIED_NODES {
-            return self.err(format!("more than {MAX_COPIED_NODES} values copied from the memo"));
-        }
+        self.charge_copy(&v)?;
         self.push(v)
     }
     fn tuple(&mut self, n: usize) -> Result<(), PickleError> {
@@ -828,10 +844,7 @@ impl<'a> Unpickler<'a> {
                 }
                 b'2' => {
                     let v = self.top()?.clone();
-                    self.copied_nodes += v.size_and_depth().0;
-                    if self.copied_nodes > MAX_COPIED_NODES {
-                        return self.err(format!("more than {MAX_COPIED_NODES} values copied"));
-                    }
+                    self.charge_copy(&v)?;
                     self.push(v)?;
                 }
                 other => {

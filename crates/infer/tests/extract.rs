@@ -342,7 +342,13 @@ fn voxelised_procedural_hairstyle_reproduces_its_directions() {
     let field = voxelise(&truth, cell_m);
     let cfg = ExtractConfig { step_mm: 3.0, ..Default::default() };
     let t = Instant::now();
-    let result = extract_strands(&field, &roots.positions, &bust_sdf, &cfg);
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let counted = |p: Vec3| {
+        calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        bust_sdf(p)
+    };
+    let result = extract_strands(&field, &roots.positions, &counted, &cfg);
+    let calls = calls.into_inner();
     eprintln!(
         "procedural: {} hair voxels, {} guides + {} extra, {:.2?}\n{:#?}",
         field.hair_count(),
@@ -403,6 +409,10 @@ fn voxelised_procedural_hairstyle_reproduces_its_directions() {
     assert!(fwd > 0.95, "{fwd} root → tip");
     assert_eq!(inside, 0);
     assert!(out_len > 0.5 * truth_len, "strands of {out_len} m for {truth_len} m");
+    // The bust is asked only near it (it may be a slow exact mesh query): asking at every
+    // traced step made 2.8 M calls here, 8× the output points; the clearance rule 0.5 M.
+    eprintln!("bust SDF calls: {calls} for {} output points", result.hairstyle.num_points());
+    assert!(calls < 2 * result.hairstyle.num_points(), "{calls} bust SDF calls");
 }
 
 #[test]

@@ -307,7 +307,12 @@ fn landmarks_give_the_start_for_any_rotation_despite_outliers_and_noise() {
         }
         let input = moved(bust_with_hair(), &to_input);
         let report = fit_to_bust(&input, template(), Some((&input_lm, &template_lm)), &cfg).unwrap();
-        eprintln!("landmarks case {case}: {report:?}");
+        eprintln!(
+            "landmarks case {case}: {:.2}° off, landmark rms {:?} mm, inliers {:?}",
+            report.transform.rotation_angle_deg_to(&truth),
+            report.landmark_rms_mm,
+            report.landmarks.as_ref().map(|l| l.inliers.len())
+        );
         assert_eq!(report.method, FitMethod::LandmarksIcp);
         assert_eq!(report.starts, 1);
         let lm = report.landmarks.as_ref().unwrap();
@@ -325,6 +330,14 @@ fn the_point_to_point_metric_of_the_paper_also_recovers_the_similarity() {
     let cfg = FitConfig { icp_metric: IcpMetric::PointToPoint, icp_iterations: 150, ..FitConfig::default() };
     let truth = random_similarity(&mut r, 30.0, (0.5, 2.0), 1.0, 0.5);
     check_fit(bust_with_hair(), template(), &truth, &cfg, false, "point-to-point");
+}
+
+#[test]
+fn an_adaptive_trim_also_recovers_the_similarity() {
+    let mut r = rng(16);
+    let cfg = FitConfig { trim_fraction: 0.1, max_trim_fraction: 0.6, ..FitConfig::default() };
+    let truth = random_similarity(&mut r, 30.0, (0.5, 2.0), 1.0, 0.5);
+    check_fit(bust_with_hair(), template(), &truth, &cfg, false, "adaptive trim");
 }
 
 fn usc_bust() -> Option<Mesh> {
@@ -425,6 +438,15 @@ fn a_mesh_that_is_no_bust_is_a_poor_fit_with_a_hint() {
 }
 
 #[test]
+fn an_upside_down_bust_without_landmarks_is_a_poor_fit() {
+    let truth = Similarity { rotation: Quat::from_rotation_z(std::f32::consts::PI), ..Similarity::identity() };
+    let input = moved(bust_with_hair(), &truth.inverse());
+    let err = fit_to_bust(&input, template(), None, &FitConfig::default()).unwrap_err();
+    eprintln!("{err}");
+    assert!(matches!(err, FitError::PoorFit { .. }), "{err}");
+}
+
+#[test]
 fn empty_meshes_and_bad_settings_are_errors() {
     let cfg = FitConfig::default();
     let err = fit_to_bust(&Mesh::default(), template(), None, &cfg).unwrap_err();
@@ -481,34 +503,4 @@ fn fitting_a_300k_face_input_takes_seconds() {
     assert!(big.faces.len() > 300_000, "{} faces", big.faces.len());
     assert_close(&report.transform, &truth, 2.0, 0.02, 0.005, "300k faces");
     assert!(secs < 20.0, "{secs} s");
-}
-
-#[test]
-fn zz_reverse_experiment() {
-    let Some(usc) = usc_bust() else { return };
-    let spec = GridSpec::covering(Vec3::new(-0.15, 1.40, -0.18), Vec3::new(0.15, 1.94, 0.12), 0.004, 2);
-    let hair = marching_cubes(&ScalarGrid::from_fn(spec, hair_sdf), 0.0);
-    let with_hair = mesh_boolean(&usc, &hair, BooleanOp::Union).unwrap();
-    let mut r = rng(71);
-    for trim in [0.05f32, 0.3, 0.7] {
-    let cfg = FitConfig { trim_fraction: 0.05, max_trim_fraction: trim, ..FitConfig::default() };
-    for case in 0..3 {
-        let truth = random_similarity(&mut r, 30.0, (0.5, 2.0), 1.0, 0.5);
-        let input = moved(&with_hair, &truth.inverse());
-        let lm_t = face_landmarks(template(), 12);
-        let lm_i: Vec<Vec3> = lm_t.iter().map(|p| truth.inverse().apply(*p)).collect();
-        let res = fit_to_bust(&input, template(), Some((&lm_i, &lm_t)), &FitConfig { landmark_weight: 0.0, ..cfg.clone() });
-        let res = match res { Err(FitError::PoorFit { report, .. }) => Ok(*report), x => x };
-        match res {
-            Ok(rep) => eprintln!("LM trim {trim} case {case}: {:.2}° off, scale {:+.3} %, rms {:.2} overlap {:.2} its {}", rep.transform.rotation_angle_deg_to(&truth), (rep.transform.scale / truth.scale - 1.0) * 100.0, rep.rms_mm, rep.overlap_fraction, rep.iterations),
-            Err(e) => eprintln!("case {case}: {e}"),
-        }
-        let res = fit_to_bust(&input, template(), None, &cfg);
-        let res = match res { Err(FitError::PoorFit { report, .. }) => Ok(*report), x => x };
-        match res {
-            Ok(rep) => eprintln!("trim {trim} case {case}: {:.2}° off, scale {:+.3} %, rms {:.2} overlap {:.2} its {}", rep.transform.rotation_angle_deg_to(&truth), (rep.transform.scale / truth.scale - 1.0) * 100.0, rep.rms_mm, rep.overlap_fraction, rep.iterations),
-            Err(e) => eprintln!("case {case}: {e}"),
-        }
-    }
-    }
 }

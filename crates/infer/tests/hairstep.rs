@@ -136,7 +136,7 @@ fn real_fixture_values_match_numpy() {
     let center = [0.2275174856185913, 1.4242156744003296, -0.4671323597431183];
     assert_param(&p, r, center, 362.7747802734375, 0.2, 0.0);
     // Not a rotation: HairStep optimises R's nine entries freely.
-    assert!(p.orthonormality_error() > 0.5, "{}", p.orthonormality_error());
+    assert!((p.orthonormality_error() - 1.31).abs() < 0.01, "{}", p.orthonormality_error());
 }
 
 #[test]
@@ -315,7 +315,18 @@ fn hostile_pickles_are_refused() {
     }
     b.push(b'.');
     let err = parse(&b).unwrap_err().to_string();
-    assert!(err.contains("copied") || err.contains("nested"), "{err}");
+    assert!(err.contains("copies more than") || err.contains("nested"), "{err}");
+
+    // A 60 kB bytes object stored in the memo 4·10⁵ times (BINPUT copies).
+    let mut b = vec![0x80, 4, b'B'];
+    b.extend_from_slice(&60_000u32.to_le_bytes());
+    b.extend(std::iter::repeat_n(b'x', 60_000));
+    for _ in 0..400_000 {
+        b.extend_from_slice(&[b'q', 0]);
+    }
+    b.push(b'.');
+    let err = parse(&b).unwrap_err().to_string();
+    assert!(err.contains("copies more than"), "{err}");
 
     // Deep nesting: 10⁵ TUPLE1.
     let mut b = vec![0x80, 2, b'N'];

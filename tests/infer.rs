@@ -192,7 +192,7 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         "--json",
     ]));
     let v: serde_json::Value = serde_json::from_str(&cmp).unwrap();
-    assert!(v["iou"].as_f64().unwrap() > 0.5, "{v}");
+    assert!(v["image"]["iou"].as_f64().unwrap() > 0.5, "{v}");
 
     // Bad input: a missing mesh is named, nothing is written.
     let bad = hairtool(&[

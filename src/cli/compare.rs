@@ -7,7 +7,7 @@ use hairtool_strands::frames::{FramePreset, FrameSpec};
 use hairtool_strands::{read_strands, ReadOptions};
 
 use crate::infer::load_labels;
-use crate::infer::metrics::image_agreement;
+use crate::infer::metrics::{image_agreement, strand_agreement};
 
 /// Image agreement of strands with a strand map and mask under a camera (Table 2): render
 /// the strands' 2D orientation map and silhouette (occluded by the bust when given), then the
@@ -39,6 +39,12 @@ pub struct CompareCommand {
     /// Also write the rendered strand map here.
     #[arg(long)]
     pub rendered_map: Option<PathBuf>,
+    /// Ground-truth strands (same frame as --strands): also the 3D orientation error.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Matching radius of the 3D comparison, millimetres.
+    #[arg(long, default_value_t = 5.0)]
+    pub radius_mm: f32,
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -59,8 +65,17 @@ impl CompareCommand {
         if let Some(p) = &self.rendered_map {
             rendered.save_strand_map(p, hairtool_render::orientation::StrandMapAxes::default())?;
         }
+        let strands3d = match &self.truth {
+            Some(p) => {
+                let (mut truth, _) =
+                    read_strands(p, &ReadOptions::default()).with_context(|| format!("reading {}", p.display()))?;
+                FrameSpec::preset(self.frame).apply(&mut truth)?;
+                Some(strand_agreement(&hair, &truth, self.radius_mm))
+            }
+            None => None,
+        };
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&a)?);
+            println!("{}", serde_json::to_string_pretty(&serde_json::json!({"image": a, "strands_3d": strands3d}))?);
         } else {
             let deg = |v: Option<f64>| v.map(|e| format!("{e:.2}°")).unwrap_or_else(|| "–".into());
             println!("IoU                      {:.4}", a.iou);
@@ -68,6 +83,16 @@ impl CompareCommand {
             println!("line orientation error   {}", deg(a.line_orientation_error_deg));
             println!("pixels compared          {}", a.pixels_compared);
             println!("hair pixels (rendered / input) {} / {}", a.rendered_hair_pixels, a.input_hair_pixels);
+            if let Some(s) = &strands3d {
+                println!(
+                    "3D orientation error     {} (median {}), {:.1} % matched, {:.1} % of the truth covered within {} mm",
+                    deg(s.mean_deg),
+                    deg(s.median_deg),
+                    100.0 * s.matched_fraction,
+                    100.0 * s.covered_fraction,
+                    s.radius_mm
+                );
+            }
         }
         Ok(())
     }

@@ -51,3 +51,115 @@ pub fn image_agreement(
         rendered,
     ))
 }
+
+/// 3D orientation agreement of reconstructed strands with ground-truth strands.
+#[derive(Debug, Clone, Serialize)]
+pub struct StrandAgreement {
+    /// Directed angle (0–180°) between each reconstructed segment and the nearest ground-truth
+    /// segment within `radius_mm`: mean and median.
+    pub mean_deg: Option<f64>,
+    pub median_deg: Option<f64>,
+    /// Reconstructed segments with a ground-truth segment within the radius.
+    pub matched_fraction: f64,
+    /// Ground-truth segments with a reconstructed one within the radius (coverage).
+    pub covered_fraction: f64,
+    pub radius_mm: f32,
+}
+
+/// Segment midpoints and unit tangents of a hairstyle.
+fn segments(hair: &Hairstyle) -> Vec<(glam::Vec3, glam::Vec3)> {
+    hair.strands()
+        .flat_map(|s| s.windows(2).map(|w| ((w[0] + w[1]) * 0.5, (w[1] - w[0]).normalize_or_zero())))
+        .filter(|(_, t)| *t != glam::Vec3::ZERO)
+        .collect()
+}
+
+/// Spatial hash of segment midpoints.
+struct SegmentGrid {
+    cell: f32,
+    cells: std::collections::HashMap<[i32; 3], Vec<usize>>,
+    segments: Vec<(glam::Vec3, glam::Vec3)>,
+}
+
+impl SegmentGrid {
+    fn new(segments: Vec<(glam::Vec3, glam::Vec3)>, cell: f32) -> Self {
+        let mut cells: std::collections::HashMap<[i32; 3], Vec<usize>> = std::collections::HashMap::new();
+        for (i, (p, _)) in segments.iter().enumerate() {
+            cells.entry(Self::key(*p, cell)).or_default().push(i);
+        }
+        Self { cell, cells, segments }
+    }
+
+    fn key(p: glam::Vec3, cell: f32) -> [i32; 3] {
+        (p / cell).floor().as_ivec3().to_array()
+    }
+
+    /// The nearest segment within one cell's reach.
+    fn nearest(&self, p: glam::Vec3) -> Option<usize> {
+        let k = Self::key(p, self.cell);
+        let mut best: Option<(f32, usize)> = None;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(list) = self.cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
+                    for &i in list {
+                        let d = (self.segments[i].0 - p).length_squared();
+                        if d <= self.cell * self.cell && best.is_none_or(|(b, _)| d < b) {
+                            best = Some((d, i));
+                        }
+                    }
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+}
+
+/// See [`StrandAgreement`]; both hairstyles in the same frame (metres).
+pub fn strand_agreement(reconstructed: &Hairstyle, truth: &Hairstyle, radius_mm: f32) -> StrandAgreement {
+    let r = radius_mm / 1000.0;
+    let rec = segments(reconstructed);
+    let gt = SegmentGrid::new(segments(truth), r);
+    let mut angles: Vec<f64> = rec
+        .iter()
+        .filter_map(|(p, t)| gt.nearest(*p).map(|i| (t.dot(gt.segments[i].1) as f64).clamp(-1.0, 1.0).acos().to_degrees()))
+        .collect();
+    let matched_fraction = if rec.is_empty() { 0.0 } else { angles.len() as f64 / rec.len() as f64 };
+    let rec_grid = SegmentGrid::new(rec, r);
+    let covered = gt.segments.iter().filter(|(p, _)| rec_grid.nearest(*p).is_some()).count();
+    let covered_fraction = if gt.segments.is_empty() { 0.0 } else { covered as f64 / gt.segments.len() as f64 };
+    angles.sort_by(f64::total_cmp);
+    let n = angles.len();
+    StrandAgreement {
+        mean_deg: (n > 0).then(|| angles.iter().sum::<f64>() / n as f64),
+        median_deg: (n > 0).then(|| angles[n / 2]),
+        matched_fraction,
+        covered_fraction,
+        radius_mm,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    #[test]
+    fn strand_agreement_of_known_hairstyles() {
+        let straight = |dx: f32, flip: bool| {
+            let pts: Vec<Vec3> = (0..20).map(|k| Vec3::new(dx, 1.8 - k as f32 * 0.005, 0.0)).collect();
+            if flip {
+                pts.into_iter().rev().collect()
+            } else {
+                pts
+            }
+        };
+        let truth = Hairstyle::from_strands([straight(0.0, false)]);
+        let same = strand_agreement(&truth, &truth, 5.0);
+        assert!(same.mean_deg.unwrap() < 1e-3 && same.matched_fraction == 1.0 && same.covered_fraction == 1.0);
+        let flipped = strand_agreement(&Hairstyle::from_strands([straight(0.001, true)]), &truth, 5.0);
+        assert!((flipped.mean_deg.unwrap() - 180.0).abs() < 1e-2);
+        let far = strand_agreement(&Hairstyle::from_strands([straight(0.5, false)]), &truth, 5.0);
+        assert!(far.mean_deg.is_none() && far.matched_fraction == 0.0 && far.covered_fraction == 0.0);
+    }
+}

@@ -194,6 +194,23 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
     let v: serde_json::Value = serde_json::from_str(&cmp).unwrap();
     assert!(v["image"]["iou"].as_f64().unwrap() > 0.5, "{v}");
 
+    // Latent interpolation between two hairstyles writes every step and a picture.
+    let interp = dir.path().join("interp");
+    ok(hairtool(&[
+        "interpolate",
+        s(&dir.path().join("collection/straight_0000.data")),
+        s(&dir.path().join("collection/curly_0002.data")),
+        "--steps",
+        "2",
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&interp),
+    ]));
+    for f in ["step_00.data", "step_01.data", "interpolation.png"] {
+        assert!(interp.join(f).exists(), "{f} missing");
+    }
+
     // Bad input: a missing mesh is named, nothing is written.
     let bad = hairtool(&[
         "infer",

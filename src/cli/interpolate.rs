@@ -8,6 +8,7 @@ use glam::Vec3;
 use hairtool_doae::burn::tensor::Device;
 use hairtool_geometry::bust::{is_scalp, sample_roots};
 use hairtool_geometry::grid::GridSpec;
+use hairtool_geometry::morphology::VoxelGrid;
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_infer::extract::extract_strands;
 use hairtool_render::png::save_rgb_png;
@@ -25,7 +26,8 @@ use crate::infer::{load_model, InferConfig};
 
 /// Encode hairstyles A and B (synth steps 2–6, then the encoder), blend their latent codes
 /// linearly in K steps, decode each blend's field around the two hairstyles and extract its
-/// strands. Writes step_00.data … step_K.data and interpolation.png (front views, A → B).
+/// strands. Ω is the two hair volumes dilated by 2 cm, outside the bust. Writes step_00.data …
+/// step_K.data and interpolation.png (front views, A → B).
 #[derive(Debug, Clone, clap::Args)]
 pub struct InterpolateCommand {
     /// First hairstyle (any strand format).
@@ -70,6 +72,7 @@ impl InterpolateCommand {
         let shared = Shared::new(bust.clone(), &cfg.synth).context("preparing the bust for synthesis")?;
         let frame = FrameSpec::preset(self.frame);
         let mut codes = Vec::new();
+        let mut hair_points = Vec::new();
         let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
         for path in [&self.a, &self.b] {
             let (mut hair, _) =
@@ -83,12 +86,26 @@ impl InterpolateCommand {
                 lo = lo.min(*p);
                 hi = hi.max(*p);
             }
+            hair_points.extend_from_slice(hair.points());
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             codes.push(encode_strands(&model, &loaded.config, &hair, &shared, &cfg.synth, &name, &device)?);
         }
-        let spec = GridSpec::covering(lo, hi, cfg.field_cell_mm / 1000.0, 3);
+        let spec = GridSpec::covering(lo, hi, cfg.field_cell_mm / 1000.0, 6);
+        // Ω: the two hair volumes (voxels holding strand points), dilated by 2 cm, outside the bust.
+        let mut near = VoxelGrid::from_spec(spec);
+        for p in &hair_points {
+            if let Some([i, j, k]) = spec.nearest_node(*p) {
+                near.set(i, j, k, true);
+            }
+        }
+        let near = near.dilate((0.02 / spec.cell_m).ceil() as usize);
         let deep = nodes_below(&spec, &bust_sdf, cfg.bust_margin_mm / 1000.0);
-        let nodes: Vec<u32> = (0..spec.len() as u32).filter(|&n| !deep[n as usize]).collect();
+        let nodes: Vec<u32> = (0..spec.len() as u32)
+            .filter(|&n| {
+                let [i, j, k] = spec.unindex(n as usize);
+                near.get(i, j, k) && !deep[n as usize]
+            })
+            .collect();
         let roots = sample_roots(&bust, cfg.roots, 0, is_scalp).positions;
         let bar = ProgressBar::new(self.steps as u64);
         if let Ok(s) = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}") {

@@ -15,6 +15,7 @@ mod info;
 mod inspect;
 mod mesh;
 mod render;
+mod report;
 mod synth;
 mod train;
 

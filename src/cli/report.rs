@@ -442,6 +442,10 @@ impl Report {
             self.table1.split
         );
         s.push_str(&self.table1().markdown());
+        if !self.table1.rows.is_empty() {
+            let files: Vec<String> = self.table1.rows.iter().map(|r| format!("[{}]({})", r.file, r.file)).collect();
+            let _ = writeln!(s, "\nFrom {}.", files.join(", "));
+        }
         s.push_str("\n## Table 2: image agreement of the reconstructions\n\nEach case is a held-out hairstyle made into an inference input by `hairtool case` (its surface moved by a random similarity plays the LRM mesh; its strands rendered give the strand map, mask and camera); `hairtool infer` reconstructs strands, and they are rendered under the input camera: IoU of the silhouettes and the directed orientation error over the pixels both call hair. The fit error compares infer's transform with the known similarity.\n\n");
         s.push_str(&self.table2().markdown());
         for c in &self.cases {
@@ -539,6 +543,11 @@ impl Report {
             esc(&self.table1.split)
         );
         s.push_str(&self.table1().html());
+        if !self.table1.rows.is_empty() {
+            let files: Vec<String> =
+                self.table1.rows.iter().map(|r| format!("<a href=\"{}\">{}</a>", esc(&r.file), esc(&r.file))).collect();
+            let _ = writeln!(s, "<p>From {}.</p>", files.join(", "));
+        }
         s.push_str("<h2>Table 2: image agreement of the reconstructions</h2>\n<p>Each case is a held-out hairstyle made into an inference input by <code>hairtool case</code> (its surface moved by a random similarity plays the LRM mesh; its strands rendered give the strand map, mask and camera); <code>hairtool infer</code> reconstructs strands, rendered under the input camera: IoU of the silhouettes and the directed orientation error over the pixels both call hair. The fit error compares infer's transform with the known similarity.</p>\n");
         s.push_str(&self.table2().html());
         for c in &self.cases {

@@ -51,7 +51,7 @@ const INFER_CONFIG: &str = include_str!("../../configs/demo/infer.toml");
 
 /// Estimates for the time budget, seconds (measured, see the module documentation).
 const EVAL_SECONDS_PER_HAIRSTYLE: f64 = 3.5; // model + mean-latent + nearest-training
-const EVAL_FIXED_SECONDS: f64 = 6.0; // loading the checkpoint, three times
+const EVAL_FIXED_SECONDS: f64 = 3.0; // loading the checkpoint, three times
 const CASE_SECONDS: f64 = 35.0; // case + ground-truth views + infer
 const MEAN_LATENT_SECONDS_PER_HAIRSTYLE: f64 = 0.2; // the final checkpoint's mean latent
 const REPORT_SECONDS: f64 = 5.0;
@@ -72,12 +72,14 @@ pub struct DemoCommand {
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Time budget of all stages together, in minutes (about: training gets what the other
-    /// stages are expected to leave).
+    /// Time budget of all stages together, in minutes: training gets what the other stages
+    /// are estimated to leave (at least a quarter of a minute).
     #[arg(long, default_value_t = 10.0)]
     pub minutes: f64,
-    /// Hairstyles in the procedural collection (the six styles in turn).
-    #[arg(long, default_value_t = 36)]
+    /// Hairstyles in the procedural collection (the six styles in turn). The default, 42, is
+    /// the smallest multiple of six whose test split (by the names' hash) holds a curly
+    /// hairstyle, so that Table 1 has both groups: 26 train, 9 val, 7 test.
+    #[arg(long, default_value_t = 42)]
     pub count: usize,
     /// Strands per hairstyle (±20 % per hairstyle).
     #[arg(long, default_value_t = 2000)]
@@ -109,7 +111,8 @@ struct DemoState {
 impl DemoState {
     fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self)?;
-        hairtool_strands::atomic::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+        hairtool_strands::atomic::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))
     }
 }
 
@@ -205,6 +208,10 @@ fn pick_cases<'a>(held_out: &[&'a ManifestEntry], k: usize) -> Vec<&'a ManifestE
     out
 }
 
+fn plural(n: usize, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
 /// A path relative to the report folder, with forward slashes.
 fn rel(out: &Path, p: &Path) -> String {
     p.strip_prefix(out).unwrap_or(p).to_string_lossy().replace('\\', "/")
@@ -225,8 +232,10 @@ impl DemoCommand {
         // Settings and the record of earlier runs into this folder.
         let state_path = out.join("demo.json");
         let mut state = if state_path.exists() {
-            let text = std::fs::read_to_string(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
-            let s: DemoState = serde_json::from_str(&text).with_context(|| format!("parsing {}", state_path.display()))?;
+            let text =
+                std::fs::read_to_string(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
+            let s: DemoState =
+                serde_json::from_str(&text).with_context(|| format!("parsing {}", state_path.display()))?;
             if (s.count, s.strands, s.seed) != (self.count, self.strands, self.seed) {
                 bail!(
                     "{} was made with --count {} --strands {} --seed {}; rerun with those or choose another --out",
@@ -270,7 +279,11 @@ impl DemoCommand {
             .iter()
             .zip(&names)
             .map(|(style, name)| {
-                (style.name().to_string(), collection.join(format!("{name}.data")), styles_dir.join(format!("{}.png", style.name())))
+                (
+                    style.name().to_string(),
+                    collection.join(format!("{name}.data")),
+                    styles_dir.join(format!("{}.png", style.name())),
+                )
             })
             .collect();
         let collection_complete = names.iter().all(|n| collection.join(format!("{n}.data")).is_file())
@@ -307,9 +320,9 @@ impl DemoCommand {
         let synth = out.join("synth");
         let manifest_path = synth.join("manifest.json");
         stage(2, "synth", &format!("training tuples of the {} hairstyles", self.count));
-        let complete = Manifest::load(&manifest_path).ok().is_some_and(|m| {
-            m.entries.len() == self.count && m.entries.iter().all(|e| synth.join(&e.file).is_file())
-        });
+        let complete = Manifest::load(&manifest_path)
+            .ok()
+            .is_some_and(|m| m.entries.len() == self.count && m.entries.iter().all(|e| synth.join(&e.file).is_file()));
         if complete {
             skipped("the manifest lists every hairstyle");
         } else {
@@ -331,9 +344,11 @@ impl DemoCommand {
             ran_now.insert("synth".into(), true);
             done_in(s);
         }
-        let manifest = Manifest::load(&manifest_path).with_context(|| format!("reading {}", manifest_path.display()))?;
+        let manifest =
+            Manifest::load(&manifest_path).with_context(|| format!("reading {}", manifest_path.display()))?;
         let in_split = |s: Split| manifest.entries.iter().filter(move |e| e.split == s).collect::<Vec<_>>();
-        let (train_entries, val_entries, test_entries) = (in_split(Split::Train), in_split(Split::Val), in_split(Split::Test));
+        let (train_entries, val_entries, test_entries) =
+            (in_split(Split::Train), in_split(Split::Val), in_split(Split::Test));
         if train_entries.is_empty() {
             bail!("the dataset has no train hairstyles (in {}); use a larger --count", manifest_path.display());
         }
@@ -343,14 +358,18 @@ impl DemoCommand {
             notes.push("The test split is empty at this --count: Table 1 and the cases use the val split.".into());
             ("val", &val_entries)
         } else {
-            bail!("the dataset has no held-out (val or test) hairstyles at --count {}; use a larger --count", self.count);
+            bail!(
+                "the dataset has no held-out (val or test) hairstyles at --count {}; use a larger --count",
+                self.count
+            );
         };
         let other_held_out = if eval_split == "test" { &val_entries } else { &test_entries };
         let held_out: Vec<&ManifestEntry> = eval_entries.iter().chain(other_held_out.iter()).copied().collect();
         let case_entries = {
             // Test hairstyles first, then val ones if there are too few.
             let first = pick_cases(eval_entries, self.cases);
-            let mut rest: Vec<&ManifestEntry> = held_out.iter().copied().filter(|e| !first.iter().any(|f| f.name == e.name)).collect();
+            let mut rest: Vec<&ManifestEntry> =
+                held_out.iter().copied().filter(|e| !first.iter().any(|f| f.name == e.name)).collect();
             rest = pick_cases(&rest, self.cases.saturating_sub(first.len()));
             first.into_iter().chain(rest).collect::<Vec<_>>()
         };
@@ -371,7 +390,11 @@ impl DemoCommand {
             Some(dir) => Some(read_state(dir).with_context(|| format!("reading {}", dir.display()))?.1),
             None => None,
         };
-        stage(3, "train", &format!("a tiny DOAE on {} train hairstyles ({} val)", train_entries.len(), val_entries.len()));
+        stage(
+            3,
+            "train",
+            &format!("a tiny DOAE on {} train hairstyles ({} val)", train_entries.len(), val_entries.len()),
+        );
         if existing_state.as_ref().is_some_and(|s| s.finished) {
             skipped("the run's final checkpoint is written; delete OUT/run to train again");
         } else {
@@ -382,14 +405,14 @@ impl DemoCommand {
                     .unwrap_or(0.0),
                 None => 0.0,
             };
-            let minutes =
-                ((self.minutes * 60.0 - before_seconds - reserve_seconds - already_seconds) / 60.0).max(MIN_TRAIN_MINUTES);
+            let minutes = ((self.minutes * 60.0 - before_seconds - reserve_seconds - already_seconds) / 60.0)
+                .max(MIN_TRAIN_MINUTES);
             println!(
-                "  budget {minutes:.2} min of --minutes {}: collection + synth took {:.1} min, {:.1} min kept for eval, {} case(s) and the report{}",
+                "  budget {minutes:.2} min of --minutes {}: collection + synth took {:.1} min, {:.1} min kept for eval, {} and the report{}",
                 self.minutes,
                 before_seconds / 60.0,
                 reserve_seconds / 60.0,
-                case_entries.len(),
+                plural(case_entries.len(), "case"),
                 if already_seconds > 0.0 { format!(", {:.1} min trained before", already_seconds / 60.0) } else { String::new() }
             );
             let t = Instant::now();
@@ -416,13 +439,21 @@ impl DemoCommand {
             ran_now.insert("train".into(), true);
             done_in(s);
         }
-        let checkpoint = latest_checkpoint(&run_dir)?.ok_or_else(|| anyhow!("no checkpoint in {}", run_dir.display()))?;
+        let checkpoint =
+            latest_checkpoint(&run_dir)?.ok_or_else(|| anyhow!("no checkpoint in {}", run_dir.display()))?;
         let (_, train_state) = read_state(&checkpoint)?;
         let ckpt = checkpoint_name(&checkpoint);
 
         // 4. Table 1: the model and the two baselines.
         let eval_dir = out.join("eval");
-        stage(4, "eval", &format!("Table 1 on the {} {eval_split} hairstyles, model and two baselines", eval_entries.len()));
+        stage(
+            4,
+            "eval",
+            &format!(
+                "Table 1 on {}, model and two baselines",
+                plural(eval_entries.len(), &format!("{eval_split} hairstyle"))
+            ),
+        );
         let predictors = [
             ("model", format!("eval-{eval_split}.json")),
             ("mean-latent", format!("eval-{eval_split}-mean-latent.json")),
@@ -465,8 +496,8 @@ impl DemoCommand {
             5,
             "cases",
             &format!(
-                "{} synthetic portraits of held-out hairstyles ({})",
-                case_entries.len(),
+                "{} of held-out hairstyles ({})",
+                plural(case_entries.len(), "synthetic portrait"),
                 case_entries.iter().map(|e| e.name.as_str()).collect::<Vec<_>>().join(", ")
             ),
         );
@@ -587,7 +618,11 @@ impl DemoCommand {
             });
         };
         let case_keys = |prefix: &str| case_entries.iter().map(|e| format!("{prefix}:{}", e.name)).collect::<Vec<_>>();
-        row("collection", &["collection".into()], format!("{} hairstyles, {} strands ± 20 %, one picture per style", self.count, self.strands));
+        row(
+            "collection",
+            &["collection".into()],
+            format!("{} hairstyles, {} strands ± 20 %, one picture per style", self.count, self.strands),
+        );
         row("synth", &["synth".into()], format!("{} tuples ({})", manifest.entries.len(), rel(out, synth_config)));
         let budget = state.train_budget_minutes;
         row(
@@ -599,9 +634,17 @@ impl DemoCommand {
                 budget.map(|b| format!(", budget {b:.1} min")).unwrap_or_default()
             ),
         );
-        row("eval", &["eval".into()], format!("{} {eval_split} hairstyles × 3 predictors", eval_entries.len()));
-        row("cases", &case_keys("case"), format!("{} portraits + ground-truth views", case_entries.len()));
-        row("infer", &case_keys("infer"), format!("{} reconstructions ({})", case_entries.len(), rel(out, infer_config)));
+        row(
+            "eval",
+            &["eval".into()],
+            format!("{} × 3 predictors", plural(eval_entries.len(), &format!("{eval_split} hairstyle"))),
+        );
+        row("cases", &case_keys("case"), format!("{} + ground-truth views", plural(case_entries.len(), "portrait")));
+        row(
+            "infer",
+            &case_keys("infer"),
+            format!("{} ({})", plural(case_entries.len(), "reconstruction"), rel(out, infer_config)),
+        );
 
         let mut dataset = DatasetSummary::default();
         for (name, entries) in [("train", &train_entries), ("val", &val_entries), ("test", &test_entries)] {
@@ -624,7 +667,9 @@ impl DemoCommand {
         };
 
         let mut table1 = Table1 { split: eval_split.to_string(), rows: Vec::new() };
-        for ((predictor, file), label) in predictors.iter().zip(["model", "baseline: mean latent", "baseline: nearest training"]) {
+        for ((predictor, file), label) in
+            predictors.iter().zip(["model", "baseline: mean latent", "baseline: nearest training"])
+        {
             let path = eval_dir.join(file);
             match report::load_eval(&path, label, &rel(out, &path)) {
                 Ok(r) => table1.rows.push(r),
@@ -661,7 +706,7 @@ impl DemoCommand {
         notes.insert(
             0,
             format!(
-                "Time budget --minutes {}: the stages took {:.1} min together (this invocation: {:.1} min); training was given what the estimates for eval ({} hairstyles), the cases ({} × {CASE_SECONDS:.0} s) and the report left.",
+                "Time budget --minutes {}: the stages took {:.1} min together (this invocation: {:.1} min); training was given what the estimates for eval ({} held-out hairstyles), the cases ({} × {CASE_SECONDS:.0} s) and the report left.",
                 self.minutes,
                 total_seconds / 60.0,
                 started.elapsed().as_secs_f64() / 60.0,
@@ -678,7 +723,10 @@ impl DemoCommand {
             version: env!("CARGO_PKG_VERSION").to_string(),
             commit: env!("HAIRTOOL_GIT_COMMIT").to_string(),
             created_utc: report::utc_now(),
-            command_line: std::env::args().map(|a| quoted(&a)).collect::<Vec<_>>().join(" "),
+            command_line: std::iter::once("hairtool".to_string())
+                .chain(std::env::args().skip(1).map(|a| quoted(&a)))
+                .collect::<Vec<_>>()
+                .join(" "),
             settings: vec![
                 ("out".into(), out.display().to_string()),
                 ("minutes".into(), self.minutes.to_string()),
@@ -711,5 +759,60 @@ impl DemoCommand {
             md.display()
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(name: &str, curl: &str) -> ManifestEntry {
+        ManifestEntry {
+            name: name.into(),
+            file: PathBuf::from(format!("tuples/{name}.h5")),
+            source: format!("{name}.data"),
+            split: Split::Test,
+            tags: serde_json::json!({ "curl": curl }),
+            counts: serde_json::Value::Null,
+        }
+    }
+
+    #[test]
+    fn cases_take_the_curliness_classes_in_turn() {
+        let all = [
+            entry("b", "straight"),
+            entry("a", "straight"),
+            entry("c", "wavy"),
+            entry("d", "curly"),
+            entry("e", "curly"),
+        ];
+        let refs: Vec<&ManifestEntry> = all.iter().collect();
+        let names = |k| pick_cases(&refs, k).iter().map(|e| e.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(3), ["d", "a", "c"]);
+        assert_eq!(names(5), ["d", "a", "c", "e", "b"]);
+        assert_eq!(names(9).len(), 5);
+        assert!(names(0).is_empty());
+    }
+
+    #[test]
+    fn command_lines_quote_what_a_shell_would_split() {
+        assert_eq!(quoted("out/demo/run"), "out/demo/run");
+        assert_eq!(quoted("my runs/a"), "'my runs/a'");
+        assert_eq!(quoted("it's"), "'it'\\''s'");
+        assert_eq!(quoted(""), "''");
+    }
+
+    #[test]
+    fn the_embedded_configurations_parse() {
+        let dir = tempfile::tempdir().unwrap();
+        let train = dir.path().join("train.toml");
+        std::fs::write(&train, TRAIN_CONFIG).unwrap();
+        hairtool_doae::TrainConfig::load(&train).unwrap();
+        let synth = dir.path().join("synth.toml");
+        std::fs::write(&synth, SYNTH_CONFIG).unwrap();
+        hairtool_synth::SynthConfig::load(&synth).unwrap().validate().unwrap();
+        let infer = dir.path().join("infer.toml");
+        std::fs::write(&infer, INFER_CONFIG).unwrap();
+        crate::infer::InferConfig::load(&infer).unwrap();
     }
 }

@@ -150,7 +150,11 @@ pub fn load_eval(path: &Path, predictor: &str, file: &str) -> Result<EvalRow> {
     if v.get("total").is_none() {
         anyhow::bail!("no \"total\" group: not an eval report, in {}", path.display());
     }
-    Ok(EvalRow { predictor: predictor.to_string(), file: file.to_string(), groups: [group("curly"), group("straight"), group("total")] })
+    Ok(EvalRow {
+        predictor: predictor.to_string(),
+        file: file.to_string(),
+        groups: [group("curly"), group("straight"), group("total")],
+    })
 }
 
 /// A similarity of `truth.json` / `report.json`: scale, unit quaternion (w, x, y, z), translation.
@@ -173,7 +177,10 @@ pub fn load_case_metrics(row: &mut CaseRow, infer_report: &Path, truth: &Path) -
     row.orientation_error_before_refinement_deg = b["orientation_error_deg"].as_f64();
     row.seconds = r["total_seconds"].as_f64();
     row.strands = r["refined"]["strands"].as_u64().or_else(|| r["first"]["strands"].as_u64());
-    row.warnings = r["warnings"].as_array().map(|w| w.iter().filter_map(|s| s.as_str().map(String::from)).collect()).unwrap_or_default();
+    row.warnings = r["warnings"]
+        .as_array()
+        .map(|w| w.iter().filter_map(|s| s.as_str().map(String::from)).collect())
+        .unwrap_or_default();
     // The fit against the known answer: infer's transform should be truth's bust_from_lrm.
     if let (Some((s, q, t)), Ok(truth)) = (similarity(&r["transform"]), read_json(truth)) {
         if let Some((s0, q0, t0)) = similarity(&truth["bust_from_lrm"]) {
@@ -310,9 +317,16 @@ impl Report {
             }
         }
         Table {
-            header: ["predictor", "group", "hairstyles", "orientation MSE", "mean angular error (°)", "median angular error (°)"]
-                .map(String::from)
-                .to_vec(),
+            header: [
+                "predictor",
+                "group",
+                "hairstyles",
+                "orientation MSE",
+                "mean angular error (°)",
+                "median angular error (°)",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows,
             numeric: vec![false, false, true, true, true, true],
         }
@@ -329,12 +343,16 @@ impl Report {
                     opt(c.iou, 3),
                     opt(c.orientation_error_deg, 1),
                     opt(c.line_orientation_error_deg, 1),
-                    format!("{} / {}", opt(c.iou_before_refinement, 3), opt(c.orientation_error_before_refinement_deg, 1)),
+                    format!(
+                        "{} / {}",
+                        opt(c.iou_before_refinement, 3),
+                        opt(c.orientation_error_before_refinement_deg, 1)
+                    ),
                     format!(
                         "{}° / {} % / {} mm",
-                        opt(c.fit_rotation_deg, 1),
-                        opt(c.fit_scale_error.map(|e| e * 100.0), 1),
-                        opt(c.fit_translation_mm, 1)
+                        opt(c.fit_rotation_deg, 2),
+                        opt(c.fit_scale_error.map(|e| e * 100.0), 2),
+                        opt(c.fit_translation_mm, 2)
                     ),
                     c.strands.map_or_else(|| "–".into(), |s| s.to_string()),
                     duration(c.seconds),
@@ -349,12 +367,16 @@ impl Report {
                 opt(m(|c| c.iou), 3),
                 opt(m(|c| c.orientation_error_deg), 1),
                 opt(m(|c| c.line_orientation_error_deg), 1),
-                format!("{} / {}", opt(m(|c| c.iou_before_refinement), 3), opt(m(|c| c.orientation_error_before_refinement_deg), 1)),
+                format!(
+                    "{} / {}",
+                    opt(m(|c| c.iou_before_refinement), 3),
+                    opt(m(|c| c.orientation_error_before_refinement_deg), 1)
+                ),
                 format!(
                     "{}° / {} % / {} mm",
-                    opt(m(|c| c.fit_rotation_deg), 1),
-                    opt(m(|c| c.fit_scale_error.map(f64::abs)).map(|e| e * 100.0), 1),
-                    opt(m(|c| c.fit_translation_mm), 1)
+                    opt(m(|c| c.fit_rotation_deg), 2),
+                    opt(m(|c| c.fit_scale_error.map(f64::abs)).map(|e| e * 100.0), 2),
+                    opt(m(|c| c.fit_translation_mm), 2)
                 ),
                 String::new(),
                 duration(m(|c| c.seconds)),
@@ -416,7 +438,9 @@ impl Report {
             let _ = writeln!(s, "{l}  ");
         }
         s.push_str("\nConfigurations: ");
-        s.push_str(&self.configs.iter().map(|(l, _)| format!("[{}]({})", l.label, l.path)).collect::<Vec<_>>().join(", "));
+        s.push_str(
+            &self.configs.iter().map(|(l, _)| format!("[{}]({})", l.label, l.path)).collect::<Vec<_>>().join(", "),
+        );
         s.push_str(". The HTML version of this report shows them inline.\n\n");
         s.push_str("Every stage ran the real subcommand in-process (no demo-only code paths); the commands are listed at the end.\n\n");
         s.push_str("## Stages\n\n");
@@ -464,7 +488,11 @@ impl Report {
             }
             let _ = writeln!(s, "Input strand map | input map, the reconstruction's map, masks\n---|---");
             let _ = writeln!(s, "![input strand map]({}) | ![maps]({})\n", c.strand_map, c.maps);
-            let _ = writeln!(s, "Reconstruction (front, left, back, right):\n\n![reconstruction]({})\n", c.reconstruction_views);
+            let _ = writeln!(
+                s,
+                "Reconstruction (front, left, back, right):\n\n![reconstruction]({})\n",
+                c.reconstruction_views
+            );
             let _ = writeln!(s, "Ground truth (front, left, back, right):\n\n![ground truth]({})", c.truth_views);
         }
         if !self.notes.is_empty() {
@@ -503,7 +531,11 @@ impl Report {
             esc(&self.commit),
             esc(&self.created_utc),
             esc(&self.command_line),
-            self.settings.iter().map(|(k, v)| format!("<code>--{} {}</code>", esc(k), esc(v))).collect::<Vec<_>>().join(", ")
+            self.settings
+                .iter()
+                .map(|(k, v)| format!("<code>--{} {}</code>", esc(k), esc(v)))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         s.push_str("<p>Configurations:</p>\n");
         for (l, text) in &self.configs {
@@ -611,10 +643,8 @@ impl Report {
 /// `YYYY-MM-DD HH:MM UTC` of now (no date library needed: days → civil date, Howard Hinnant's
 /// algorithm).
 pub fn utc_now() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
+    let secs =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0);
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     let z = days + 719_468;
     let era = z.div_euclid(146_097);

@@ -41,9 +41,9 @@ impl Default for OptimiseConfig {
     fn default() -> Self {
         Self {
             iterations: 300,
-            sdf_points: 4096,
-            orientation_points: 2048,
-            label_points: 1024,
+            sdf_points: 2048,
+            orientation_points: 1024,
+            label_points: 512,
             sdf_pool: 100_000,
             learning_rate: 1e-2,
             early_stop_patience: 40,

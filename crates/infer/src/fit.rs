@@ -7,26 +7,43 @@
 //! shoulders, chin) and the face (in front of `face_front_depth_fraction` of its depth, below
 //! `face_below_height_fraction` of its height), without the flat cut at the bottom of a bust.
 //! Points sampled there are mapped into the input and paired with their closest points on
-//! the input surface; where hair covers the body, or the input has no such body, the pairs
-//! are long and trimmed away.
+//! the input surface; where the input has no such body, the pairs are long and trimmed away.
+//!
+//! **Hair only adds volume.** The input is body ∪ hair: where hair covers the body (long or
+//! curly hair over the shoulders, the neck, the back of the head: 30–60 % of the region), the
+//! body's surface is gone and its points lie *inside* the input, their closest points on the
+//! hair; a body point can never lie *outside* the input. So the fit is asymmetric: a region
+//! point deeper than `hidden_mm` inside the input counts as covered (it steers no ICP step
+//! and costs at most `hidden_mm`), one outside it costs up to twice `inlier_mm`. Symmetric
+//! costs lock onto the hair volume: a template shrunk to half its size finds surface
+//! everywhere among curls, and 30 % trimming cannot drop 50 % covered points.
 //!
 //! 1. **Start.** With landmarks: [`ransac_similarity`] on the landmark pairs (minimal
 //!    samples of 3, [`umeyama`] fits, refit on the inliers; the paper's coarse alignment).
-//!    Without: a global search on a coarse distance grid of the input (64 cells along its
-//!    longest side): every combination of 15 start rotations (covering ±`max_rotation_deg`
-//!    about any axis), 9 scales around the ratio of RMS radii (so millimetres, centimetres
-//!    and metres all work, and hair or shoulders that make the input larger) and a lattice
-//!    of positions over the input's bounds is scored by the truncated mean distance of 200
-//!    region points; the best poses start short ICPs, the lowest trimmed errors are refined.
+//!    Without: a global search on a coarse *signed* distance grid of the input (64 cells
+//!    along its longest side; inside = the cells no path of empty cells joins to the border):
+//!    every combination of 15 start rotations (covering ±`max_rotation_deg` about any axis),
+//!    9 scales around the ratio of RMS radii (so millimetres, centimetres and metres all
+//!    work, and hair or shoulders that make the input larger) and a lattice of positions
+//!    over the input's bounds, refined to every grid node around the best, is scored by the
+//!    mean asymmetric cost of 200 region points (truncated at `inlier_mm` inside, three times
+//!    that outside, and never below 0.3 grid cells, so that a shrunk template gains nothing
+//!    from the grid's coarseness); the best poses start short ICPs, the lowest asymmetric
+//!    costs are refined.
 //! 2. **Region-aware ICP** (paper: "ICP on the body below the head", + landmarks): trimmed
-//!    ICP of the region points onto the input, each iteration dropping the `trim_fraction`
-//!    longest pairs and updating a similarity: point-to-plane by default (a Gauss-Newton step
-//!    on the distances to the tangent planes: converges in a few iterations, from 45° away),
-//!    or point-to-point by [`umeyama`] as in the paper ([`IcpMetric`]). Landmark pairs enter
-//!    as point-to-point terms with `landmark_weight`.
+//!    ICP of the region points onto the input, each iteration dropping the points hidden
+//!    under the input's surface and the `trim_fraction` longest pairs (graduated: the depth
+//!    that counts as hidden starts at twice `inlier_mm`, so that a start still off keeps the
+//!    body points it has pushed under the surface, and shrinks to `hidden_mm`), and updating
+//!    a similarity: point-to-plane by default (a Gauss-Newton step on the distances to the
+//!    tangent planes: converges in a few iterations, from 45° away), or point-to-point by
+//!    [`umeyama`] as in the paper ([`IcpMetric`]). Landmark pairs enter as point-to-point
+//!    terms with `landmark_weight`.
 //! 3. The template → input estimate is inverted: the result maps input → template. A fit
-//!    with a trimmed RMS above `max_rms_mm` or an overlap below `min_overlap_fraction` is a
-//!    [`FitError::PoorFit`], which carries the report for callers that go on anyway.
+//!    with a trimmed RMS above `max_rms_mm`, with less than `min_overlap_fraction` of the
+//!    region on or under the input's surface, or with less than `min_exposed_fraction` on it
+//!    (a template sunk into a blob is "covered" everywhere) is a [`FitError::PoorFit`], which
+//!    carries the report for callers that go on anyway.
 //!
 //! Distances in the report and the thresholds of [`FitConfig`] are in the template frame
 //! (metres, reported in millimetres), whatever the input's unit. Far-away junk in the input
@@ -39,6 +56,7 @@ use hairtool_geometry::bust::sample_roots;
 use hairtool_geometry::mesh::Mesh;
 use hairtool_geometry::sampling::SurfaceSampler;
 use hairtool_geometry::sdf::{MeshSdf, SdfError};
+use hairtool_geometry::topology::flip_faces;
 use hairtool_geometry::weld::{weld, WeldReport, WeldTolerance};
 use rand::seq::index::sample as sample_indices;
 use rand::SeedableRng;
@@ -510,6 +528,10 @@ pub struct FitConfig {
     pub max_normal_angle_deg: f32,
     /// A region point is overlapping when the input surface is within this distance.
     pub inlier_mm: f32,
+    /// A region point deeper than this inside the input is taken to be covered by hair (hair
+    /// only adds volume to the body): it neither steers the ICP nor costs more than this
+    /// depth, where a point outside the input costs up to twice `inlier_mm`.
+    pub hidden_mm: f32,
     /// The input is upright within this angle about any axis (landmarks lift the limit): the
     /// search covers it, and a fit without landmarks rotated 15° beyond it is a
     /// [`FitError::PoorFit`].
@@ -533,8 +555,13 @@ pub struct FitConfig {
     pub landmark_weight: f32,
     /// A fit with a larger trimmed RMS distance is poor ([`FitError::PoorFit`]).
     pub max_rms_mm: f32,
-    /// A fit with fewer overlapping region points is poor ([`FitError::PoorFit`]).
+    /// A fit with fewer region points on the input's surface (within `inlier_mm`) or under it
+    /// (covered by hair) is poor ([`FitError::PoorFit`]).
     pub min_overlap_fraction: f32,
+    /// A fit with fewer region points on the input's surface (within `inlier_mm`), however
+    /// many lie under it, is poor ([`FitError::PoorFit`]): a template sunk into a large blob
+    /// is "covered" everywhere. Hair may hide up to about `1 −` this of the body region.
+    pub min_exposed_fraction: f32,
     /// RANSAC on the landmarks.
     pub ransac: RansacConfig,
     /// Seeds the surface sampling.
@@ -556,6 +583,7 @@ impl Default for FitConfig {
             max_trim_fraction: 0.3,
             max_normal_angle_deg: 45.0,
             inlier_mm: 10.0,
+            hidden_mm: 8.0,
             max_rotation_deg: 30.0,
             refine_starts: 3,
             search_grid_cells: 64,
@@ -567,6 +595,7 @@ impl Default for FitConfig {
             landmark_weight: 0.25,
             max_rms_mm: 6.0,
             min_overlap_fraction: 0.5,
+            min_exposed_fraction: 0.4,
             ransac: RansacConfig::default(),
             seed: 0,
         }
@@ -576,7 +605,7 @@ impl Default for FitConfig {
 impl FitConfig {
     fn validate(&self) -> Result<(), FitError> {
         let fraction = |x: f32| (0.0..=1.0).contains(&x);
-        let checks: [(bool, &'static str, &str); 18] = [
+        let checks: [(bool, &'static str, &str); 20] = [
             (self.region_points >= 3, "region_points", "at least 3"),
             (self.coarse_points >= 3, "coarse_points", "at least 3"),
             (self.search_points >= 3, "search_points", "at least 3"),
@@ -586,11 +615,13 @@ impl FitConfig {
             ((0.0..0.95).contains(&self.trim_fraction), "trim_fraction", "in [0, 0.95)"),
             ((0.0..0.95).contains(&self.max_trim_fraction), "max_trim_fraction", "in [0, 0.95)"),
             (self.inlier_mm.is_finite() && self.inlier_mm > 0.0, "inlier_mm", "a positive length"),
+            (self.hidden_mm.is_finite() && self.hidden_mm > 0.0, "hidden_mm", "a positive length"),
             ((0.0..=90.0).contains(&self.max_rotation_deg), "max_rotation_deg", "in [0, 90]"),
             ((0.0..=90.0).contains(&self.max_normal_angle_deg), "max_normal_angle_deg", "in [0, 90]"),
             (self.landmark_weight.is_finite() && self.landmark_weight >= 0.0, "landmark_weight", "zero or positive"),
             (!self.max_rms_mm.is_nan(), "max_rms_mm", "a number"),
             (fraction(self.min_overlap_fraction), "min_overlap_fraction", "in [0, 1]"),
+            (fraction(self.min_exposed_fraction), "min_exposed_fraction", "in [0, 1]"),
             ((8..=512).contains(&self.search_grid_cells), "search_grid_cells", "in [8, 512]"),
             ((1..=64).contains(&self.scale_search_steps), "scale_search_steps", "in [1, 64]"),
             (self.scale_search_min > 0.0, "scale_search_min", "positive"),
@@ -646,6 +677,9 @@ pub struct FitReport {
     pub rms_mm: f32,
     /// Fraction of the region points with the input surface within `inlier_mm`.
     pub overlap_fraction: f32,
+    /// Fraction of the region points farther than `inlier_mm` inside the input: covered by
+    /// its hair.
+    pub hidden_fraction: f32,
     /// ICP iterations of the final refinement.
     pub iterations: usize,
     /// Points sampled on the template's body region.
@@ -717,7 +751,7 @@ pub enum FitError {
     },
 }
 
-/// A mesh prepared for fitting: welded, with its closest-point index.
+/// A mesh prepared for fitting: welded, faces turned outward (by the sign of its volume).
 struct Prepared {
     mesh: Mesh,
     weld: WeldReport,
@@ -731,6 +765,10 @@ fn prepare(mesh: &Mesh, what: &'static str) -> Result<Prepared, FitError> {
     }
     if m.faces.is_empty() {
         return Err(FitError::EmptyMesh { what, why: "no triangle with distinct corners".into() });
+    }
+    // Inside and outside (hair covers the body, never the reverse) need outward faces.
+    if m.signed_volume() < 0.0 {
+        flip_faces(&mut m);
     }
     Ok(Prepared { mesh: m, weld: report })
 }
@@ -810,9 +848,11 @@ struct IcpResult {
     input_from_template: Sim64,
     /// Trimmed RMS, template units.
     rms_m: f64,
-    /// What ranks the starts: the trimmed RMS, or with an adaptive trim the fractional RMSD.
+    /// What ranks the starts: the asymmetric robust cost ([`robust_cost`]).
     score: f64,
     overlap_fraction: f64,
+    /// Region points farther than `inlier_mm` inside the input (under hair).
+    hidden_fraction: f64,
     iterations: usize,
 }
 
@@ -823,6 +863,8 @@ struct Pair {
     closest: DVec3,
     /// The distance to it, template units.
     distance: f64,
+    /// Whether the region point lies inside the input (under its surface).
+    inside: bool,
     /// Whether the offset runs along the point's normal (within `max_normal_angle_deg`, or
     /// shorter than half a millimetre): otherwise the pair joins different surfaces (a
     /// shoulder to the cut of a neck, a cheek to the side of a lock) and steers no update.
@@ -837,24 +879,24 @@ fn correspond(points: &RegionPoints, t: &Sim64, input: &MeshSdf, min_cos: f64) -
         .zip(&points.normals)
         .map(|(p, n)| {
             let moved = t.apply(*p);
-            let (q, _) = input.closest_point(moved.as_vec3());
+            let (q, inside) = input.closest_point(moved.as_vec3());
             let closest = q.as_dvec3();
             let offset = closest - moved;
             let distance = offset.length() / t.scale;
             let aligned = distance < 5e-4 || (offset.dot(t.rotation * *n) / offset.length()).abs() >= min_cos;
-            Pair { closest, distance, aligned }
+            Pair { closest, distance, inside, aligned }
         })
         .collect()
 }
 
-/// The indices of the `keep` pairs with the smallest distances (all when fewer).
-fn nearest(pairs: &[Pair], keep: usize) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..pairs.len()).collect();
+/// The indices of the `keep` pairs with the smallest keys (all when fewer).
+fn nearest(keys: &[f64], keep: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..keys.len()).collect();
     let keep = keep.min(order.len());
     if keep == 0 {
         return Vec::new();
     }
-    order.select_nth_unstable_by(keep - 1, |&a, &b| pairs[a].distance.total_cmp(&pairs[b].distance));
+    order.select_nth_unstable_by(keep - 1, |&a, &b| keys[a].total_cmp(&keys[b]));
     order.truncate(keep);
     order
 }
@@ -862,14 +904,16 @@ fn nearest(pairs: &[Pair], keep: usize) -> Vec<usize> {
 /// How many pairs the trim keeps: `keep_max` of them, or with an adaptive trim the count
 /// between `keep_min` and `keep_max` that minimises `rms(kept) / fraction³` (the fractional
 /// RMSD of Phillips et al. 2007, which estimates the overlap along with the transform).
-fn keep_count(pairs: &[Pair], cfg: &FitConfig) -> usize {
-    let n = pairs.len();
-    let keep_max = (((1.0 - cfg.trim_fraction as f64) * n as f64).round() as usize).clamp(1, n.max(1));
-    if cfg.max_trim_fraction <= cfg.trim_fraction || n == 0 {
+/// Pairs with an infinite key (hidden) are never kept.
+fn keep_count(keys: &[f64], cfg: &FitConfig) -> usize {
+    let n = keys.len();
+    let finite = keys.iter().filter(|k| k.is_finite()).count();
+    let keep_max = (((1.0 - cfg.trim_fraction as f64) * n as f64).round() as usize).clamp(1, n.max(1)).min(finite);
+    if cfg.max_trim_fraction <= cfg.trim_fraction || n == 0 || keep_max == 0 {
         return keep_max;
     }
     let keep_min = (((1.0 - cfg.max_trim_fraction as f64) * n as f64).ceil() as usize).clamp(1, keep_max);
-    let mut d: Vec<f64> = pairs.iter().map(|p| p.distance * p.distance).collect();
+    let mut d: Vec<f64> = keys.iter().filter(|k| k.is_finite()).map(|k| k * k).collect();
     d.sort_by(f64::total_cmp);
     let mut sum = 0.0;
     let mut best = (keep_max, f64::INFINITY);
@@ -887,8 +931,38 @@ fn keep_count(pairs: &[Pair], cfg: &FitConfig) -> usize {
     best.0
 }
 
+/// The trim's keys: the distance, or infinite for a region point deeper than `hidden_m`
+/// inside the input (under hair, which only adds volume: its closest point is on the hair,
+/// not on the body, so it must not steer the fit).
+fn trim_keys(pairs: &[Pair], hidden_m: f64) -> Vec<f64> {
+    pairs.iter().map(|p| if p.inside && p.distance > hidden_m { f64::INFINITY } else { p.distance }).collect()
+}
+
+/// The pairs the trim keeps (see [`trim_keys`] and [`keep_count`]).
+fn kept_pairs(pairs: &[Pair], hidden_m: f64, cfg: &FitConfig) -> Vec<usize> {
+    let keys = trim_keys(pairs, hidden_m);
+    nearest(&keys, keep_count(&keys, cfg))
+}
+
+/// The asymmetric robust cost of a pose, template units: the root mean of
+/// `min(d, outside_cap)²` over the region points outside the input and `min(d, hidden)²` over
+/// those inside. The body lies on or under the input's surface (hair only adds volume):
+/// a point under the surface costs at most `hidden` (it may be covered), one outside it up
+/// to `outside_cap` (no hair explains it).
+fn robust_cost(pairs: &[Pair], hidden_m: f64, outside_cap_m: f64) -> f64 {
+    let sum: f64 = pairs
+        .iter()
+        .map(|p| if p.inside { p.distance.min(hidden_m) } else { p.distance.min(outside_cap_m) }.powi(2))
+        .sum();
+    (sum / pairs.len().max(1) as f64).sqrt()
+}
+
 /// Trimmed ICP of the template's region `points` onto the input surface, from `start`; the
 /// scale must stay within `scale_range` (else the result is marked failed).
+///
+/// Region points deeper inside the input than a threshold are left out as covered by hair
+/// (graduated: the threshold starts at twice `inlier_mm`, so that a start that is still off
+/// keeps the points it has pushed under the surface, and shrinks to `hidden_mm`).
 fn icp(
     points: &RegionPoints,
     input: &MeshSdf,
@@ -900,13 +974,15 @@ fn icp(
 ) -> IcpResult {
     let n = points.positions.len();
     let min_cos = (cfg.max_normal_angle_deg as f64).to_radians().cos();
+    let hidden_m = cfg.hidden_mm as f64 / 1000.0;
+    let inlier_m = cfg.inlier_mm as f64 / 1000.0;
+    let mut threshold = (2.0 * inlier_m).max(hidden_m);
     let mut t = start;
     let mut done = 0;
     let mut failed = false;
     for _ in 0..iterations {
         let pairs = correspond(points, &t, input, min_cos);
-        let k: Vec<usize> =
-            nearest(&pairs, keep_count(&pairs, cfg)).into_iter().filter(|&i| pairs[i].aligned).collect();
+        let k: Vec<usize> = kept_pairs(&pairs, threshold, cfg).into_iter().filter(|&i| pairs[i].aligned).collect();
         // Too few pairs left to pin a similarity down: nothing of the body is there.
         if k.len() < 10.max(n / 20) {
             failed = true;
@@ -927,25 +1003,29 @@ fn icp(
             failed = true;
             break;
         }
-        if change < 1e-6 {
+        let settled = threshold <= hidden_m;
+        threshold = (threshold * HIDDEN_SHRINK).max(hidden_m);
+        if change < 1e-6 && settled {
             break;
         }
     }
-    // The score counts every kept pair, aligned or not, so that a pose where few pairs align
-    // does not look good.
+    // The trimmed RMS counts every kept pair, aligned or not, so that a pose where few pairs
+    // align does not look good.
     let pairs = correspond(points, &t, input, min_cos);
-    let kept = nearest(&pairs, keep_count(&pairs, cfg));
+    let kept = kept_pairs(&pairs, hidden_m, cfg);
     let rms_m = if kept.is_empty() || failed {
         f64::INFINITY
     } else {
         (kept.iter().map(|&i| pairs[i].distance.powi(2)).sum::<f64>() / kept.len() as f64).sqrt()
     };
-    let fraction = kept.len() as f64 / n.max(1) as f64;
-    let score = if cfg.max_trim_fraction > cfg.trim_fraction { rms_m / fraction.powi(3) } else { rms_m };
-    let inlier_m = cfg.inlier_mm as f64 / 1000.0;
+    let score = if failed { f64::INFINITY } else { robust_cost(&pairs, hidden_m, 2.0 * inlier_m) };
     let overlap_fraction = pairs.iter().filter(|p| p.distance < inlier_m).count() as f64 / n.max(1) as f64;
-    IcpResult { input_from_template: t, rms_m, score, overlap_fraction, iterations: done }
+    let hidden_fraction = pairs.iter().filter(|p| p.inside && p.distance >= inlier_m).count() as f64 / n.max(1) as f64;
+    IcpResult { input_from_template: t, rms_m, score, overlap_fraction, hidden_fraction, iterations: done }
 }
+
+/// Per ICP iteration, the hidden threshold shrinks by this factor (down to `hidden_mm`).
+const HIDDEN_SHRINK: f64 = 0.8;
 
 /// How far `next` moved the kept points from where `t` put them, relative to their spread.
 fn relative_change(points: &[DVec3], k: &[usize], t: &Sim64, next: &Sim64) -> f64 {
@@ -1082,13 +1162,15 @@ fn solve7(mut h: [[f64; 7]; 7], mut g: [f64; 7]) -> Option<[f64; 7]> {
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-/// Unsigned distance to the input's surface on a coarse grid (exact Euclidean distance to
-/// the nearest voxel holding a surface sample): cheap enough to score many candidate poses.
+/// Signed distance to the input's surface on a coarse grid (Euclidean distance to the
+/// nearest voxel holding a surface sample; negative in the voxels that no path of empty
+/// voxels joins to the border, i.e. inside a closed input): cheap enough to score many
+/// candidate poses.
 struct DistanceGrid {
     origin: Vec3,
     cell: f32,
     dims: [usize; 3],
-    /// Distance in the input's units, x fastest.
+    /// Signed distance in the input's units, x fastest.
     distance: Vec<f32>,
 }
 
@@ -1105,8 +1187,9 @@ impl DistanceGrid {
         let dims = ((hi - lo) / cell).to_array().map(|e| e.ceil() as usize + 1);
         let mut occupied = vec![false; dims[0] * dims[1] * dims[2]];
         let sampler = SurfaceSampler::new(mesh).ok()?;
-        // About 4 samples per cell of surface leave no occupied cell out.
-        let n = ((4.0 * sampler.area() / (cell as f64 * cell as f64)) as usize).clamp(20_000, 400_000);
+        // About 16 samples per cell of surface leave (almost) no cell the surface crosses
+        // unmarked, so that the marked cells seal the inside from the outside.
+        let n = ((16.0 * sampler.area() / (cell as f64 * cell as f64)) as usize).clamp(20_000, 1_000_000);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for _ in 0..n {
             let g = ((sampler.sample(&mut rng) - lo) / cell).round();
@@ -1115,10 +1198,62 @@ impl DistanceGrid {
                 occupied[i + dims[0] * (j + dims[1] * k)] = true;
             }
         }
+        let outside = outside_cells(&occupied, dims);
         let squared = squared_distance_transform(&occupied, dims);
-        let distance = squared.iter().map(|d| d.sqrt() * cell).collect();
+        let distance = squared
+            .iter()
+            .zip(&outside)
+            .map(|(d, &out)| if out { d.sqrt() * cell } else { -d.sqrt() * cell })
+            .collect();
         Some(Self { origin: lo, cell, dims, distance })
     }
+}
+
+/// The empty cells joined to the border of the grid by 6-connected paths of empty cells.
+fn outside_cells(occupied: &[bool], dims: [usize; 3]) -> Vec<bool> {
+    let mut outside = vec![false; occupied.len()];
+    let mut stack = Vec::new();
+    let index = |i: usize, j: usize, k: usize| i + dims[0] * (j + dims[1] * k);
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let border = i == 0 || j == 0 || k == 0 || i + 1 == dims[0] || j + 1 == dims[1] || k + 1 == dims[2];
+                let c = index(i, j, k);
+                if border && !occupied[c] && !outside[c] {
+                    outside[c] = true;
+                    stack.push([i, j, k]);
+                }
+            }
+        }
+    }
+    while let Some([i, j, k]) = stack.pop() {
+        let mut visit = |i: usize, j: usize, k: usize| {
+            let c = index(i, j, k);
+            if !occupied[c] && !outside[c] {
+                outside[c] = true;
+                stack.push([i, j, k]);
+            }
+        };
+        if i > 0 {
+            visit(i - 1, j, k);
+        }
+        if i + 1 < dims[0] {
+            visit(i + 1, j, k);
+        }
+        if j > 0 {
+            visit(i, j - 1, k);
+        }
+        if j + 1 < dims[1] {
+            visit(i, j + 1, k);
+        }
+        if k > 0 {
+            visit(i, j, k - 1);
+        }
+        if k + 1 < dims[2] {
+            visit(i, j, k + 1);
+        }
+    }
+    outside
 }
 
 /// Exact squared Euclidean distance (in cells) to the nearest `true` cell, by separable 1D
@@ -1189,11 +1324,14 @@ fn envelope_1d(f: &[f32], out: &mut [f32], v: &mut [usize], z: &mut [f32]) {
     }
 }
 
-/// Global search for starting poses (template → input) on the distance grid: every
+/// Global search for starting poses (template → input) on the signed distance grid: every
 /// combination of a start rotation, a scale around `scale_guess` and an anchor position on a
-/// lattice over the input's bounds is scored by the truncated mean distance of the template
-/// region points (template units); the best pose of each (rotation, scale) pair is returned,
-/// best first.
+/// lattice over the input's bounds (then every node around the best of them) is scored by
+/// the mean asymmetric cost of the template region points (template units): the distance,
+/// at least [`SEARCH_FLOOR_CELLS`], truncated at `inlier_mm` inside the input (the body may
+/// be covered by hair there) and at three times that outside (hair cannot explain a body
+/// point outside the input). The best pose of each (rotation, scale) pair is returned, best
+/// first.
 fn search_starts(
     points: &RegionPoints,
     grid: &DistanceGrid,
@@ -1204,7 +1342,7 @@ fn search_starts(
     let pts: Vec<Vec3> = points.positions.iter().map(|p| p.as_vec3()).collect();
     let centre = pts.iter().copied().sum::<Vec3>() / pts.len().max(1) as f32;
     let local: Vec<Vec3> = pts.iter().map(|p| *p - centre).collect();
-    let truncate_m = 2.0 * cfg.inlier_mm / 1000.0;
+    let inlier_m = cfg.inlier_mm / 1000.0;
     let steps = cfg.scale_search_steps.max(1);
     let scales: Vec<f64> = (0..steps)
         .map(|i| {
@@ -1230,7 +1368,34 @@ fn search_starts(
                 local.iter().map(|p| (scale as f32 * (rq * *p) / grid.cell).round().as_i64vec3()).collect();
             let (omin, omax) =
                 offsets.iter().fold((glam::I64Vec3::MAX, glam::I64Vec3::MIN), |(a, b), o| (a.min(*o), b.max(*o)));
-            let cap = truncate_m * scale as f32;
+            let s = scale as f32;
+            let (cap_out, cap_in, floor) = (3.0 * inlier_m * s, inlier_m * s, SEARCH_FLOOR_CELLS * grid.cell);
+            let cost = |g: f32| if g >= 0.0 { g.max(floor).min(cap_out) } else { (-g).max(floor).min(cap_in) };
+            let far = cap_out.max(cap_in);
+            let score_at = |a: glam::I64Vec3, best_sum: f32| -> f32 {
+                let (first, last) = (a + omin, a + omax);
+                let inside = first.min_element() >= 0 && last.x < dims[0] && last.y < dims[1] && last.z < dims[2];
+                let base = a.x + a.y * strides[1] + a.z * strides[2];
+                let mut sum = 0.0f32;
+                for o in &offsets {
+                    let c = if inside {
+                        cost(grid.distance[(base + o.x + o.y * strides[1] + o.z * strides[2]) as usize])
+                    } else {
+                        let g = a + *o;
+                        let ok = g.min_element() >= 0 && g.x < dims[0] && g.y < dims[1] && g.z < dims[2];
+                        if ok {
+                            cost(grid.distance[(g.x + g.y * strides[1] + g.z * strides[2]) as usize])
+                        } else {
+                            far
+                        }
+                    };
+                    sum += c;
+                    if sum >= best_sum {
+                        break;
+                    }
+                }
+                sum
+            };
             let (mut best_sum, mut best_anchor) = (f32::INFINITY, lo);
             let mut k = lo.z;
             while k <= hi.z {
@@ -1239,28 +1404,7 @@ fn search_starts(
                     let mut i = lo.x;
                     while i <= hi.x {
                         let a = glam::I64Vec3::new(i, j, k);
-                        let (first, last) = (a + omin, a + omax);
-                        let inside =
-                            first.min_element() >= 0 && last.x < dims[0] && last.y < dims[1] && last.z < dims[2];
-                        let base = a.x + a.y * strides[1] + a.z * strides[2];
-                        let mut sum = 0.0f32;
-                        for o in &offsets {
-                            let d = if inside {
-                                grid.distance[(base + o.x + o.y * strides[1] + o.z * strides[2]) as usize]
-                            } else {
-                                let g = a + *o;
-                                let ok = g.min_element() >= 0 && g.x < dims[0] && g.y < dims[1] && g.z < dims[2];
-                                if ok {
-                                    grid.distance[(g.x + g.y * strides[1] + g.z * strides[2]) as usize]
-                                } else {
-                                    cap
-                                }
-                            };
-                            sum += d.min(cap);
-                            if sum >= best_sum {
-                                break;
-                            }
-                        }
+                        let sum = score_at(a, best_sum);
                         if sum < best_sum {
                             (best_sum, best_anchor) = (sum, a);
                         }
@@ -1269,6 +1413,19 @@ fn search_starts(
                     j += STEP;
                 }
                 k += STEP;
+            }
+            // Then every node around the best lattice anchor.
+            let coarse_anchor = best_anchor;
+            for dz in -(STEP - 1)..STEP {
+                for dy in -(STEP - 1)..STEP {
+                    for dx in -(STEP - 1)..STEP {
+                        let a = coarse_anchor + glam::I64Vec3::new(dx, dy, dz);
+                        let sum = score_at(a, best_sum);
+                        if sum < best_sum {
+                            (best_sum, best_anchor) = (sum, a);
+                        }
+                    }
+                }
             }
             let anchor = grid.origin + best_anchor.as_vec3() * grid.cell;
             let score = best_sum as f64 / (offsets.len() as f64 * scale);
@@ -1279,6 +1436,11 @@ fn search_starts(
     best.sort_by(|a, b| a.1.total_cmp(&b.1));
     best
 }
+
+/// The least cost of a region point in the search, in grid cells of the input: a point in a
+/// cell holding surface is anywhere up to half a cell from it. Without this floor a template
+/// shrunk to a few cells would find surface everywhere inside a mass of hair.
+const SEARCH_FLOOR_CELLS: f32 = 0.3;
 
 /// How far beyond `max_rotation_deg` a fit without landmarks may rotate the input before it
 /// counts as implausible.
@@ -1386,6 +1548,7 @@ pub fn fit_to_bust(
         initial: initial.inverse().to_f32(),
         rms_mm: (result.rms_m * 1000.0) as f32,
         overlap_fraction: result.overlap_fraction as f32,
+        hidden_fraction: result.hidden_fraction as f32,
         iterations: result.iterations,
         region_points: points.positions.len(),
         method: if ransac.is_some() { FitMethod::LandmarksIcp } else { FitMethod::Icp },
@@ -1407,12 +1570,22 @@ pub fn fit_to_bust(
     if report.rms_mm.is_nan() || report.rms_mm > cfg.max_rms_mm {
         problems.push(format!("trimmed RMS distance {:.1} mm, limit {:.1} mm", report.rms_mm, cfg.max_rms_mm));
     }
-    if report.overlap_fraction < cfg.min_overlap_fraction {
+    // Hair only adds volume: a region point deep inside the input is covered, not missing.
+    let accounted = report.overlap_fraction + report.hidden_fraction;
+    if accounted < cfg.min_overlap_fraction {
         problems.push(format!(
-            "{:.0} % of the body region within {} mm, limit {:.0} %",
-            report.overlap_fraction * 100.0,
+            "{:.0} % of the body region within {} mm of the input's surface or under it, limit {:.0} %",
+            accounted * 100.0,
             cfg.inlier_mm,
             cfg.min_overlap_fraction * 100.0
+        ));
+    }
+    if report.overlap_fraction < cfg.min_exposed_fraction {
+        problems.push(format!(
+            "{:.0} % of the body region within {} mm of the input's surface, limit {:.0} %",
+            report.overlap_fraction * 100.0,
+            cfg.inlier_mm,
+            cfg.min_exposed_fraction * 100.0
         ));
     }
     if landmarks.is_none() && rotation_deg > max_rotation_deg {
@@ -1490,12 +1663,60 @@ mod tests {
                 .map(|p| {
                     let m = t.apply(*p);
                     let q = truth_centre + (m - truth_centre).normalize() * truth_radius;
-                    Pair { closest: q, distance: (q - m).length(), aligned: true }
+                    Pair { closest: q, distance: (q - m).length(), inside: false, aligned: true }
                 })
                 .collect();
             t = point_to_plane_step(&points, &pairs, &k, None, 0.0, &t).unwrap().0;
         }
         assert!((t.scale - truth_radius).abs() < 1e-9 && (t.translation - truth_centre).length() < 1e-9, "{t:?}");
+    }
+
+    #[test]
+    fn the_cells_inside_a_closed_shell_are_not_outside() {
+        // A hollow box of occupied cells (one open face on the second box) in a 12³ grid.
+        let dims = [12, 12, 12];
+        let index = |i: usize, j: usize, k: usize| i + 12 * (j + 12 * k);
+        let mut occupied = vec![false; 12 * 12 * 12];
+        for k in 2..10 {
+            for j in 2..10 {
+                for i in 2..10 {
+                    let shell = [i, j, k].iter().any(|&c| c == 2 || c == 9);
+                    occupied[index(i, j, k)] = shell;
+                }
+            }
+        }
+        let outside = outside_cells(&occupied, dims);
+        for k in 0..12 {
+            for j in 0..12 {
+                for i in 0..12 {
+                    let within = [i, j, k].iter().all(|&c| (3..9).contains(&c));
+                    let c = index(i, j, k);
+                    assert_eq!(outside[c], !within && !occupied[c], "{i} {j} {k}");
+                }
+            }
+        }
+        // A hole in the shell lets the outside in.
+        occupied[index(5, 5, 9)] = false;
+        assert!(outside_cells(&occupied, dims)[index(5, 5, 5)]);
+    }
+
+    #[test]
+    fn hidden_points_steer_nothing_and_cost_little_where_outside_points_cost_much() {
+        let pair = |distance: f64, inside: bool| Pair { closest: DVec3::ZERO, distance, inside, aligned: true };
+        // 6 on the surface, 3 deep under hair, 1 far outside.
+        let mut pairs: Vec<Pair> = (0..6).map(|i| pair(0.0005 * i as f64, i % 2 == 0)).collect();
+        pairs.extend((0..3).map(|_| pair(0.03, true)));
+        pairs.push(pair(0.03, false));
+        let cfg = FitConfig { trim_fraction: 0.0, max_trim_fraction: 0.0, ..FitConfig::default() };
+        let mut kept = kept_pairs(&pairs, 0.008, &cfg);
+        kept.sort();
+        assert_eq!(kept, vec![0, 1, 2, 3, 4, 5, 9]);
+        // Moving the 3 covered points out of the input costs more than they cost hidden.
+        let hidden = robust_cost(&pairs, 0.008, 0.02);
+        for p in &mut pairs[6..9] {
+            p.inside = false;
+        }
+        assert!(robust_cost(&pairs, 0.008, 0.02) > 1.5 * hidden);
     }
 
     #[test]

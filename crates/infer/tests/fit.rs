@@ -6,15 +6,18 @@ use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use hairtool_geometry::boolean::{mesh_boolean, BooleanOp};
-use hairtool_geometry::bust::{bust_sdf, ellipsoid, procedural_bust};
+use hairtool_geometry::bust::{bust_sdf, ellipsoid, is_scalp, procedural_bust, sample_roots};
 use hairtool_geometry::grid::{GridSpec, ScalarGrid};
 use hairtool_geometry::marching_cubes::marching_cubes;
 use hairtool_geometry::mesh::Mesh;
 use hairtool_geometry::mesh_io::read_mesh;
+use hairtool_geometry::morphology::VoxelGrid;
+use hairtool_geometry::topology::flip_faces;
 use hairtool_infer::fit::{
-    fit_to_bust, ransac_similarity, umeyama, umeyama_weighted, FitConfig, FitError, FitMethod, IcpMetric, RansacConfig,
-    Similarity,
+    fit_to_bust, ransac_similarity, umeyama, umeyama_weighted, FitConfig, FitError, FitMethod, FitReport, IcpMetric,
+    RansacConfig, Similarity,
 };
+use hairtool_procedural::{generate, AnalyticCollider, GenerateParams, Style};
 use hairtool_strands::fixtures::fixture;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -236,7 +239,7 @@ fn check_fit(
     cfg: &FitConfig,
     unwelded: bool,
     what: &str,
-) {
+) -> FitReport {
     // The input is the template-frame mesh moved by truth⁻¹; fitting must give back truth.
     let input = moved(input_in_template, &truth.inverse());
     let input = if unwelded { soup(&input) } else { input };
@@ -260,6 +263,7 @@ fn check_fit(
     // Points of the input land on the template (in metres).
     let p = Vec3::new(0.05, 1.6, 0.02);
     assert!((report.transform.apply(truth.inverse().apply(p)) - p).length() < 0.005, "{what}");
+    report
 }
 
 #[test]
@@ -503,4 +507,119 @@ fn fitting_a_300k_face_input_takes_seconds() {
     assert!(big.faces.len() > 300_000, "{} faces", big.faces.len());
     assert_close(&report.transform, &truth, 2.0, 0.02, 0.005, "300k faces");
     assert!(secs < 20.0, "{secs} s");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The product's synthetic inference cases (`hairtool case`), when present on this machine
+// ---------------------------------------------------------------------------------------------
+
+/// `lrm.obj` + `truth.json` of the cases under `$HAIRTOOL_FIT_CASES` (default
+/// `/work/t5/fitcases`): the fit must give `bust_from_lrm` within 2° and 2 %.
+#[test]
+#[ignore = "needs the case files (HAIRTOOL_FIT_CASES); run with --ignored"]
+fn the_product_cases_fit_within_2_degrees_and_2_percent() {
+    let dir = std::env::var("HAIRTOOL_FIT_CASES").unwrap_or_else(|_| "/work/t5/fitcases".into());
+    let Ok(entries) = std::fs::read_dir(&dir) else { return };
+    let mut cases: Vec<_> = entries.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+    cases.sort();
+    let bust = template();
+    let cfg = FitConfig::default();
+    let mut failures = Vec::new();
+    for case in cases {
+        let (lrm, truth) = (case.join("lrm.obj"), case.join("truth.json"));
+        if !(lrm.exists() && truth.exists()) {
+            continue;
+        }
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+        let truth: Similarity = serde_json::from_value(json["bust_from_lrm"].clone()).unwrap();
+        let input = read_mesh(&lrm).unwrap();
+        let t0 = Instant::now();
+        let name = case.file_name().unwrap().to_string_lossy().to_string();
+        let (got, rms, overlap) = match fit_to_bust(&input, bust, None, &cfg) {
+            Ok(r) => (r.transform, r.rms_mm, r.overlap_fraction),
+            Err(FitError::PoorFit { report, .. }) => (report.transform, report.rms_mm, report.overlap_fraction),
+            Err(e) => panic!("{name}: {e}"),
+        };
+        let deg = got.rotation_angle_deg_to(&truth);
+        let scale = (got.scale / truth.scale - 1.0) * 100.0;
+        eprintln!(
+            "{name}: {deg:.2}° off, scale {scale:+.2} %, rms {rms:.2} mm, overlap {overlap:.2}, {:.2} s ({} faces)",
+            t0.elapsed().as_secs_f32(),
+            input.faces.len()
+        );
+        if deg > 2.0 || scale.abs() > 2.0 {
+            failures.push(name);
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// A synthetic inference case: the procedural bust under procedural hair
+// ---------------------------------------------------------------------------------------------
+
+/// What `hairtool case` makes of a hairstyle, built here: a procedural hairstyle of `style`
+/// grown on the procedural bust, its strands voxelised (4 mm), closed, filled and thickened by
+/// `thicken_voxels` so that the hair volume lies on the body where the strands rest on it (the
+/// body there is hidden, as under real hair), meshed and united with the bust meshed at 3 mm
+/// (so its triangles differ from the 4 mm template's).
+fn bust_under_hair(style: Style, seed: u64, thicken_voxels: usize) -> Mesh {
+    let bust = procedural_bust(3.0);
+    let roots = sample_roots(&bust, 4000, seed, is_scalp);
+    let hair = generate(&GenerateParams::new(style, seed), &roots, &AnalyticCollider(bust_sdf));
+    let voxel = 0.004;
+    let (lo, hi) = (Vec3::new(-0.32, 1.05, -0.32), Vec3::new(0.32, 2.05, 0.32));
+    let dims = ((hi - lo) / voxel).to_array().map(|d| d.ceil() as usize + 1);
+    let mut grid = VoxelGrid::new(lo, voxel, dims);
+    for strand in hair.strands() {
+        for w in strand.windows(2) {
+            let steps = ((w[1] - w[0]).length() / (0.4 * voxel)).ceil().max(1.0) as usize;
+            for s in 0..steps {
+                grid.insert_point(w[0].lerp(w[1], s as f32 / steps as f32));
+            }
+        }
+        if let Some(p) = strand.last() {
+            grid.insert_point(*p);
+        }
+    }
+    let solid = grid.close(2).fill_holes().dilate(thicken_voxels);
+    let hair_mesh = marching_cubes(&solid.to_field(), 0.0);
+    mesh_boolean(&bust, &hair_mesh, BooleanOp::Union).unwrap()
+}
+
+/// Fits `bust_under_hair` moved by random similarities like `hairtool case` draws them
+/// (rotation ≤ 30°, scale 0.8–1.25, some in millimetres) and checks 2° and 2 %; the hair
+/// must hide at least `min_hidden` of the body region (else the case tests nothing).
+fn check_under_hair(mesh: &Mesh, seed: u64, cases: usize, min_hidden: f32, what: &str) {
+    let mut r = rng(seed);
+    let cfg = FitConfig::default();
+    for case in 0..cases {
+        let unit = if case == 1 { 1.0 / 1000.0 } else { 1.0 };
+        let truth = random_similarity(&mut r, 30.0, (0.8, 1.25), unit, 0.2);
+        let report = check_fit(mesh, template(), &truth, &cfg, false, &format!("{what}, case {case}"));
+        assert!(report.hidden_fraction >= min_hidden, "{what}, case {case}: {} hidden", report.hidden_fraction);
+    }
+}
+
+/// The cases the product makes (the body hidden under long curly hair over the shoulders,
+/// the neck and the back of the head) used to lock onto the hair volume: a template shrunk
+/// to half its size finds surface everywhere inside curls.
+#[test]
+fn fit_recovers_random_similarities_of_a_bust_under_curly_hair() {
+    let t0 = Instant::now();
+    let mesh = bust_under_hair(Style::Curly, 1, 5);
+    eprintln!("bust under curly hair: {} faces, {:.2} s", mesh.faces.len(), t0.elapsed().as_secs_f32());
+    check_under_hair(&mesh, 21, 3, 0.25, "curly");
+    // Inside-out (faces wound inwards, as some exporters write them): inside and outside
+    // matter to the fit.
+    let mut inverted = mesh;
+    flip_faces(&mut inverted);
+    check_under_hair(&inverted, 23, 1, 0.25, "curly, inside out");
+}
+
+/// Thick wavy hair hiding more than half of the body region (the face's sides included).
+#[test]
+fn fit_recovers_a_bust_with_more_than_half_its_body_region_under_hair() {
+    let mesh = bust_under_hair(Style::Wavy, 4, 8);
+    check_under_hair(&mesh, 22, 2, 0.45, "wavy");
 }

@@ -3,7 +3,7 @@
 #   scripts/bench-infer.sh RUN DATA COLLECTION OUT [CASES] [EXTRA INFER FLAGS...]
 # RUN: a training run (final checkpoint); DATA: its synth dataset (manifest.json); COLLECTION:
 # the strand files the dataset was made from (NAME.data); CASES: how many test hairstyles.
-# For each case: `hairtool case` (random similarity, front view), then `infer` full and with each
+# Cases are spread over the test split (every len/CASES-th name). For each case: `hairtool case` (random similarity, front view), then `infer` full and with each
 # ablation (--no-labels, --no-correct, --no-refine; same iteration budget), then `compare`
 # against the ground truth (image metrics in the input view, 3D orientation error).
 set -euo pipefail
@@ -14,7 +14,8 @@ names=$(python3 -c "
 import json,sys
 m=json.load(open('$DATA/manifest.json'))
 t=[e['name'] for e in m['entries'] if e['split']=='test']
-print(' '.join(t[:$CASES]))")
+k=max(1,len(t)//$CASES)
+print(' '.join(t[::k][:$CASES]))")
 for n in $names; do
   c="$OUT/$n/case"
   [ -f "$c/truth.json" ] || "$HAIRTOOL" case --strands "$COLL/$n.data" --tuple "$DATA/tuples/$n.h5" --out "$c" --seed 1

@@ -52,7 +52,7 @@ const INFER_CONFIG: &str = include_str!("../../configs/demo/infer.toml");
 /// Estimates for the time budget, seconds (measured, see the module documentation).
 const EVAL_SECONDS_PER_HAIRSTYLE: f64 = 3.5; // model + mean-latent + nearest-training
 const EVAL_FIXED_SECONDS: f64 = 3.0; // loading the checkpoint, three times
-const CASE_SECONDS: f64 = 35.0; // case + ground-truth views + infer
+const CASE_SECONDS: f64 = 45.0; // case + ground-truth views + infer (100 latent steps per pass)
 const MEAN_LATENT_SECONDS_PER_HAIRSTYLE: f64 = 0.2; // the final checkpoint's mean latent
 const REPORT_SECONDS: f64 = 5.0;
 /// Training never gets less than this, minutes (it always runs at least one iteration).

@@ -210,6 +210,9 @@ pub struct InferReport {
     pub surface: SurfaceReport,
     pub first: PassReport,
     pub refined: Option<PassReport>,
+    /// Whether the refined pass's strands are the output (it must end at a lower loss than the
+    /// first pass); `None` without refinement.
+    pub refinement_kept: Option<bool>,
     /// Table 2 of the final strands under the input view.
     pub image_agreement: ImageAgreement,
     /// Table 2 of the strands before refinement (when refined).
@@ -394,6 +397,15 @@ fn run_pass(
     Ok((extracted.hairstyle, field, z, report))
 }
 
+/// Mean total loss of the last (up to) 10 steps of an optimisation.
+fn tail_loss(log: &OptimiseLog) -> f64 {
+    let tail = &log.losses[log.losses.len().saturating_sub(10)..];
+    if tail.is_empty() {
+        return f64::INFINITY;
+    }
+    tail.iter().map(|l| l.total as f64).sum::<f64>() / tail.len() as f64
+}
+
 /// Loads a run's (or checkpoint's) model on `device` with its mean latent.
 pub fn load_model(checkpoint: &Path, device: &Device) -> Result<(hairtool_doae::checkpoint::LoadedCheckpoint, Tensor<3>)> {
     let dir = latest_checkpoint(checkpoint)
@@ -560,13 +572,26 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
     let (strands_first, field_first, _z_first, first) = run_pass(&ctx, mean_latent, &mut stages, "")?;
 
     // Refinement.
+    let mut refinement_kept = None;
     let (strands, field, refined, before) = if cfg.refine && !strands_first.is_empty() {
         let shared = stages.run("refine-prep", |_| Shared::new(bust.clone(), &cfg.synth).context("preparing the bust for synthesis"))?;
         let z_star = stages.run("encode", |_| {
             refine::encode_strands(&plain, &loaded.config, &strands_first, &shared, &cfg.synth, "refine", &device)
         })?;
         let (s, f, _z, r) = run_pass(&ctx, z_star, &mut stages, "refine-")?;
-        (s, f, Some(r), Some(strands_first))
+        // Both passes minimise the same objective on the same targets: keep the refined code
+        // only when it reached a lower loss (mean of the last steps).
+        let (l0, l1) = (tail_loss(&first.optimise), tail_loss(&r.optimise));
+        if l1 <= l0 {
+            refinement_kept = Some(true);
+            (s, f, Some(r), Some(strands_first))
+        } else {
+            refinement_kept = Some(false);
+            warnings.push(format!(
+                "the refinement ended at a higher loss ({l1:.4e} > {l0:.4e}): the first pass's strands are kept"
+            ));
+            (strands_first.clone(), field_first, Some(r), Some(strands_first))
+        }
     } else {
         if cfg.refine {
             warnings.push("no strands after the first pass: refinement skipped".into());
@@ -606,6 +631,7 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
         surface: surface.report.clone(),
         first,
         refined,
+        refinement_kept,
         image_agreement: agreement,
         image_agreement_before_refinement: agreement_before,
         stages: stages.times.clone(),

@@ -112,3 +112,34 @@ pub fn decode_field(model: &Doae, z: Tensor<3>, spec: GridSpec, nodes: Vec<u32>,
         .collect();
     (Field::new(spec, samples), t.elapsed().as_secs_f64())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hairtool_geometry::grid::ScalarGrid;
+    use hairtool_geometry::marching_cubes::marching_cubes;
+
+    /// Coarse to fine gives exactly the brute-force inside test on every node.
+    #[test]
+    fn nodes_below_equals_brute_force() {
+        let c = Vec3::new(0.01, 1.7, -0.02);
+        let field = ScalarGrid::from_fn(
+            GridSpec::covering(c - Vec3::splat(0.12), c + Vec3::splat(0.12), 0.006, 2),
+            |p| (p - c).length() - 0.1,
+        );
+        let sphere = marching_cubes(&field, 0.0);
+        let sdf = MeshSdf::new(&sphere).expect("sdf");
+        let spec = GridSpec::covering(c - Vec3::splat(0.13), c + Vec3::splat(0.13), 0.007, 1);
+        for offset in [0.0, 0.01] {
+            let fast = nodes_below(&spec, &sdf, offset);
+            let brute: Vec<bool> = (0..spec.len())
+                .map(|idx| {
+                    let [i, j, k] = spec.unindex(idx);
+                    sdf.signed_distance(spec.node_position(i, j, k)) + offset < 0.0
+                })
+                .collect();
+            assert_eq!(fast, brute, "offset {offset}");
+            assert!(fast.iter().filter(|&&b| b).count() > 1000);
+        }
+    }
+}

@@ -16,7 +16,6 @@ use hairtool_geometry::topology::TopologyReport;
 use hairtool_geometry::Mesh;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::Serialize;
 
 /// What [`prepare_surface`] did.
@@ -73,13 +72,8 @@ pub fn close_by_voxels(mesh: &Mesh, voxel_m: f32) -> Result<Mesh> {
     if spec.len() > 40_000_000 {
         bail!("the mesh spans {:?} m: {} voxels of {} mm are too many (wrong units?)", (hi - lo).to_array(), spec.len(), voxel_m * 1000.0);
     }
-    let inside: Vec<bool> = (0..spec.len())
-        .into_par_iter()
-        .map(|idx| {
-            let [i, j, k] = spec.unindex(idx);
-            sdf.contains(spec.node_position(i, j, k))
-        })
-        .collect();
+    // Coarse to fine: exact tests only near the surface.
+    let inside = super::decode::nodes_below(&spec, &sdf, 0.0);
     let mut grid = VoxelGrid::new(spec.origin, voxel_m, spec.dims);
     for (idx, &v) in inside.iter().enumerate() {
         if v {

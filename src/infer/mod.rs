@@ -230,22 +230,26 @@ pub struct Labels {
 }
 
 /// Loads the strand map, mask and camera (JSON or HairStep `param.npy`).
-pub fn load_labels(strand_map: &Path, mask: Option<&Path>, camera: &Path) -> Result<Labels> {
+pub fn load_labels(strand_map: &Path, mask: Option<&Path>, camera_path: &Path) -> Result<Labels> {
+    let camera = camera_path;
     let map = OrientationMap::load_strand_map(strand_map, StrandMapAxes::default())
         .with_context(|| format!("reading the strand map {}", strand_map.display()))?;
-    let mask = match mask {
+    let mask_image = match mask {
         Some(p) => Mask::load(p).with_context(|| format!("reading the mask {}", p.display()))?,
         None => map.hair.clone(),
     };
-    if (mask.width, mask.height) != (map.hair.width, map.hair.height) {
+    if (mask_image.width, mask_image.height) != (map.hair.width, map.hair.height) {
         bail!(
-            "the mask is {}×{} but the strand map is {}×{}",
-            mask.width,
-            mask.height,
+            "the mask is {}×{} but the strand map {} is {}×{}, in {}",
+            mask_image.width,
+            mask_image.height,
+            strand_map.display(),
             map.hair.width,
-            map.hair.height
+            map.hair.height,
+            mask.map(|p| p.display().to_string()).unwrap_or_default()
         );
     }
+    let mask = mask_image;
     let camera = if camera.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy")) {
         let param = hairtool_infer::hairstep::load_param(camera)
             .with_context(|| format!("reading the HairStep camera {}", camera.display()))?;
@@ -260,14 +264,10 @@ pub fn load_labels(strand_map: &Path, mask: Option<&Path>, camera: &Path) -> Res
             camera.height,
             map.hair.width,
             map.hair.height,
-            camera_path_hint(camera.width)
+            camera_path.display()
         );
     }
     Ok(Labels { map, mask, camera })
-}
-
-fn camera_path_hint(_w: u32) -> &'static str {
-    "the camera file"
 }
 
 /// Landmarks JSON: `{"mesh": [[x,y,z],…], "template": [[x,y,z],…]}`, corresponding by index.

@@ -15,7 +15,6 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -106,7 +105,19 @@ fn generate_on_the_usc_bust_with_its_roots() {
     let (Some(bust), Some(roots)) = (fixture("usc/head_model.obj"), fixture("usc/roots10k.obj")) else { return };
     let dir = tempfile::tempdir().unwrap();
     let hair = dir.path().join("p.hair");
-    ok(&["generate", "--style", "ponytail", "--strands", "500", "--bust", s(&bust), "--roots", s(&roots), "-o", s(&hair)]);
+    ok(&[
+        "generate",
+        "--style",
+        "ponytail",
+        "--strands",
+        "500",
+        "--bust",
+        s(&bust),
+        "--roots",
+        s(&roots),
+        "-o",
+        s(&hair),
+    ]);
     let v: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", s(&hair)])).unwrap();
     assert_eq!(v["strands"], 500);
 }
@@ -126,7 +137,17 @@ fn mesh_reports_the_usc_bust_closed_genus_zero() {
 fn an_open_bust_is_refused_with_what_is_open() {
     let Some(mesh) = fixture("hairstep_example/mesh.obj") else { return };
     let dir = tempfile::tempdir().unwrap();
-    let out = hairtool(&["generate", "--style", "short", "--strands", "10", "--bust", s(&mesh), "-o", s(&dir.path().join("x.data"))]);
+    let out = hairtool(&[
+        "generate",
+        "--style",
+        "short",
+        "--strands",
+        "10",
+        "--bust",
+        s(&mesh),
+        "-o",
+        s(&dir.path().join("x.data")),
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("not a closed") && err.contains("boundary") && err.contains("mesh.obj"), "{err}");

@@ -128,8 +128,10 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
     ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(case.join("truth.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case.join("truth.json")).unwrap()).unwrap();
     let found = &report["transform"];
     let want = &truth["bust_from_lrm"];
     let scale = |v: &serde_json::Value| v["scale"].as_f64().unwrap();

@@ -16,7 +16,8 @@ fn same_seed_same_tuples_and_reruns_resume() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in");
     std::fs::create_dir_all(&input).unwrap();
-    let out = hairtool(&["generate", "--style", "curly", "--strands", "400", "--seed", "4", "-o", s(&input.join("c.data"))]);
+    let out =
+        hairtool(&["generate", "--style", "curly", "--strands", "400", "--seed", "4", "-o", s(&input.join("c.data"))]);
     assert!(out.status.success());
     std::fs::write(input.join("broken.data"), [7u8, 0, 0, 0, 1]).unwrap();
     let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/synth-small.toml");
@@ -45,6 +46,10 @@ fn same_seed_same_tuples_and_reruns_resume() {
     assert_eq!(m.entries.len(), 1);
     assert_eq!(m.entries[0].name, "c");
     // Nothing half-written is left.
-    let leftovers: Vec<_> = std::fs::read_dir(a.join("tuples")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(a.join("tuples"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
     assert!(leftovers.is_empty());
 }

@@ -26,11 +26,7 @@ pub fn load_bust(path: Option<&Path>) -> anyhow::Result<Mesh> {
         bail!("the bust has no faces, in {}", path.display());
     }
     if !report.is_closed() || !report.is_manifold() {
-        bail!(
-            "the bust is not a closed manifold after welding ({}), in {}",
-            report.summary(),
-            path.display()
-        );
+        bail!("the bust is not a closed manifold after welding ({}), in {}", report.summary(), path.display());
     }
     orient_outward(&mut mesh);
     Ok(mesh)

@@ -92,11 +92,8 @@ impl CaseCommand {
         };
         let angle = rng.random_range(-self.rotate_deg..=self.rotate_deg).to_radians();
         let scale = self.max_scale.powf(rng.random_range(-1.0f32..=1.0));
-        let t = Vec3::new(
-            rng.random_range(-1.0..=1.0),
-            rng.random_range(-1.0..=1.0),
-            rng.random_range(-1.0..=1.0),
-        ) * self.translate_m;
+        let t = Vec3::new(rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0))
+            * self.translate_m;
         let lrm_from_bust = Similarity { scale, rotation: Quat::from_axis_angle(axis, angle), translation: t };
         let bounds = scene_bounds(Some(&hair), Some(&bust)).context("nothing to frame")?;
         let camera = Camera::orbit(self.view, bounds, self.size, self.size, Lens::Orthographic, 0.05)?;

@@ -79,7 +79,11 @@ impl CompareCommand {
         } else {
             let deg = |v: Option<f64>| v.map(|e| format!("{e:.2}°")).unwrap_or_else(|| "–".into());
             println!("IoU                      {:.4}", a.iou);
-            println!("orientation error        {} (median {})", deg(a.orientation_error_deg), deg(a.orientation_median_deg));
+            println!(
+                "orientation error        {} (median {})",
+                deg(a.orientation_error_deg),
+                deg(a.orientation_median_deg)
+            );
             println!("line orientation error   {}", deg(a.line_orientation_error_deg));
             println!("pixels compared          {}", a.pixels_compared);
             println!("hair pixels (rendered / input) {} / {}", a.rendered_hair_pixels, a.input_hair_pixels);

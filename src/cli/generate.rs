@@ -115,7 +115,8 @@ fn roots_from_file(path: &Path, n: usize, seed: u64, collider: &dyn Collider) ->
         let mut p = points[order[k % order.len()]];
         if k >= order.len() {
             // Extra roots: a jittered copy, moved back onto the surface.
-            p += Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * 0.003;
+            p += Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                * 0.003;
             p -= collider.normal(p) * collider.distance(p);
         }
         roots.positions.push(p);

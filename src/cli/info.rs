@@ -26,8 +26,8 @@ impl InfoCommand {
         let opts = ReadOptions {
             non_finite: if self.drop_non_finite { NonFinitePolicy::Drop } else { NonFinitePolicy::Error },
         };
-        let (hair, report) = read_strands(&self.file, &opts)
-            .with_context(|| format!("reading strands from {}", self.file.display()))?;
+        let (hair, report) =
+            read_strands(&self.file, &opts).with_context(|| format!("reading strands from {}", self.file.display()))?;
         let stats = HairStats::compute(&hair);
         // Style thresholds are in metres: tag a copy scaled by the guessed unit.
         let metres_per_unit = stats.unit_guess.metres_per_unit().unwrap_or(1.0);
@@ -62,7 +62,11 @@ impl InfoCommand {
                     t.curliness_rad_per_m,
                     t.length,
                     t.median_length_m,
-                    if metres_per_unit == 1.0 { String::new() } else { format!(", tagged as {}", stats.unit_guess.name()) }
+                    if metres_per_unit == 1.0 {
+                        String::new()
+                    } else {
+                        format!(", tagged as {}", stats.unit_guess.name())
+                    }
                 ),
                 None => println!("style: none (no strand has two points)"),
             }

@@ -37,7 +37,11 @@ impl InspectCommand {
         let t = read_tuple(&self.file, Parts::ALL).with_context(|| format!("reading tuple {}", self.file.display()))?;
         print_counts(&t);
         // Timings live beside tuples/ in timings/NAME.json.
-        let timings = self.file.parent().and_then(|d| d.parent()).map(|d| d.join("timings").join(format!("{}.json", t.info.name)));
+        let timings = self
+            .file
+            .parent()
+            .and_then(|d| d.parent())
+            .map(|d| d.join("timings").join(format!("{}.json", t.info.name)));
         if let Some(text) = timings.and_then(|p| std::fs::read_to_string(p).ok()) {
             println!("seconds:  {}", text.trim());
         }
@@ -61,9 +65,12 @@ impl InspectCommand {
             let step = (rows.len() / 400_000).max(1);
             let pick: Vec<&[f32; 7]> = rows.iter().step_by(step).filter(|r| !hair_only || r[6] > 0.5).collect();
             let pts: Vec<Vec3> = pick.iter().map(|r| v3(&r[..3])).collect();
-            let cols: Vec<[u8; 3]> =
-                pick.iter().map(|r| if r[6] > 0.5 { orientation_color(v3(&r[3..6])) } else { [150, 150, 150] }).collect();
-            let tiles: Vec<_> = cams.iter().map(|c| render_points(&pts, &cols, None, c, &style, 1.0)).collect::<Result<_, _>>()?;
+            let cols: Vec<[u8; 3]> = pick
+                .iter()
+                .map(|r| if r[6] > 0.5 { orientation_color(v3(&r[3..6])) } else { [150, 150, 150] })
+                .collect();
+            let tiles: Vec<_> =
+                cams.iter().map(|c| render_points(&pts, &cols, None, c, &style, 1.0)).collect::<Result<_, _>>()?;
             save_rgb_png(&out.join(name), &side_by_side(&tiles))?;
             Ok(())
         };

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use hairtool_render::png::save_rgb_png;
-use hairtool_render::{render_gallery, render_orientation_map, Camera, ColorMode, Gallery, Lens, RenderStyle, StrandMapAxes, View};
+use hairtool_render::{
+    render_gallery, render_orientation_map, Camera, ColorMode, Gallery, Lens, RenderStyle, StrandMapAxes, View,
+};
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 
 use super::bust::load_bust;

@@ -30,7 +30,8 @@ pub struct DecodeReport {
 
 /// Per node of `spec`: `sdf(p) < −offset_m`, evaluated coarse to fine (see the module docs).
 pub fn nodes_below(spec: &GridSpec, sdf: &MeshSdf, offset_m: f32) -> Vec<bool> {
-    let coarse = GridSpec { origin: spec.origin, cell_m: spec.cell_m * 2.0, dims: spec.dims.map(|d| d.div_ceil(2) + 1) };
+    let coarse =
+        GridSpec { origin: spec.origin, cell_m: spec.cell_m * 2.0, dims: spec.dims.map(|d| d.div_ceil(2) + 1) };
     let coarse_sdf: Vec<f32> = (0..coarse.len())
         .into_par_iter()
         .map(|idx| {
@@ -123,10 +124,10 @@ mod tests {
     #[test]
     fn nodes_below_equals_brute_force() {
         let c = Vec3::new(0.01, 1.7, -0.02);
-        let field = ScalarGrid::from_fn(
-            GridSpec::covering(c - Vec3::splat(0.12), c + Vec3::splat(0.12), 0.006, 2),
-            |p| (p - c).length() - 0.1,
-        );
+        let field =
+            ScalarGrid::from_fn(GridSpec::covering(c - Vec3::splat(0.12), c + Vec3::splat(0.12), 0.006, 2), |p| {
+                (p - c).length() - 0.1
+            });
         let sphere = marching_cubes(&field, 0.0);
         let sdf = MeshSdf::new(&sphere).expect("sdf");
         let spec = GridSpec::covering(c - Vec3::splat(0.13), c + Vec3::splat(0.13), 0.007, 1);

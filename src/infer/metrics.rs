@@ -122,7 +122,9 @@ pub fn strand_agreement(reconstructed: &Hairstyle, truth: &Hairstyle, radius_mm:
     let gt = SegmentGrid::new(segments(truth), r);
     let mut angles: Vec<f64> = rec
         .iter()
-        .filter_map(|(p, t)| gt.nearest(*p).map(|i| (t.dot(gt.segments[i].1) as f64).clamp(-1.0, 1.0).acos().to_degrees()))
+        .filter_map(|(p, t)| {
+            gt.nearest(*p).map(|i| (t.dot(gt.segments[i].1) as f64).clamp(-1.0, 1.0).acos().to_degrees())
+        })
         .collect();
     let matched_fraction = if rec.is_empty() { 0.0 } else { angles.len() as f64 / rec.len() as f64 };
     let rec_grid = SegmentGrid::new(rec, r);

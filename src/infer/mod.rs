@@ -29,10 +29,10 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use glam::Vec3;
+use hairtool_doae::burn::module::Module;
 use hairtool_doae::burn::tensor::{Device, Tensor};
 use hairtool_doae::checkpoint::{latest_checkpoint, load_checkpoint};
 use hairtool_doae::loss::LossValues;
-use hairtool_doae::burn::module::Module;
 use hairtool_doae::Doae;
 use hairtool_geometry::bust::{is_scalp, sample_roots};
 use hairtool_geometry::grid::GridSpec;
@@ -286,9 +286,11 @@ fn read_points(path: &Path) -> Result<Vec<Vec3>> {
         for (n, line) in text.lines().enumerate() {
             let mut it = line.split_whitespace();
             if it.next() == Some("v") {
-                let v: Vec<f32> = it.take(3).map(|t| t.parse::<f32>()).collect::<Result<_, _>>().map_err(|e| {
-                    anyhow::anyhow!("line {}: bad vertex ({e}), in {}", n + 1, path.display())
-                })?;
+                let v: Vec<f32> = it
+                    .take(3)
+                    .map(|t| t.parse::<f32>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|e| anyhow::anyhow!("line {}: bad vertex ({e}), in {}", n + 1, path.display()))?;
                 if v.len() != 3 || v.iter().any(|c| !c.is_finite()) {
                     bail!("line {}: a vertex needs three finite numbers, in {}", n + 1, path.display());
                 }
@@ -328,7 +330,14 @@ impl Stages {
 }
 
 fn loss_message(step: usize, total: usize, v: &LossValues) -> String {
-    format!("step {}/{total}: loss {:.3e} (sdf {:.2e} ori {:.2e} cls {:.2e})", step + 1, v.total, v.sdf, v.orientation, v.class)
+    format!(
+        "step {}/{total}: loss {:.3e} (sdf {:.2e} ori {:.2e} cls {:.2e})",
+        step + 1,
+        v.total,
+        v.sdf,
+        v.orientation,
+        v.class
+    )
 }
 
 /// Everything a pass needs.
@@ -377,7 +386,10 @@ fn run_pass(
         decode_seconds,
     };
     let correction = if cfg.correct {
-        Some(stages.run(&format!("{label}correct"), |_| Ok(correct_field(&mut field, ctx.input_sdf, &cfg.correction)))?)
+        Some(
+            stages
+                .run(&format!("{label}correct"), |_| Ok(correct_field(&mut field, ctx.input_sdf, &cfg.correction)))?,
+        )
     } else {
         None
     };
@@ -407,16 +419,16 @@ fn tail_loss(log: &OptimiseLog) -> f64 {
 }
 
 /// Loads a run's (or checkpoint's) model on `device` with its mean latent.
-pub fn load_model(checkpoint: &Path, device: &Device) -> Result<(hairtool_doae::checkpoint::LoadedCheckpoint, Tensor<3>)> {
+pub fn load_model(
+    checkpoint: &Path,
+    device: &Device,
+) -> Result<(hairtool_doae::checkpoint::LoadedCheckpoint, Tensor<3>)> {
     let dir = latest_checkpoint(checkpoint)
         .with_context(|| format!("looking for checkpoints in {}", checkpoint.display()))?
         .ok_or_else(|| anyhow::anyhow!("no complete checkpoint, in {}", checkpoint.display()))?;
     let loaded = load_checkpoint(&dir, device).with_context(|| format!("loading {}", dir.display()))?;
     let Some(z) = loaded.mean_latent.clone() else {
-        bail!(
-            "the checkpoint has no mean latent (it is saved with a run's final checkpoint), in {}",
-            dir.display()
-        )
+        bail!("the checkpoint has no mean latent (it is saved with a run's final checkpoint), in {}", dir.display())
     };
     Ok((loaded, z))
 }
@@ -432,7 +444,8 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
 
     // Inputs.
     let (mut mesh, bust, labels, roots_in) = stages.run("load", |_| {
-        let mut mesh = read_mesh(&inputs.mesh).with_context(|| format!("reading the mesh {}", inputs.mesh.display()))?;
+        let mut mesh =
+            read_mesh(&inputs.mesh).with_context(|| format!("reading the mesh {}", inputs.mesh.display()))?;
         if mesh.faces.is_empty() {
             bail!("the mesh has no faces, in {}", inputs.mesh.display());
         }
@@ -447,11 +460,15 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
     let landmarks = match &inputs.landmarks {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let l: Landmarks = serde_json::from_str(&text).with_context(|| format!("parsing the landmarks {}", p.display()))?;
+            let l: Landmarks =
+                serde_json::from_str(&text).with_context(|| format!("parsing the landmarks {}", p.display()))?;
             if l.mesh.len() != l.template.len() || l.mesh.len() < 3 {
                 bail!("landmarks need ≥ 3 pairs with as many mesh as template points, in {}", p.display());
             }
-            Some((l.mesh.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>(), l.template.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>()))
+            Some((
+                l.mesh.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>(),
+                l.template.iter().map(|&v| Vec3::from(v)).collect::<Vec<_>>(),
+            ))
         }
         None => None,
     };
@@ -466,7 +483,9 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
                 Ok((Some(r), t))
             }
             Err(e) if cfg.fit_mode == FitMode::Auto && in_bust_box(&mesh, &bust) => {
-                warnings.push(format!("fitting failed ({e}); the mesh already lies around the bust, kept in its own frame"));
+                warnings.push(format!(
+                    "fitting failed ({e}); the mesh already lies around the bust, kept in its own frame"
+                ));
                 Ok((None, Similarity::identity()))
             }
             Err(e) => Err(anyhow::Error::new(e).context(format!("fitting {} to the bust", inputs.mesh.display()))),
@@ -483,7 +502,7 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
             (labels.map.body.count() > 0).then_some(&labels.map.body),
             &cfg.lift,
         )
-            .context("lifting the strand map onto the mesh")?;
+        .context("lifting the strand map onto the mesh")?;
         let mut obs = Observations {
             orientation_points: lifted.hair_points.clone(),
             orientations: lifted.hair_orientations.clone(),
@@ -496,8 +515,10 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
             "label_points": lifted.label_points.len(),
         });
         if let Some(path) = &inputs.strokes {
-            let strokes = hairtool_infer::lift::Strokes::load(path).with_context(|| format!("reading the strokes {}", path.display()))?;
-            let s = hairtool_infer::lift::lift_strokes(&mesh, &strokes, &cfg.lift).with_context(|| format!("lifting the strokes {}", path.display()))?;
+            let strokes = hairtool_infer::lift::Strokes::load(path)
+                .with_context(|| format!("reading the strokes {}", path.display()))?;
+            let s = hairtool_infer::lift::lift_strokes(&mesh, &strokes, &cfg.lift)
+                .with_context(|| format!("lifting the strokes {}", path.display()))?;
             report["stroke_points"] = serde_json::json!(s.hair_points.len());
             obs.orientation_points.extend(&s.hair_points);
             obs.orientations.extend(&s.hair_orientations);
@@ -540,7 +561,11 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
         let (lo, hi) = (lo - Vec3::splat(cfg.scalp_band_mm / 1000.0), hi + Vec3::splat(cfg.scalp_band_mm / 1000.0));
         let spec = GridSpec::covering(lo, hi, cfg.field_cell_mm / 1000.0, 1);
         if spec.len() > 60_000_000 {
-            bail!("the field grid would have {} nodes at {} mm: use a larger field_cell_mm", spec.len(), cfg.field_cell_mm);
+            bail!(
+                "the field grid would have {} nodes at {} mm: use a larger field_cell_mm",
+                spec.len(),
+                cfg.field_cell_mm
+            );
         }
         let omega = omega_nodes(
             &spec,
@@ -574,7 +599,9 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
     // Refinement.
     let mut refinement_kept = None;
     let (strands, field, refined, before) = if cfg.refine && !strands_first.is_empty() {
-        let shared = stages.run("refine-prep", |_| Shared::new(bust.clone(), &cfg.synth).context("preparing the bust for synthesis"))?;
+        let shared = stages.run("refine-prep", |_| {
+            Shared::new(bust.clone(), &cfg.synth).context("preparing the bust for synthesis")
+        })?;
         let z_star = stages.run("encode", |_| {
             refine::encode_strands(&plain, &loaded.config, &strands_first, &shared, &cfg.synth, "refine", &device)
         })?;
@@ -640,7 +667,8 @@ pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
     };
     let path = inputs.out.join("report.json");
     let text = serde_json::to_string_pretty(&report)?;
-    hairtool_strands::atomic::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    hairtool_strands::atomic::write_atomic(&path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(report)
 }
 
@@ -649,7 +677,9 @@ fn in_bust_box(mesh: &Mesh, bust: &Mesh) -> bool {
     match (mesh.bounds(), bust.bounds()) {
         (Some((a0, a1)), Some((b0, b1))) => {
             let ext = (b1 - b0).max_element();
-            a0.cmple(b1 + Vec3::splat(ext)).all() && a1.cmpge(b0 - Vec3::splat(ext)).all() && (a1 - a0).max_element() < 4.0 * ext
+            a0.cmple(b1 + Vec3::splat(ext)).all()
+                && a1.cmpge(b0 - Vec3::splat(ext)).all()
+                && (a1 - a0).max_element() < 4.0 * ext
         }
         _ => false,
     }

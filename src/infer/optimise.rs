@@ -84,7 +84,8 @@ pub fn optimise_latent(
         z0.to_device(device),
         &AdamSettings { learning_rate: cfg.learning_rate, ..Default::default() },
     );
-    let weights = LossWeights { sdf: cfg.sdf_weight, orientation: cfg.orientation_weight, class: cfg.class_weight, kl: 0.0 };
+    let weights =
+        LossWeights { sdf: cfg.sdf_weight, orientation: cfg.orientation_weight, class: cfg.class_weight, kl: 0.0 };
     let sizes = BatchSizes {
         sdf: cfg.sdf_points.max(1),
         orientation: if obs.orientation_points.is_empty() { 0 } else { cfg.orientation_points },

@@ -71,7 +71,8 @@ pub fn write_all(r: &OutputRequest<'_>) -> Result<(ImageAgreement, Option<ImageA
     let mut put = |name: &str| written.push(name.to_string());
     for ext in ["data", "hair", "ply", "usda"] {
         let path = r.out.join(format!("strands.{ext}"));
-        write_strands(&path, r.strands, &WriteOptions::default()).with_context(|| format!("writing {}", path.display()))?;
+        write_strands(&path, r.strands, &WriteOptions::default())
+            .with_context(|| format!("writing {}", path.display()))?;
         put(&format!("strands.{ext}"));
     }
     if let Some(b) = r.before {
@@ -116,14 +117,8 @@ pub fn write_all(r: &OutputRequest<'_>) -> Result<(ImageAgreement, Option<ImageA
     save_rgb_png(&path, &views).with_context(|| format!("writing {}", path.display()))?;
     put("preview_views.png");
 
-    let (agreement, rendered) = image_agreement(
-        &hair_in,
-        Some(&bust_in),
-        camera,
-        &r.labels.map,
-        &r.labels.mask,
-        r.config.metric_line_px,
-    )?;
+    let (agreement, rendered) =
+        image_agreement(&hair_in, Some(&bust_in), camera, &r.labels.map, &r.labels.mask, r.config.metric_line_px)?;
     let axes = StrandMapAxes::default();
     let maps = side_by_side(&[
         r.labels.map.to_strand_map(axes),
@@ -137,7 +132,10 @@ pub fn write_all(r: &OutputRequest<'_>) -> Result<(ImageAgreement, Option<ImageA
     let before = match r.before {
         Some(b) => {
             let b_in = transform_hairstyle(b, r.to_input);
-            Some(image_agreement(&b_in, Some(&bust_in), camera, &r.labels.map, &r.labels.mask, r.config.metric_line_px)?.0)
+            Some(
+                image_agreement(&b_in, Some(&bust_in), camera, &r.labels.map, &r.labels.mask, r.config.metric_line_px)?
+                    .0,
+            )
         }
         None => None,
     };

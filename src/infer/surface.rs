@@ -70,7 +70,12 @@ pub fn close_by_voxels(mesh: &Mesh, voxel_m: f32) -> Result<Mesh> {
     let sdf = MeshSdf::new(mesh).context("indexing the mesh")?;
     let spec = GridSpec::covering(lo, hi, voxel_m, 3);
     if spec.len() > 40_000_000 {
-        bail!("the mesh spans {:?} m: {} voxels of {} mm are too many (wrong units?)", (hi - lo).to_array(), spec.len(), voxel_m * 1000.0);
+        bail!(
+            "the mesh spans {:?} m: {} voxels of {} mm are too many (wrong units?)",
+            (hi - lo).to_array(),
+            spec.len(),
+            voxel_m * 1000.0
+        );
     }
     // Coarse to fine: exact tests only near the surface.
     let inside = super::decode::nodes_below(&spec, &sdf, 0.0);

@@ -2,8 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use hdf5_metno as hdf5;
 use hdf5::types::VarLenUnicode;
+use hdf5_metno as hdf5;
 use ndarray::ArrayView2;
 
 use crate::tuple::{Queries, Tuple, TupleInfo};
@@ -51,10 +51,8 @@ fn write_2d<T: hdf5::H5Type + Copy, const N: usize>(
     compression: u8,
     path: &Path,
 ) -> Result<(), DatasetError> {
-    let view = ArrayView2::from_shape((rows.len(), N), flat(rows)).map_err(|e| DatasetError::Invalid {
-        what: format!("cannot shape {name}: {e}"),
-        path: path.to_path_buf(),
-    })?;
+    let view = ArrayView2::from_shape((rows.len(), N), flat(rows))
+        .map_err(|e| DatasetError::Invalid { what: format!("cannot shape {name}: {e}"), path: path.to_path_buf() })?;
     let mut b = group.new_dataset_builder().obj_track_times(false);
     if compression > 0 && rows.len() > 1024 {
         b = b.chunk((rows.len().min(65_536), N)).deflate(compression);
@@ -137,7 +135,8 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     let root: &hdf5::Group = &file;
     write_2d(root, "uniform", &t.uniform, compression, path)?;
     write_2d(root, "salient", &t.salient, compression, path)?;
-    let q = root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
+    let q =
+        root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
     let n = t.queries.len();
     let lens = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()];
     if lens.iter().any(|&l| l != n) {
@@ -313,7 +312,10 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
             .iter()
             .all(|&l| l == n);
         if !ok {
-            return Err(DatasetError::Invalid { what: "query arrays disagree in length".into(), path: path.to_path_buf() });
+            return Err(DatasetError::Invalid {
+                what: "query arrays disagree in length".into(),
+                path: path.to_path_buf(),
+            });
         }
     }
     if parts.mesh {

@@ -98,9 +98,9 @@ impl Manifest {
             path: path.to_path_buf(),
         })?;
         let tmp = crate::h5::temp_path(path);
-        std::fs::write(&tmp, text)
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|source| crate::DatasetError::Io { action: "writing the manifest", source, path: path.to_path_buf() })
+        std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)).map_err(|source| {
+            crate::DatasetError::Io { action: "writing the manifest", source, path: path.to_path_buf() }
+        })
     }
 
     /// Entries of one split, in manifest order.

@@ -85,7 +85,13 @@ pub struct EvalOptions {
 
 impl Default for EvalOptions {
     fn default() -> Self {
-        Self { points: EvalPoints::HairQueries, max_points: 100_000, chunk: 16_384, seed: 0, predictor: Predictor::Model }
+        Self {
+            points: EvalPoints::HairQueries,
+            max_points: 100_000,
+            chunk: 16_384,
+            seed: 0,
+            predictor: Predictor::Model,
+        }
     }
 }
 
@@ -259,8 +265,7 @@ pub fn evaluate(
     };
     let mean_latent = match options.predictor {
         Predictor::MeanLatent => Some(baselines.mean_latent.clone().ok_or_else(|| DoaeError::Data {
-            what: "the checkpoint has no mean latent (mean_latent.bpk; it is saved with the final checkpoint)"
-                .into(),
+            what: "the checkpoint has no mean latent (mean_latent.bpk; it is saved with the final checkpoint)".into(),
         })?),
         _ => None,
     };

@@ -52,8 +52,7 @@ pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
     }
     let val_source = Hdf5Source::open(&run.data, Split::Val, &config.sampling, config.cache_tuples)?;
     let val: Option<&dyn TupleSource> = if val_source.is_empty() { None } else { Some(&val_source) };
-    let options =
-        TrainOptions {
+    let options = TrainOptions {
         out: run.out.clone(),
         resume: run.resume,
         devices,

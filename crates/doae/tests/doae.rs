@@ -599,19 +599,16 @@ fn baselines_nearest_training_and_mean_latent() {
     )
     .unwrap();
     assert!(nearest.total.mean_angle_deg.mean < 25.0, "{:?}", nearest.total);
-    let missing = evaluate(
-        &model,
-        &source,
-        &config,
-        &options,
-        &Device::flex(),
-        "test",
-        "-",
-        &BaselineInputs::default(),
-    );
+    let missing =
+        evaluate(&model, &source, &config, &options, &Device::flex(), "test", "-", &BaselineInputs::default());
     assert!(missing.is_err());
     let m = config.model().unwrap();
-    let z = hairtool_doae::checkpoint::latent_tensor(vec![0.0; 2 * m.tokens * m.latent_channels], 2 * m.tokens, m.latent_channels, &Device::flex());
+    let z = hairtool_doae::checkpoint::latent_tensor(
+        vec![0.0; 2 * m.tokens * m.latent_channels],
+        2 * m.tokens,
+        m.latent_channels,
+        &Device::flex(),
+    );
     let options = EvalOptions { max_points: 100, predictor: Predictor::MeanLatent, ..Default::default() };
     let mean = evaluate(
         &model,

@@ -71,11 +71,7 @@ impl GridSpec {
 
     /// World bounds `(min, max)` of the nodes.
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        let d = Vec3::new(
-            (self.dims[0] - 1) as f32,
-            (self.dims[1] - 1) as f32,
-            (self.dims[2] - 1) as f32,
-        );
+        let d = Vec3::new((self.dims[0] - 1) as f32, (self.dims[1] - 1) as f32, (self.dims[2] - 1) as f32);
         (self.origin, self.origin + d * self.cell_m)
     }
 }

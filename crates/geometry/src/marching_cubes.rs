@@ -30,9 +30,18 @@ const fn corner(c: usize) -> [usize; 3] {
 
 /// The 12 cube edges as corner pairs, grouped by axis (x edges, then y, then z).
 const EDGES: [[usize; 2]; 12] = [
-    [0, 1], [2, 3], [4, 5], [6, 7], // along x
-    [0, 2], [1, 3], [4, 6], [5, 7], // along y
-    [0, 4], [1, 5], [2, 6], [3, 7], // along z
+    [0, 1],
+    [2, 3],
+    [4, 5],
+    [6, 7], // along x
+    [0, 2],
+    [1, 3],
+    [4, 6],
+    [5, 7], // along y
+    [0, 4],
+    [1, 5],
+    [2, 6],
+    [3, 7], // along z
 ];
 
 /// The 6 faces, corners in cyclic order, with the outward normal of the cube face.
@@ -95,9 +104,7 @@ fn triangulate(lp: &[usize]) -> Vec<[u8; 3]> {
         let apex = lp[r];
         let ok = (2..n - 1).all(|i| !share_face(apex, lp[(r + i) % n]));
         if ok {
-            return (1..n - 1)
-                .map(|i| [apex as u8, lp[(r + i) % n] as u8, lp[(r + i + 1) % n] as u8])
-                .collect();
+            return (1..n - 1).map(|i| [apex as u8, lp[(r + i) % n] as u8, lp[(r + i + 1) % n] as u8]).collect();
         }
     }
     (0..n).map(|i| [CENTROID, lp[i] as u8, lp[(i + 1) % n] as u8]).collect()
@@ -111,8 +118,7 @@ fn build_case(mask: usize) -> Vec<Polygon> {
     for (fc, n) in FACES {
         let n = Vec3::new(n[0] as f32, n[1] as f32, n[2] as f32);
         let ins: Vec<bool> = fc.iter().map(|&c| inside(c)).collect();
-        let crossings: Vec<usize> =
-            (0..4).filter(|&i| ins[i] != ins[(i + 1) % 4]).collect();
+        let crossings: Vec<usize> = (0..4).filter(|&i| ins[i] != ins[(i + 1) % 4]).collect();
         // Pairs of (edge a, edge b, an inside corner on the cut side).
         let mut segments: Vec<(usize, usize, usize)> = Vec::new();
         let face_edge = |i: usize| edge_between(fc[i], fc[(i + 1) % 4]);
@@ -219,8 +225,7 @@ pub fn marching_cubes(field: &ScalarGrid, iso: f32) -> Mesh {
                         local[e] = *id;
                     }
                     if poly.tris.iter().any(|t| t.contains(&CENTROID)) {
-                        let sum: Vec3 =
-                            poly.edges.iter().map(|&e| vertices[local[e as usize] as usize]).sum();
+                        let sum: Vec3 = poly.edges.iter().map(|&e| vertices[local[e as usize] as usize]).sum();
                         local[CENTROID as usize] = vertices.len() as u32;
                         vertices.push(sum / poly.edges.len() as f32);
                     }

@@ -537,10 +537,9 @@ fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), MeshError> {
 #[cfg(test)]
 pub(crate) mod test_support {
 
-    pub use hairtool_strands::fixtures::fixture;
     use crate::Mesh;
     use glam::Vec3;
-
+    pub use hairtool_strands::fixtures::fixture;
 
     /// The unit cube [0,1]³: 8 vertices, 12 outward counter-clockwise triangles.
     pub fn cube() -> Mesh {

@@ -133,8 +133,10 @@ pub fn camera_file_from_param(param: &HairStepParam, image_size: u32) -> Result<
 impl HairStepParam {
     /// Parses the bytes of a `param.npy`; `path` names the file in messages.
     pub fn from_npy_bytes(bytes: &[u8], path: &Path) -> Result<Self, HairStepError> {
-        let format_err = |e: PickleError| HairStepError::Format { message: e.message, offset: e.offset, path: path.to_owned() };
-        let pickle_start = if bytes.first() == Some(&0x80) { 0 } else { npy_payload_start(bytes).map_err(format_err)? };
+        let format_err =
+            |e: PickleError| HairStepError::Format { message: e.message, offset: e.offset, path: path.to_owned() };
+        let pickle_start =
+            if bytes.first() == Some(&0x80) { 0 } else { npy_payload_start(bytes).map_err(format_err)? };
         let value = Unpickler::new(bytes, pickle_start).run().map_err(format_err)?;
         Self::from_value(value).map_err(|message| HairStepError::Value { message, path: path.to_owned() })
     }
@@ -143,13 +145,13 @@ impl HairStepParam {
         // np.save(dict) stores a 0-d object array; a plain pickled dict is accepted too.
         let dict = match value {
             Value::Dict(d) => d,
-            Value::Array(Array { data: ArrayData::Objects(mut items), .. }) if items.len() == 1 => {
-                match items.pop() {
-                    Some(Value::Dict(d)) => d,
-                    _ => return Err("the object array does not hold a dict".into()),
-                }
+            Value::Array(Array { data: ArrayData::Objects(mut items), .. }) if items.len() == 1 => match items.pop() {
+                Some(Value::Dict(d)) => d,
+                _ => return Err("the object array does not hold a dict".into()),
+            },
+            other => {
+                return Err(format!("expected a dict (or a 0-d object array holding one), found {}", other.kind()))
             }
-            other => return Err(format!("expected a dict (or a 0-d object array holding one), found {}", other.kind())),
         };
         let mut map: HashMap<String, Value> = HashMap::new();
         for (k, v) in dict {
@@ -199,15 +201,8 @@ impl HairStepParam {
 
     /// Like [`HairStepParam::camera`] for a PIFu calibration made at another `loadSize`.
     pub fn camera_with_calib_size(&self, calib_size: u32, image_size: u32) -> Result<Camera, HairStepError> {
-        Camera::from_pifu_orthographic(
-            self.rotation,
-            self.center,
-            self.scale,
-            self.ortho_ratio,
-            calib_size,
-            image_size,
-        )
-        .map_err(|source| HairStepError::Camera { source })
+        Camera::from_pifu_orthographic(self.rotation, self.center, self.scale, self.ortho_ratio, calib_size, image_size)
+            .map_err(|source| HairStepError::Camera { source })
     }
 
     /// `‖R·Rᵀ − I‖` (Frobenius): 0 for a rotation. HairStep's landmark fit does not keep `R`
@@ -367,7 +362,11 @@ impl Dtype {
             ($t:ty) => {{
                 let mut a = [0u8; std::mem::size_of::<$t>()];
                 a.copy_from_slice(b);
-                if self.big_endian { <$t>::from_be_bytes(a) as f64 } else { <$t>::from_le_bytes(a) as f64 }
+                if self.big_endian {
+                    <$t>::from_be_bytes(a) as f64
+                } else {
+                    <$t>::from_le_bytes(a) as f64
+                }
             }};
         }
         match (self.kind, self.size) {
@@ -556,15 +555,14 @@ impl<'a> Unpickler<'a> {
         let Some(n) = rest.iter().take(256).position(|&b| b == b'\n') else {
             return self.err("GLOBAL: expected a newline-terminated name within 256 bytes");
         };
-        let s = std::str::from_utf8(&rest[..n]).map_err(|_| PickleError {
-            offset: self.op_at,
-            message: "GLOBAL: the name is not UTF-8".into(),
-        })?;
+        let s = std::str::from_utf8(&rest[..n])
+            .map_err(|_| PickleError { offset: self.op_at, message: "GLOBAL: the name is not UTF-8".into() })?;
         self.pos += n + 1;
         Ok(s)
     }
     fn utf8(&self, b: &[u8]) -> Result<String, PickleError> {
-        String::from_utf8(b.to_vec()).map_err(|_| PickleError { offset: self.op_at, message: "string is not UTF-8".into() })
+        String::from_utf8(b.to_vec())
+            .map_err(|_| PickleError { offset: self.op_at, message: "string is not UTF-8".into() })
     }
 
     fn push(&mut self, v: Value) -> Result<(), PickleError> {
@@ -869,9 +867,9 @@ impl<'a> Unpickler<'a> {
     fn global(&mut self, module: &str, name: &str) -> Result<(), PickleError> {
         match Global::resolve(module, name) {
             Some(g) => self.push(Value::Global(g)),
-            None => self.err(format!(
-                "refusing global {module}.{name} (only numpy arrays, dtypes and scalars are read)"
-            )),
+            None => {
+                self.err(format!("refusing global {module}.{name} (only numpy arrays, dtypes and scalars are read)"))
+            }
         }
     }
 

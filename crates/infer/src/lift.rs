@@ -90,10 +90,7 @@ impl LiftConfig {
             return Err(LiftError::Config(format!("delta_px = {} must be positive", self.delta_px)));
         }
         if !(self.max_depth_jump_mm.is_finite() && self.max_depth_jump_mm > 0.0) {
-            return Err(LiftError::Config(format!(
-                "max_depth_jump_mm = {} must be positive",
-                self.max_depth_jump_mm
-            )));
+            return Err(LiftError::Config(format!("max_depth_jump_mm = {} must be positive", self.max_depth_jump_mm)));
         }
         if self.pixel_stride == 0 {
             return Err(LiftError::Config("pixel_stride must be at least 1".into()));
@@ -507,11 +504,12 @@ impl Strokes {
             let camera = match s.camera {
                 serde_json::Value::String(file) => {
                     let camera_path = base_dir.join(&file);
-                    Camera::load(&camera_path).map_err(|e| err(format!("stroke {i}: camera {file:?}: {}", chain(&e))))?
+                    Camera::load(&camera_path)
+                        .map_err(|e| err(format!("stroke {i}: camera {file:?}: {}", chain(&e))))?
                 }
                 value @ serde_json::Value::Object(_) => {
-                    let file: CameraFile = serde_json::from_value(value)
-                        .map_err(|e| err(format!("stroke {i}: camera: {e}")))?;
+                    let file: CameraFile =
+                        serde_json::from_value(value).map_err(|e| err(format!("stroke {i}: camera: {e}")))?;
                     Camera::from_file(&file).map_err(|e| err(format!("stroke {i}: camera: {e}")))?
                 }
                 other => {
@@ -558,7 +556,8 @@ mod tests {
         let poly = [Vec2::new(0.0, 0.0), Vec2::new(3.0, 0.0), Vec2::new(3.0, 5.0)];
         let s = resample_polyline(&poly, 2.0);
         // Arc length 8: samples at 0, 2, 4, 6, 8 (the end point lands exactly on a step).
-        let expected = [Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(3.0, 1.0), Vec2::new(3.0, 3.0), Vec2::new(3.0, 5.0)];
+        let expected =
+            [Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(3.0, 1.0), Vec2::new(3.0, 3.0), Vec2::new(3.0, 5.0)];
         assert_eq!(s.len(), expected.len(), "{s:?}");
         for (a, b) in s.iter().zip(expected) {
             assert!((*a - b).length() < 1e-5, "{s:?}");

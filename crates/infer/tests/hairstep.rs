@@ -193,7 +193,9 @@ fn mesh_is_cut_at_the_image_border_only_under_hairsteps_calibration() {
         (lo, near_u0, near_v0)
     };
     let (lo, near_u0, near_v0) = extent(&p.camera(512).unwrap());
-    eprintln!("calib 1024, R as stored: projection starts at {lo} px; {near_u0} / {near_v0} vertices within 1 px of it");
+    eprintln!(
+        "calib 1024, R as stored: projection starts at {lo} px; {near_u0} / {near_v0} vertices within 1 px of it"
+    );
     assert!(lo.x > -1.5 && lo.x < 0.5 && lo.y > -1.5 && lo.y < 0.5, "{lo}");
     // A flat cut, not a rounded end: many vertices on it.
     assert!(near_u0 > 100 && near_v0 > 100, "{near_u0} {near_v0}");
@@ -232,10 +234,9 @@ fn silhouette_agreement_with_the_hair_mask_is_reported() {
         height: 512,
         pixels: strand_map.hair.pixels.iter().zip(&strand_map.body.pixels).map(|(h, b)| *h || *b).collect(),
     };
-    for (label, camera) in [
-        ("calib 1024 (HairStep)", p.camera(512).unwrap()),
-        ("calib 512", p.camera_with_calib_size(512, 512).unwrap()),
-    ] {
+    for (label, camera) in
+        [("calib 1024 (HairStep)", p.camera(512).unwrap()), ("calib 512", p.camera_with_calib_size(512, 512).unwrap())]
+    {
         let rendered = render_face_map(&mesh, &camera).unwrap().mask();
         let covered = rendered.count();
         let in_hair = rendered.and(&seg).unwrap().count();

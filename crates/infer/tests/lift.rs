@@ -13,7 +13,9 @@ use hairtool_geometry::Mesh;
 use hairtool_infer::hairstep::load_param;
 use hairtool_infer::lift::{lift, lift_strokes, LiftConfig, LiftError, Lifted, Stroke, Strokes};
 use hairtool_render::synthetic::unit_icosphere;
-use hairtool_render::{render_face_map, render_orientation_map, Camera, Mask, OrientationMap, Projection, StrandMapAxes};
+use hairtool_render::{
+    render_face_map, render_orientation_map, Camera, Mask, OrientationMap, Projection, StrandMapAxes,
+};
 use hairtool_strands::fixtures::fixture;
 use hairtool_strands::formats::{read_strands, ReadOptions};
 use hairtool_strands::Hairstyle;
@@ -322,9 +324,8 @@ fn strokes_from_two_views_lift_to_the_drawn_curves() {
     let start_back = CENTRE + Vec3::new(0.02, 0.06, -1.0).normalize() * RADIUS;
     let (front_pixels, _) = stroke_along_field(&front, start_front, 25);
     let (back_pixels, _) = stroke_along_field(&back, start_back, 25);
-    let points_json = |px: &[Vec2]| {
-        serde_json::to_string(&px.iter().map(|p| [p.x as f64, p.y as f64]).collect::<Vec<_>>()).unwrap()
-    };
+    let points_json =
+        |px: &[Vec2]| serde_json::to_string(&px.iter().map(|p| [p.x as f64, p.y as f64]).collect::<Vec<_>>()).unwrap();
     let text = format!(
         r#"{{"strokes": [
             {{"camera": {}, "points": {}}},
@@ -488,4 +489,3 @@ fn point_segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
     let t = ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
     (a + ab * t - p).length()
 }
-

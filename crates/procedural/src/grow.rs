@@ -122,12 +122,9 @@ fn profile(style: Style) -> Profile {
     match style {
         Style::Straight => long,
         Style::Wavy => Profile { wave: Some((0.009, 0.07)), ..long },
-        Style::Curly => Profile {
-            length_m: (0.22, 0.30),
-            curl: Some((0.011, 0.028)),
-            clearance_m: (0.002, 0.018),
-            ..long
-        },
+        Style::Curly => {
+            Profile { length_m: (0.22, 0.30), curl: Some((0.011, 0.028)), clearance_m: (0.002, 0.018), ..long }
+        }
         Style::Ponytail => Profile {
             length_m: (0.22, 0.30),
             clearance_m: (0.0015, 0.004),
@@ -264,7 +261,8 @@ fn grow_strand(
         dir = (normal * 0.3 + (t - root).normalize_or_zero()).normalize_or(Vec3::NEG_Y);
     }
     // Spread of a tail around the bundle axis.
-    let spread = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-0.3..0.3), rng.random_range(-1.0..1.0)) * 0.012;
+    let spread =
+        Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-0.3..0.3), rng.random_range(-1.0..1.0)) * 0.012;
     let growing = Growing(collider);
     let mut reached_tie = tie.is_none();
     let mut base = Vec::with_capacity(n);

@@ -2,8 +2,8 @@
 //! looking at synthesis tuples (clouds coloured by orientation, queries by signed distance).
 
 use glam::Vec3;
-use image::{Rgb, RgbImage};
 use hairtool_geometry::Mesh;
+use image::{Rgb, RgbImage};
 
 use crate::camera::Camera;
 use crate::error::RenderError;
@@ -21,11 +21,7 @@ pub fn render_points(
     radius_px: f32,
 ) -> Result<RgbImage, RenderError> {
     if points.len() != colors.len() {
-        return Err(RenderError::InvalidRequest(format!(
-            "{} points but {} colours",
-            points.len(),
-            colors.len()
-        )));
+        return Err(RenderError::InvalidRequest(format!("{} points but {} colours", points.len(), colors.len())));
     }
     let mut img = render_view(None, mesh, camera, style)?;
     let (w, h) = (camera.width as usize, camera.height as usize);

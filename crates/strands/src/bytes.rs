@@ -150,9 +150,9 @@ impl<'a> ByteReader<'a> {
         what: &str,
     ) -> Result<impl ExactSizeIterator<Item = Vec3> + 'a, ParseError> {
         debug_assert!(stride >= 12, "a record must hold three f32");
-        let bytes = n.checked_mul(stride).ok_or_else(|| {
-            ParseError::new(self.pos as u64, what, "a count that fits in memory")
-        })?;
+        let bytes = n
+            .checked_mul(stride)
+            .ok_or_else(|| ParseError::new(self.pos as u64, what, "a count that fits in memory"))?;
         let b = self.take(bytes, what)?;
         Ok(b.chunks_exact(stride).map(|c| {
             let f = |i: usize| f32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
@@ -206,9 +206,8 @@ impl<'a> ByteReader<'a> {
 
     /// Reads `n` little-endian f32 values into `out` (appending).
     pub fn f32s_into(&mut self, n: usize, out: &mut Vec<f32>, what: &str) -> Result<(), ParseError> {
-        let bytes = n.checked_mul(4).ok_or_else(|| {
-            ParseError::new(self.pos as u64, what, "a count that fits in memory")
-        })?;
+        let bytes =
+            n.checked_mul(4).ok_or_else(|| ParseError::new(self.pos as u64, what, "a count that fits in memory"))?;
         let b = self.take(bytes, what)?;
         out.extend(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
         Ok(())

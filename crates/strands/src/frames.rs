@@ -178,7 +178,9 @@ pub fn matrix_from_json(text: &str, path: &str) -> Result<Affine3A, FrameError> 
     let err = |reason: String| FrameError::Json { reason, path: path.to_string() };
     let value: serde_json::Value = serde_json::from_str(text).map_err(|e| err(e.to_string()))?;
     let value = match &value {
-        serde_json::Value::Object(o) => o.get("matrix").ok_or_else(|| err("the object has no \"matrix\" field".into()))?,
+        serde_json::Value::Object(o) => {
+            o.get("matrix").ok_or_else(|| err("the object has no \"matrix\" field".into()))?
+        }
         v => v,
     };
     let mut numbers = Vec::with_capacity(16);
@@ -255,7 +257,10 @@ mod tests {
     fn matrix_parsing() {
         assert!(matches!(parse_matrix("1 2 3"), Err(FrameError::WrongCount { found: 3 })));
         assert!(matches!(parse_matrix("1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 1"), Err(FrameError::NotAffine { .. })));
-        assert!(matches!(parse_matrix("1 0 0 0 0 1 0 0 0 0 x 0 0 0 0 1"), Err(FrameError::BadNumber { index: 10, .. })));
+        assert!(matches!(
+            parse_matrix("1 0 0 0 0 1 0 0 0 0 x 0 0 0 0 1"),
+            Err(FrameError::BadNumber { index: 10, .. })
+        ));
         let rows = "[[0,-1,0,0],[1,0,0,2],[0,0,1,0],[0,0,0,1]]";
         let m = matrix_from_json(rows, "m.json").unwrap();
         assert!(close(m.transform_point3(Vec3::X), Vec3::new(0.0, 3.0, 0.0)));

@@ -22,7 +22,11 @@ fn read_error(name: &str, bytes: &[u8]) -> (FormatError, PathBuf, tempfile::Temp
     let path = dir.path().join(name);
     std::fs::write(&path, bytes).unwrap();
     let (result, largest) = largest_allocation(|| read_strands(&path, &ReadOptions::default()));
-    assert!(largest <= allocation_bound(bytes.len()), "{name}: allocated {largest} bytes for a {}-byte file", bytes.len());
+    assert!(
+        largest <= allocation_bound(bytes.len()),
+        "{name}: allocated {largest} bytes for a {}-byte file",
+        bytes.len()
+    );
     let err = result.err().unwrap_or_else(|| panic!("{name} should not read"));
     (err, path, dir)
 }
@@ -194,7 +198,9 @@ fn with_nan_in_strand_1(format: StrandFormat) -> Vec<u8> {
 
 #[test]
 fn non_finite_points_error_with_the_strand_or_are_dropped() {
-    for (format, name) in [(StrandFormat::UscData, "n.data"), (StrandFormat::Ct2HairBin, "n.bin"), (StrandFormat::CyHair, "n.hair")] {
+    for (format, name) in
+        [(StrandFormat::UscData, "n.data"), (StrandFormat::Ct2HairBin, "n.bin"), (StrandFormat::CyHair, "n.hair")]
+    {
         let bytes = with_nan_in_strand_1(format);
         let path = Path::new(name);
         let err = read_strands_from_bytes(&bytes, path, &ReadOptions::default()).unwrap_err();

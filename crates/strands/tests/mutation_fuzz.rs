@@ -41,7 +41,9 @@ impl fmt::Display for Mutation {
             Self::FlipBit { offset, bit } => write!(f, "flip bit {bit} of byte {offset}"),
             Self::Overwrite { offset, len, byte } => write!(f, "overwrite {len} bytes at {offset} with {byte:#04x}"),
             Self::Truncate { len } => write!(f, "truncate to {len} bytes"),
-            Self::Duplicate { start, len, insert_at } => write!(f, "copy bytes {start}..{} to {insert_at}", start + len),
+            Self::Duplicate { start, len, insert_at } => {
+                write!(f, "copy bytes {start}..{} to {insert_at}", start + len)
+            }
         }
     }
 }
@@ -213,7 +215,11 @@ fn mutated_files_of_every_format_never_panic_nor_over_allocate() {
             runs += 1;
             let described = || mutations.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ");
             match outcome {
-                Err(_) => failures.push(format!("PANIC seed {seed:#x} file {} iteration {iteration}: {}", s.name, described())),
+                Err(_) => failures.push(format!(
+                    "PANIC seed {seed:#x} file {} iteration {iteration}: {}",
+                    s.name,
+                    described()
+                )),
                 Ok((ok, largest)) => {
                     rejected += usize::from(!ok);
                     if largest > allocation_bound(bytes.len()) {

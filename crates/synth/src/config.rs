@@ -98,8 +98,8 @@ pub enum ConfigError {
 impl SynthConfig {
     /// Reads a TOML file; fields not given keep their defaults.
     pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { source, path: path.to_path_buf() })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { source, path: path.to_path_buf() })?;
         let cfg: Self = toml::from_str(&text)
             .map_err(|e| ConfigError::Parse { message: e.to_string(), path: path.to_path_buf() })?;
         cfg.validate()?;
@@ -123,32 +123,67 @@ impl SynthConfig {
         pos("near_sigma_mm[0]", self.near_sigma_mm[0])?;
         pos("near_sigma_mm[1]", self.near_sigma_mm[1])?;
         if self.kmeans_points < 2 {
-            return Err(ConfigError::Range { field: "kmeans_points", value: self.kmeans_points.to_string(), why: "needs at least 2" });
+            return Err(ConfigError::Range {
+                field: "kmeans_points",
+                value: self.kmeans_points.to_string(),
+                why: "needs at least 2",
+            });
         }
         if self.clusters == 0 || self.direction_bins == 0 || self.queries == 0 {
-            return Err(ConfigError::Range { field: "clusters/direction_bins/queries", value: "0".into(), why: "must be positive" });
+            return Err(ConfigError::Range {
+                field: "clusters/direction_bins/queries",
+                value: "0".into(),
+                why: "must be positive",
+            });
         }
         if self.direction_bins >= u16::MAX as usize {
-            return Err(ConfigError::Range { field: "direction_bins", value: self.direction_bins.to_string(), why: "must fit u16" });
+            return Err(ConfigError::Range {
+                field: "direction_bins",
+                value: self.direction_bins.to_string(),
+                why: "must fit u16",
+            });
         }
         let f = self.query_near_fraction + self.query_box_fraction;
-        if !(0.0..=1.0).contains(&self.query_near_fraction) || !(0.0..=1.0).contains(&self.query_box_fraction) || f > 1.0 {
-            return Err(ConfigError::Range { field: "query_near_fraction + query_box_fraction", value: f.to_string(), why: "fractions in [0, 1] summing to at most 1" });
+        if !(0.0..=1.0).contains(&self.query_near_fraction)
+            || !(0.0..=1.0).contains(&self.query_box_fraction)
+            || f > 1.0
+        {
+            return Err(ConfigError::Range {
+                field: "query_near_fraction + query_box_fraction",
+                value: f.to_string(),
+                why: "fractions in [0, 1] summing to at most 1",
+            });
         }
         let cells: f64 = (0..3)
             .map(|i| ((self.box_max_m[i] - self.box_min_m[i]) as f64 / (self.uniform_cell_mm as f64 / 1000.0)).max(0.0))
             .product();
         if (0..3).any(|i| self.box_max_m[i] <= self.box_min_m[i]) {
-            return Err(ConfigError::Range { field: "box_min_m/box_max_m", value: format!("{:?}..{:?}", self.box_min_m, self.box_max_m), why: "max must exceed min on every axis" });
+            return Err(ConfigError::Range {
+                field: "box_min_m/box_max_m",
+                value: format!("{:?}..{:?}", self.box_min_m, self.box_max_m),
+                why: "max must exceed min on every axis",
+            });
         }
         if cells > 4.0e9 {
-            return Err(ConfigError::Range { field: "uniform_cell_mm", value: self.uniform_cell_mm.to_string(), why: "gives more than 4e9 cells over the box" });
+            return Err(ConfigError::Range {
+                field: "uniform_cell_mm",
+                value: self.uniform_cell_mm.to_string(),
+                why: "gives more than 4e9 cells over the box",
+            });
         }
         if self.val_fraction < 0.0 || self.test_fraction < 0.0 || self.val_fraction + self.test_fraction >= 1.0 {
-            return Err(ConfigError::Range { field: "val_fraction + test_fraction", value: (self.val_fraction + self.test_fraction).to_string(), why: "must be in [0, 1)" });
+            return Err(ConfigError::Range {
+                field: "val_fraction + test_fraction",
+                value: (self.val_fraction + self.test_fraction).to_string(),
+                why: "must be in [0, 1)",
+            });
         }
         if self.compression > 9 {
-            return Err(ConfigError::Range { field: "compression", value: self.compression.to_string(), why: "gzip levels are 0..=9" });
+            return Err(ConfigError::Range {
+                field: "compression",
+                value: self.compression.to_string(),
+                why: "gzip levels are 0..=9",
+            });
         }
         Ok(())
     }
@@ -156,9 +191,7 @@ impl SynthConfig {
     /// Every parameter as (name, value) text pairs, for HDF5 attributes.
     pub fn as_pairs(&self) -> Vec<(String, String)> {
         let v = serde_json::to_value(self).unwrap_or_default();
-        v.as_object()
-            .map(|o| o.iter().map(|(k, v)| (k.clone(), v.to_string())).collect())
-            .unwrap_or_default()
+        v.as_object().map(|o| o.iter().map(|(k, v)| (k.clone(), v.to_string())).collect()).unwrap_or_default()
     }
 }
 

@@ -26,9 +26,7 @@ pub enum InputError {
 }
 
 fn is_strand_file(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| STRAND_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| STRAND_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
 fn name_of(rel: &Path) -> String {
@@ -37,7 +35,11 @@ fn name_of(rel: &Path) -> String {
 }
 
 fn walk(root: &Path, dir: &Path, out: &mut Vec<Input>) -> Result<(), InputError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| InputError::Io { what: "a folder", source, path: dir.to_path_buf() })?;
+    let rd = std::fs::read_dir(dir).map_err(|source| InputError::Io {
+        what: "a folder",
+        source,
+        path: dir.to_path_buf(),
+    })?;
     let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
@@ -63,7 +65,11 @@ pub fn collect_inputs(args: &[PathBuf]) -> Result<Vec<Input>, InputError> {
         if a.is_dir() {
             walk(a, a, &mut out)?;
         } else if a.is_file() && is_list_file(a) {
-            let text = std::fs::read_to_string(a).map_err(|source| InputError::Io { what: "a list file", source, path: a.clone() })?;
+            let text = std::fs::read_to_string(a).map_err(|source| InputError::Io {
+                what: "a list file",
+                source,
+                path: a.clone(),
+            })?;
             let base = a.parent().unwrap_or(Path::new("."));
             for line in text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')) {
                 let p = base.join(line);

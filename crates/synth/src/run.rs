@@ -84,11 +84,16 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     let preset: FramePreset = cfg.frame.parse().map_err(|_| RunError::Frame(cfg.frame.clone()))?;
     for sub in ["tuples", "manifests", "failures"] {
         let d = opts.out.join(sub);
-        std::fs::create_dir_all(&d).map_err(|source| RunError::Io { what: "creating the output folder", source, path: d })?;
+        std::fs::create_dir_all(&d).map_err(|source| RunError::Io {
+            what: "creating the output folder",
+            source,
+            path: d,
+        })?;
     }
     let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
     let skipped_existing = inputs.len() - todo.len();
-    let shared = if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
+    let shared =
+        if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
 
     let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -110,7 +115,12 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
                         Ok(()) => written.lock().map(|mut w| w.push(input.name.clone())).unwrap_or(()),
                         Err(reason) => {
                             bar.println(format!("failed: {}: {reason}", input.path.display()));
-                            failed.lock().map(|mut f| f.push(Failure { name: input.name.clone(), source: input.path.clone(), reason })).unwrap_or(())
+                            failed
+                                .lock()
+                                .map(|mut f| {
+                                    f.push(Failure { name: input.name.clone(), source: input.path.clone(), reason })
+                                })
+                                .unwrap_or(())
                         }
                     }
                     bar.inc(1);
@@ -129,7 +139,11 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     manifest.save(&mpath)?;
     let fpath = shard_file(&opts.out, "failures", opts.shard);
     let ftext = serde_json::to_string_pretty(&failed).unwrap_or_default();
-    std::fs::write(&fpath, ftext).map_err(|source| RunError::Io { what: "writing the failure list", source, path: fpath })?;
+    std::fs::write(&fpath, ftext).map_err(|source| RunError::Io {
+        what: "writing the failure list",
+        source,
+        path: fpath,
+    })?;
     let merged = if opts.shard.1 == 1 {
         let p = opts.out.join("manifest.json");
         manifest.save(&p)?;
@@ -154,7 +168,8 @@ fn one(
         read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
     FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
     let source = input.path.to_string_lossy();
-    let tuple = synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
+    let tuple =
+        synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
     on_stage("write");
     let timings = out.join("timings").join(format!("{}.json", input.name));
     hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())
@@ -196,8 +211,15 @@ pub fn merge_manifests(dirs: &[PathBuf]) -> Result<(PathBuf, Manifest), RunError
     let mut merged = Manifest { hairtool_version: env!("CARGO_PKG_VERSION").to_string(), ..Manifest::default() };
     for d in dirs {
         let mdir = d.join("manifests");
-        let rd = std::fs::read_dir(&mdir).map_err(|source| RunError::Io { what: "listing shard manifests", source, path: mdir.clone() })?;
-        let mut files: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "json")).collect();
+        let rd = std::fs::read_dir(&mdir).map_err(|source| RunError::Io {
+            what: "listing shard manifests",
+            source,
+            path: mdir.clone(),
+        })?;
+        let mut files: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "json"))
+            .collect();
         files.sort();
         for f in files {
             let m = Manifest::load(&f)?;
@@ -220,5 +242,8 @@ pub fn merge_manifests(dirs: &[PathBuf]) -> Result<(PathBuf, Manifest), RunError
 
 /// `target` relative to `base` when it lies under it, else absolute.
 fn pathdiff(target: &Path, base: &Path) -> PathBuf {
-    target.strip_prefix(base).map(Path::to_path_buf).unwrap_or_else(|_| std::fs::canonicalize(target).unwrap_or_else(|_| target.to_path_buf()))
+    target
+        .strip_prefix(base)
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|_| std::fs::canonicalize(target).unwrap_or_else(|_| target.to_path_buf()))
 }

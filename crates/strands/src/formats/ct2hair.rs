@@ -64,7 +64,8 @@ mod tests {
 
     #[test]
     fn writes_tangents_and_reads_positions_back() {
-        let hair = Hairstyle::from_strands([vec![Vec3::ZERO, Vec3::X * 2.0, Vec3::X * 2.0 + Vec3::Y], vec![], vec![Vec3::Z]]);
+        let hair =
+            Hairstyle::from_strands([vec![Vec3::ZERO, Vec3::X * 2.0, Vec3::X * 2.0 + Vec3::Y], vec![], vec![Vec3::Z]]);
         let bytes = write(&hair).unwrap();
         assert_eq!(bytes.len(), 4 + 3 * 4 + 4 * RECORD_BYTES);
         let f = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().unwrap());

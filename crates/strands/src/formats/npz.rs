@@ -90,7 +90,10 @@ impl EntryOffsets {
         let file_offset = if self.stored { self.data_start + entry_offset as u64 } else { self.data_start };
         ParseError::new(
             file_offset,
-            format!("{what} (byte {entry_offset} of the {POSITIONS_ENTRY} entry, whose data starts at byte {})", self.data_start),
+            format!(
+                "{what} (byte {entry_offset} of the {POSITIONS_ENTRY} entry, whose data starts at byte {})",
+                self.data_start
+            ),
             expected,
         )
     }
@@ -214,7 +217,8 @@ impl Layout {
         if n > 0 && p == 0 {
             return Err(bad(format!("at least one point per strand, found shape {:?}", h.shape)));
         }
-        let fits = |x: u64| usize::try_from(x).map_err(|_| bad(format!("a shape that fits in memory, found {:?}", h.shape)));
+        let fits =
+            |x: u64| usize::try_from(x).map_err(|_| bad(format!("a shape that fits in memory, found {:?}", h.shape)));
         let layout = Self {
             strands: fits(n)?,
             points: fits(p)?,
@@ -259,15 +263,22 @@ impl Layout {
 /// the entry ends there (which also makes zip verify its CRC).
 fn read_data(r: &mut impl Read, need: u64, data_offset: usize, at: &EntryOffsets) -> Result<Vec<u8>, ParseError> {
     let mut data = Vec::new();
-    let err = |e: std::io::Error| at.error(data_offset, "positions.npy data", format!("{need} readable bytes, but: {e}"));
+    let err =
+        |e: std::io::Error| at.error(data_offset, "positions.npy data", format!("{need} readable bytes, but: {e}"));
     r.take(need).read_to_end(&mut data).map_err(err)?;
     if (data.len() as u64) < need {
-        return Err(at.error(data_offset, "positions.npy data", format!("{need} bytes, the entry ends after {}", data.len())));
+        return Err(at.error(
+            data_offset,
+            "positions.npy data",
+            format!("{need} bytes, the entry ends after {}", data.len()),
+        ));
     }
     let mut extra = [0u8; 1];
     match r.read(&mut extra).map_err(err)? {
         0 => Ok(data),
-        _ => Err(at.error(data_offset + data.len(), "positions.npy data", "the end of the entry after the array's data")),
+        _ => {
+            Err(at.error(data_offset + data.len(), "positions.npy data", "the end of the entry after the array's data"))
+        }
     }
 }
 
@@ -417,7 +428,8 @@ mod pylit {
                 _ => return Err(format!("a quoted string at character {} of the header dictionary", self.i)),
             };
             let start = self.i + 1;
-            let len = self.s[start..].iter().position(|&b| b == quote).ok_or("a closing quote in the header dictionary")?;
+            let len =
+                self.s[start..].iter().position(|&b| b == quote).ok_or("a closing quote in the header dictionary")?;
             self.i = start + len + 1;
             Ok(String::from_utf8_lossy(&self.s[start..start + len]).into_owned())
         }

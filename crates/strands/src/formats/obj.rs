@@ -140,7 +140,8 @@ fn split_keyword(text: &[u8]) -> (&[u8], &[u8]) {
 pub fn write(hair: &Hairstyle) -> Result<Vec<u8>, String> {
     let mut out = String::with_capacity(40 * hair.num_points() + 16 * hair.num_strands());
     // Writing to a String cannot fail.
-    let _ = writeln!(out, "# hairtool: {} strands, {} points (polylines, metres)", hair.num_strands(), hair.num_points());
+    let _ =
+        writeln!(out, "# hairtool: {} strands, {} points (polylines, metres)", hair.num_strands(), hair.num_points());
     let mut next = 1usize;
     for (i, s) in hair.strands().enumerate() {
         if s.is_empty() {
@@ -165,7 +166,8 @@ mod tests {
 
     #[test]
     fn relative_corner_and_chained_indices() {
-        let text = b"# c\nv 0 0 0\nv 1 0 0\nv 2 0 0 1.0\nvt 0 0\nl 1/1 2\r\nl 2 3\nv 9 9 9\nv 5 5 5\nl -1 -1\nf 1 2 3\n";
+        let text =
+            b"# c\nv 0 0 0\nv 1 0 0\nv 2 0 0 1.0\nvt 0 0\nl 1/1 2\r\nl 2 3\nv 9 9 9\nv 5 5 5\nl -1 -1\nf 1 2 3\n";
         let hair = read(text).unwrap();
         assert_eq!(hair.num_strands(), 2);
         assert_eq!(hair.strand(0), &[Vec3::ZERO, Vec3::X, Vec3::X * 2.0]);

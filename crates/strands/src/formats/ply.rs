@@ -1232,7 +1232,6 @@ mod tests {
     use crate::fixtures::fixture;
     use proptest::prelude::*;
 
-
     /// USC `.data`, parsed here so this test does not depend on the USC reader.
     fn read_usc_data(bytes: &[u8]) -> Hairstyle {
         let mut r = ByteReader::new(bytes);

@@ -41,10 +41,7 @@ pub fn write(hair: &Hairstyle) -> Result<Vec<u8>, String> {
     if let Some((lo, hi)) = bounds(&curves) {
         let _ = writeln!(out, "    float3[] extent = [({}, {}, {}), ({}, {}, {})]", lo.x, lo.y, lo.z, hi.x, hi.y, hi.z);
     }
-    let _ = write!(
-        out,
-        "    float[] widths = [{STRAND_WIDTH_M}] (\n        interpolation = \"constant\"\n    )\n}}\n"
-    );
+    let _ = write!(out, "    float[] widths = [{STRAND_WIDTH_M}] (\n        interpolation = \"constant\"\n    )\n}}\n");
     Ok(out.into_bytes())
 }
 

@@ -109,6 +109,24 @@ struct DemoState {
 }
 
 impl DemoState {
+    /// Records a finished stage (its seconds and the commands the runner ran), saves the
+    /// state, marks the stage as run by this invocation and prints the time.
+    fn finish(
+        &mut self,
+        key: &str,
+        seconds: f64,
+        runner: &mut Runner,
+        path: &Path,
+        ran_now: &mut BTreeMap<String, bool>,
+    ) -> Result<()> {
+        self.seconds.insert(key.to_string(), seconds);
+        self.commands.insert(key.to_string(), std::mem::take(&mut runner.commands));
+        self.save(path)?;
+        ran_now.insert(key.to_string(), true);
+        done_in(seconds);
+        Ok(())
+    }
+
     fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self)?;
         hairtool_strands::atomic::write_atomic(path, text.as_bytes())
@@ -308,12 +326,7 @@ impl DemoCommand {
             for (_, data, png) in &style_pictures {
                 runner.run(argv!["render", data, "-o", png, "--size", "320"])?;
             }
-            let s = t.elapsed().as_secs_f64();
-            state.seconds.insert("collection".into(), s);
-            state.commands.insert("collection".into(), std::mem::take(&mut runner.commands));
-            state.save(&state_path)?;
-            ran_now.insert("collection".into(), true);
-            done_in(s);
+            state.finish("collection", t.elapsed().as_secs_f64(), &mut runner, &state_path, &mut ran_now)?;
         }
 
         // 2. Synthesis (resumes by itself; skipped when the manifest lists every hairstyle).
@@ -337,12 +350,7 @@ impl DemoCommand {
                 "--seed",
                 self.seed.to_string(),
             ])?;
-            let s = t.elapsed().as_secs_f64();
-            state.seconds.insert("synth".into(), s);
-            state.commands.insert("synth".into(), std::mem::take(&mut runner.commands));
-            state.save(&state_path)?;
-            ran_now.insert("synth".into(), true);
-            done_in(s);
+            state.finish("synth", t.elapsed().as_secs_f64(), &mut runner, &state_path, &mut ran_now)?;
         }
         let manifest =
             Manifest::load(&manifest_path).with_context(|| format!("reading {}", manifest_path.display()))?;
@@ -431,13 +439,9 @@ impl DemoCommand {
                 args.push("--resume".into());
             }
             runner.run(args)?;
-            let s = t.elapsed().as_secs_f64() + already_seconds;
-            state.seconds.insert("train".into(), s);
-            state.commands.insert("train".into(), std::mem::take(&mut runner.commands));
             state.train_budget_minutes = Some(minutes + already_seconds / 60.0);
-            state.save(&state_path)?;
-            ran_now.insert("train".into(), true);
-            done_in(s);
+            let s = t.elapsed().as_secs_f64() + already_seconds;
+            state.finish("train", s, &mut runner, &state_path, &mut ran_now)?;
         }
         let checkpoint =
             latest_checkpoint(&run_dir)?.ok_or_else(|| anyhow!("no checkpoint in {}", run_dir.display()))?;
@@ -481,12 +485,7 @@ impl DemoCommand {
                     &eval_dir,
                 ])?;
             }
-            let s = t.elapsed().as_secs_f64();
-            state.seconds.insert("eval".into(), s);
-            state.commands.insert("eval".into(), std::mem::take(&mut runner.commands));
-            state.save(&state_path)?;
-            ran_now.insert("eval".into(), true);
-            done_in(s);
+            state.finish("eval", t.elapsed().as_secs_f64(), &mut runner, &state_path, &mut ran_now)?;
         }
 
         // 5. Inference cases from held-out hairstyles, with ground-truth pictures.
@@ -539,13 +538,8 @@ impl DemoCommand {
                 });
             match made {
                 Ok(()) => {
-                    let s = t.elapsed().as_secs_f64();
-                    state.seconds.insert(key.clone(), s);
-                    state.commands.insert(key.clone(), std::mem::take(&mut runner.commands));
-                    state.save(&state_path)?;
-                    ran_now.insert(key, true);
                     case_ok.insert(e.name.clone(), true);
-                    done_in(s);
+                    state.finish(&key, t.elapsed().as_secs_f64(), &mut runner, &state_path, &mut ran_now)?;
                 }
                 Err(err) => {
                     runner.commands.clear();
@@ -589,12 +583,7 @@ impl DemoCommand {
             ]);
             match result {
                 Ok(()) => {
-                    let s = t.elapsed().as_secs_f64();
-                    state.seconds.insert(key.clone(), s);
-                    state.commands.insert(key.clone(), std::mem::take(&mut runner.commands));
-                    state.save(&state_path)?;
-                    ran_now.insert(key, true);
-                    done_in(s);
+                    state.finish(&key, t.elapsed().as_secs_f64(), &mut runner, &state_path, &mut ran_now)?;
                 }
                 Err(err) => {
                     runner.commands.clear();

@@ -13,6 +13,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use glam::Affine3A;
 use hairtool_dataset::{write_field, FieldFile};
 use hairtool_geometry::Mesh;
 use hairtool_infer::fit::Similarity;
@@ -21,6 +22,7 @@ use hairtool_render::orientation::StrandMapAxes;
 use hairtool_render::png::save_rgb_png;
 use hairtool_render::scene::{render_gallery, render_view, Gallery, RenderStyle};
 use hairtool_render::View;
+use hairtool_strands::frames::apply_transform;
 use hairtool_strands::hairstyle::Hairstyle;
 use hairtool_strands::{write_strands, WriteOptions};
 use image::RgbImage;
@@ -43,7 +45,9 @@ pub struct OutputRequest<'a> {
 
 /// `hair` moved by `t`.
 pub fn transform_hairstyle(hair: &Hairstyle, t: &Similarity) -> Hairstyle {
-    Hairstyle::from_strands(hair.strands().map(|s| s.iter().map(|&p| t.apply(p)).collect::<Vec<_>>()))
+    let mut moved = hair.clone();
+    apply_transform(&mut moved, &Affine3A::from_mat4(t.to_mat4()));
+    moved
 }
 
 /// `mesh` moved by `t`.

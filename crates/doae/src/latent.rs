@@ -48,13 +48,7 @@ impl LatentOptimizer {
         let decoded = model.decode(self.z.clone(), queries);
         let l = loss(&decoded, targets, weights, None);
         let values = l.values();
-        let grads = l.total.backward();
-        if let Some(grad) = self.z.grad(&grads) {
-            let (z, state) = self.adam.step(self.learning_rate, self.z.clone().inner(), grad, self.state.take());
-            self.z = z.autodiff().require_grad();
-            self.state = state;
-        }
-        self.steps += 1;
+        self.update(l.total);
         values
     }
 
@@ -72,14 +66,19 @@ impl LatentOptimizer {
         let decoded = model.decode(self.z.clone(), queries);
         let l = masked_loss(&decoded, targets, weights);
         let values = l.values();
-        let grads = l.total.backward();
+        self.update(l.total);
+        values
+    }
+
+    /// Back-propagates `total` to `z` only and takes one Adam step.
+    fn update(&mut self, total: Tensor<1>) {
+        let grads = total.backward();
         if let Some(grad) = self.z.grad(&grads) {
             let (z, state) = self.adam.step(self.learning_rate, self.z.clone().inner(), grad, self.state.take());
             self.z = z.autodiff().require_grad();
             self.state = state;
         }
         self.steps += 1;
-        values
     }
 
     /// The current latent, without autodiff.

@@ -237,58 +237,24 @@ impl LineField<'_> {
     /// Trilinear blend over the hair nodes around `p`; each orientation flipped to agree with
     /// `heading` unless `heading` is zero (then the signs are kept as they are). Unnormalised.
     fn blend(&self, p: Vec3, heading: Vec3) -> Vec3 {
-        let grid = &self.field.grid;
-        let g = grid.grid_from_world(p);
-        let base = g.floor();
-        let f = g - base;
-        let mut acc = Vec3::ZERO;
-        if !(base.x.is_finite() && base.y.is_finite() && base.z.is_finite()) {
-            return acc;
-        }
-        for corner in 0..8u32 {
-            let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
-            let (ix, iy, iz) = (base.x as i64 + dx as i64, base.y as i64 + dy as i64, base.z as i64 + dz as i64);
-            if ix < 0 || iy < 0 || iz < 0 {
-                continue;
-            }
-            let Some(s) = self.field.sample_at(ix as usize, iy as usize, iz as usize) else { continue };
-            if !self.field.hair[s] {
-                continue;
-            }
-            let w = (if dx == 1 { f.x } else { 1.0 - f.x })
-                * (if dy == 1 { f.y } else { 1.0 - f.y })
-                * (if dz == 1 { f.z } else { 1.0 - f.z });
-            let o = self.orientation[s];
-            acc += w * if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o };
-        }
-        acc
+        self.field
+            .hair_corners(p)
+            .map(|(s, w)| {
+                let o = self.orientation[s];
+                w * if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o }
+            })
+            .sum()
     }
 
     /// Decoded orientation of the heaviest hair node around `p` (a reference to align the
     /// others with where no heading is known yet).
     fn dominant(&self, p: Vec3) -> Option<Vec3> {
-        let g = self.field.grid.grid_from_world(p);
-        let base = g.floor();
-        let f = g - base;
-        let mut best: Option<(f32, Vec3)> = None;
-        for corner in 0..8u32 {
-            let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
-            let (ix, iy, iz) = (base.x as i64 + dx as i64, base.y as i64 + dy as i64, base.z as i64 + dz as i64);
-            if ix < 0 || iy < 0 || iz < 0 {
-                continue;
-            }
-            let Some(s) = self.field.sample_at(ix as usize, iy as usize, iz as usize) else { continue };
-            if !self.field.hair[s] {
-                continue;
-            }
-            let w = (if dx == 1 { f.x } else { 1.0 - f.x })
-                * (if dy == 1 { f.y } else { 1.0 - f.y })
-                * (if dz == 1 { f.z } else { 1.0 - f.z });
-            if best.is_none_or(|(bw, _)| w > bw) {
-                best = Some((w, self.orientation[s]));
-            }
-        }
-        best.map(|b| b.1)
+        let heaviest =
+            self.field.hair_corners(p).fold(
+                None,
+                |best: Option<(usize, f32)>, (s, w)| if best.is_none_or(|b| w > b.1) { Some((s, w)) } else { best },
+            );
+        heaviest.map(|(s, _)| self.orientation[s])
     }
 
     /// Vote of the decoded signs of the hair nodes within `reach` nodes of `p` on the line

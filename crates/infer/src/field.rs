@@ -89,31 +89,41 @@ impl Field {
         self.nearest_sample(p).is_some()
     }
 
-    /// Trilinear blend of the hair orientations of the 8 nodes around `p`, each flipped to
-    /// agree with `heading` (line-field sampling), normalised. `None` when no surrounding
-    /// node is hair or the blend cancels.
-    pub fn orientation_near(&self, p: Vec3, heading: Vec3) -> Option<Vec3> {
+    /// The stored hair samples among the 8 grid nodes around `p`, each with its trilinear
+    /// weight (none for a non-finite `p`).
+    pub fn hair_corners(&self, p: Vec3) -> impl Iterator<Item = (usize, f32)> + '_ {
         let g = self.grid.grid_from_world(p);
         let base = g.floor();
         let f = g - base;
-        let mut acc = Vec3::ZERO;
-        for corner in 0..8u32 {
+        let finite = base.is_finite();
+        (0..8u32).filter(move |_| finite).filter_map(move |corner| {
             let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
             let (ix, iy, iz) = (base.x as i64 + dx as i64, base.y as i64 + dy as i64, base.z as i64 + dz as i64);
             if ix < 0 || iy < 0 || iz < 0 {
-                continue;
+                return None;
             }
-            let Some(s) = self.sample_at(ix as usize, iy as usize, iz as usize) else { continue };
+            let s = self.sample_at(ix as usize, iy as usize, iz as usize)?;
             if !self.hair[s] {
-                continue;
+                return None;
             }
             let w = (if dx == 1 { f.x } else { 1.0 - f.x })
                 * (if dy == 1 { f.y } else { 1.0 - f.y })
                 * (if dz == 1 { f.z } else { 1.0 - f.z });
-            let o = self.orientation[s];
-            let o = if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o };
-            acc += w * o;
-        }
+            Some((s, w))
+        })
+    }
+
+    /// Trilinear blend of the hair orientations of the 8 nodes around `p`, each flipped to
+    /// agree with `heading` (line-field sampling), normalised. `None` when no surrounding
+    /// node is hair or the blend cancels.
+    pub fn orientation_near(&self, p: Vec3, heading: Vec3) -> Option<Vec3> {
+        let acc: Vec3 = self
+            .hair_corners(p)
+            .map(|(s, w)| {
+                let o = self.orientation[s];
+                w * if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o }
+            })
+            .sum();
         let len = acc.length();
         (len > 1e-6).then(|| acc / len)
     }

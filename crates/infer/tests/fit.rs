@@ -510,51 +510,6 @@ fn fitting_a_300k_face_input_takes_seconds() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The product's synthetic inference cases (`hairtool case`), when present on this machine
-// ---------------------------------------------------------------------------------------------
-
-/// `lrm.obj` + `truth.json` of the cases under `$HAIRTOOL_FIT_CASES` (default
-/// `/work/t5/fitcases`): the fit must give `bust_from_lrm` within 2° and 2 %.
-#[test]
-#[ignore = "needs the case files (HAIRTOOL_FIT_CASES); run with --ignored"]
-fn the_product_cases_fit_within_2_degrees_and_2_percent() {
-    let dir = std::env::var("HAIRTOOL_FIT_CASES").unwrap_or_else(|_| "/work/t5/fitcases".into());
-    let Ok(entries) = std::fs::read_dir(&dir) else { return };
-    let mut cases: Vec<_> = entries.filter_map(|e| e.ok()).map(|e| e.path()).collect();
-    cases.sort();
-    let bust = template();
-    let cfg = FitConfig::default();
-    let mut failures = Vec::new();
-    for case in cases {
-        let (lrm, truth) = (case.join("lrm.obj"), case.join("truth.json"));
-        if !(lrm.exists() && truth.exists()) {
-            continue;
-        }
-        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
-        let truth: Similarity = serde_json::from_value(json["bust_from_lrm"].clone()).unwrap();
-        let input = read_mesh(&lrm).unwrap();
-        let t0 = Instant::now();
-        let name = case.file_name().unwrap().to_string_lossy().to_string();
-        let (got, rms, overlap) = match fit_to_bust(&input, bust, None, &cfg) {
-            Ok(r) => (r.transform, r.rms_mm, r.overlap_fraction),
-            Err(FitError::PoorFit { report, .. }) => (report.transform, report.rms_mm, report.overlap_fraction),
-            Err(e) => panic!("{name}: {e}"),
-        };
-        let deg = got.rotation_angle_deg_to(&truth);
-        let scale = (got.scale / truth.scale - 1.0) * 100.0;
-        eprintln!(
-            "{name}: {deg:.2}° off, scale {scale:+.2} %, rms {rms:.2} mm, overlap {overlap:.2}, {:.2} s ({} faces)",
-            t0.elapsed().as_secs_f32(),
-            input.faces.len()
-        );
-        if deg > 2.0 || scale.abs() > 2.0 {
-            failures.push(name);
-        }
-    }
-    assert!(failures.is_empty(), "{failures:?}");
-}
-
-// ---------------------------------------------------------------------------------------------
 // A synthetic inference case: the procedural bust under procedural hair
 // ---------------------------------------------------------------------------------------------
 

@@ -9,9 +9,14 @@
 //! checks both inputs with [`TopologyReport`] and says what is wrong, checks that manifold3d
 //! accepted them (non-empty), and checks that the result is non-empty, closed and manifold.
 //!
-//! manifold3d (3.0, as vendored by manifold-rs 0.7) merges coplanar neighbouring triangles
-//! when it builds a solid (`SimplifyTopology`): the geometry is unchanged, but a marching-cubes
-//! mesh, with its many flat areas, comes back with far fewer (and longer) triangles.
+//! manifold3d 3.0 (as vendored by manifold-rs 0.7) by default collapses edges inside groups
+//! of coplanar triangles when it builds a solid and after a boolean (`SimplifyTopology`, the
+//! `cleanupTriangles` execution parameter): a marching-cubes hair mesh of 641 240 triangles
+//! came back from the union with the bust with 270 898 long, thin ones. manifold3d 3.5 (the
+//! Python peer's) keeps the input triangles. We switch that cleanup off (through a small C++
+//! shim, `cpp/manifold_params.cpp`, since the bindings do not expose the parameter), so the
+//! union keeps the input triangulation away from the intersection curves, like the peer: the
+//! same solid, and the peer's face count (649 970 vs 655 888 on wavy_10k).
 //!
 //! The meshes must also be **outward**: an inside-out mesh is a valid manifold for manifold3d
 //! (a solid of negative volume) and gives a meaningless result, so it is refused too.
@@ -104,6 +109,12 @@ pub enum BooleanError {
     BadResult { op: BooleanOp, summary: String },
 }
 
+/// Checks that `mesh` is a closed, manifold, outward, finite mesh (what [`mesh_boolean`]
+/// checks of each input), e.g. once for a bust that many booleans use.
+pub fn check_solid(mesh: &Mesh) -> Result<(), BooleanError> {
+    check_input(mesh, Operand::Second)
+}
+
 /// Checks that `mesh` is a closed, manifold, outward, finite mesh.
 fn check_input(mesh: &Mesh, operand: Operand) -> Result<(), BooleanError> {
     if mesh.faces.is_empty() {
@@ -134,6 +145,26 @@ fn smallest_first([a, b, c]: [u32; 3]) -> [u32; 3] {
     } else {
         [a, b, c]
     }
+}
+
+extern "C" {
+    fn hairtool_manifold_set_cleanup_triangles(on: bool);
+    fn hairtool_manifold_cleanup_triangles() -> bool;
+}
+
+/// Switches manifold3d's triangle cleanup off, once per process (a global of the C++ library,
+/// set before the first solid is built; see the module docs).
+fn keep_input_triangles() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: the shim writes one bool of manifold3d's static parameters, before any thread
+    // builds a solid (`Once` blocks the others until it is done).
+    ONCE.call_once(|| unsafe { hairtool_manifold_set_cleanup_triangles(false) });
+}
+
+/// Whether manifold3d's triangle cleanup is on (off once a boolean has run here).
+pub fn cleanup_triangles() -> bool {
+    // SAFETY: reads one bool of manifold3d's static parameters.
+    unsafe { hairtool_manifold_cleanup_triangles() }
 }
 
 /// Our mesh as a manifold3d solid; `None` when manifold3d refuses it (empty result).
@@ -177,7 +208,24 @@ pub fn mesh_boolean(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh, BooleanEr
         run_manifold(a, b, op)
     });
     checks?;
-    let mesh = result?;
+    check_result(result?, op)
+}
+
+/// [`mesh_boolean`] of meshes the caller has already checked closed, manifold, outward and
+/// finite (a marching-cubes surface checked by its maker, a bust checked at load): the same
+/// result without the input checks (0.15 s on a 650 k-triangle hair mesh). manifold3d's
+/// refusal of an input and the result are still checked.
+pub fn mesh_boolean_prechecked(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh, BooleanError> {
+    for (m, operand) in [(a, Operand::First), (b, Operand::Second)] {
+        if m.faces.is_empty() {
+            return Err(BooleanError::EmptyInput { operand });
+        }
+    }
+    check_result(run_manifold(a, b, op)?, op)
+}
+
+/// The result of a boolean, if it is a closed, manifold, outward mesh.
+fn check_result(mesh: Mesh, op: BooleanOp) -> Result<Mesh, BooleanError> {
     let report = TopologyReport::of(&mesh);
     if !report.is_closed() || !report.is_manifold() || !report.is_oriented_outward() || report.invalid_faces > 0 {
         return Err(BooleanError::BadResult { op, summary: report.summary() });
@@ -188,6 +236,7 @@ pub fn mesh_boolean(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh, BooleanEr
 /// The manifold3d part of [`mesh_boolean`]: convert, operate, convert back, refusing empty
 /// solids. (manifold-rs objects are not `Send`; they live and die on this thread.)
 fn run_manifold(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh, BooleanError> {
+    keep_input_triangles();
     let ma = to_manifold(a).ok_or(BooleanError::Rejected { operand: Operand::First })?;
     let mb = to_manifold(b).ok_or(BooleanError::Rejected { operand: Operand::Second })?;
     let result = match op {
@@ -281,7 +330,7 @@ mod tests {
         assert!(matches!(e, BooleanError::EmptyInput { .. }), "{e}");
     }
 
-    /// A voxel ball through marching cubes: large flat areas, which manifold3d merges.
+    /// A voxel ball through marching cubes: large flat areas, which manifold3d's cleanup merges.
     fn voxel_ball(r_voxels: f32, voxel_m: f32, centre: Vec3) -> Mesh {
         let n = (2.0 * r_voxels) as usize + 5;
         let c = (n as f32 - 1.0) / 2.0;
@@ -303,9 +352,10 @@ mod tests {
         let a = voxel_ball(30.0, 0.003, Vec3::ZERO);
         let b = voxel_ball(20.0, 0.003, Vec3::new(0.08, 0.01, 0.0));
         let first = mesh_boolean(&a, &b, BooleanOp::Union).unwrap();
-        // Far fewer faces than the inputs: the flat areas were merged.
+        // Most input faces come back: the flat areas are not merged (cleanup off), only the
+        // parts of each ball inside the other are gone.
         assert!(
-            first.faces.len() < (a.faces.len() + b.faces.len()) * 3 / 4,
+            first.faces.len() > (a.faces.len() + b.faces.len()) * 3 / 4,
             "{} of {} + {}",
             first.faces.len(),
             a.faces.len(),
@@ -351,5 +401,41 @@ mod tests {
         let (rf, d) = (r as f64, 0.1f64);
         let lens = std::f64::consts::PI * (4.0 * rf + d) * (2.0 * rf - d).powi(2) / 12.0;
         assert!((i.signed_volume() / lens - 1.0).abs() < 0.02, "{} vs {lens}", i.signed_volume());
+    }
+
+    #[test]
+    fn a_union_keeps_the_input_triangles_away_from_the_intersection() {
+        // A marching-cubes sphere (many coplanar neighbours on a coarse grid) and a cube that
+        // overlaps a small part of it: manifold3d's default cleanup would merge the flat
+        // patches; with it off, every sphere triangle outside the cube comes back unchanged.
+        use crate::grid::{GridSpec, ScalarGrid};
+        use crate::marching_cubes::marching_cubes;
+        let r = 0.1f32;
+        let spec = GridSpec::covering(Vec3::splat(-r), Vec3::splat(r), 0.01, 2);
+        let sphere = marching_cubes(&ScalarGrid::from_fn(spec, |p| p.length() - r), 0.0);
+        let far = cube_at(Vec3::splat(5.0));
+        let u = mesh_boolean_prechecked(&sphere, &far, BooleanOp::Union).unwrap();
+        assert!(!cleanup_triangles());
+        assert_eq!(u.faces.len(), sphere.faces.len() + far.faces.len());
+        // Overlapping: the sphere's triangles that do not reach into the cube are all there.
+        let mut box_ = cube();
+        for v in &mut box_.vertices {
+            *v = *v * 0.05 + Vec3::new(0.08, -0.025, -0.025);
+        }
+        let u = mesh_boolean(&sphere, &box_, BooleanOp::Union).unwrap();
+        let key = |m: &Mesh, f: [u32; 3]| {
+            let mut k = f.map(|i| m.vertices[i as usize].to_array().map(f32::to_bits));
+            k.sort();
+            k
+        };
+        let have: std::collections::HashSet<_> = u.faces.iter().map(|&f| key(&u, f)).collect();
+        let outside = |f: &[u32; 3]| f.iter().all(|&i| sphere.vertices[i as usize].x < 0.07);
+        let kept = sphere.faces.iter().filter(|f| outside(f)).filter(|&&f| have.contains(&key(&sphere, f))).count();
+        assert_eq!(kept, sphere.faces.iter().filter(|f| outside(f)).count());
+        assert!(mesh_boolean_prechecked(&Mesh::default(), &far, BooleanOp::Union).is_err());
+        assert!(check_solid(&sphere).is_ok());
+        let mut open = cube();
+        open.faces.pop();
+        assert!(matches!(check_solid(&open), Err(BooleanError::NotClosed { .. })));
     }
 }

@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 use hairtool_dataset::{Queries, Tuple, TupleInfo};
-use hairtool_geometry::boolean::{mesh_boolean, BooleanOp};
+use hairtool_geometry::boolean::{mesh_boolean_prechecked, BooleanOp};
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
 use hairtool_strands::tags::style_tags;
@@ -16,7 +16,7 @@ use crate::densify::densify;
 use crate::fibonacci::fibonacci_sphere;
 use crate::hair_mesh::hair_mesh;
 use crate::labels::{bins, Labeller};
-use crate::queries::{query_points, signed_distances};
+use crate::queries::{away_points, near_surface_points, signed_distances};
 use crate::salient::{salient_points, salient_strands};
 use crate::uniform::uniform_hair_points;
 
@@ -43,8 +43,10 @@ pub struct Shared {
 }
 
 impl Shared {
-    /// Prepares the bust (closed, manifold, outward: the caller checks) for a run.
+    /// Prepares the bust for a run; it must be closed, manifold, outward and finite.
     pub fn new(bust: Mesh, cfg: &SynthConfig) -> Result<Self, SynthError> {
+        // Checked once here; every hairstyle's union then skips the check of the bust.
+        hairtool_geometry::boolean::check_solid(&bust).map_err(|e| SynthError::Union(format!("the bust: {e}")))?;
         let sdf = MeshSdf::new(&bust).map_err(|e| SynthError::Sdf(e.to_string()))?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xB057);
         let bust_points = hairtool_geometry::sampling::sample_inside(&bust, &sdf, cfg.bust_points, &mut rng);
@@ -87,6 +89,19 @@ pub fn clean(hair: &mut Hairstyle) -> Cleaning {
 /// a hairstyle gives the same tuple whichever shard or order it runs in.
 pub fn hairstyle_seed(run_seed: u64, name: &str) -> u64 {
     hairtool_dataset::manifest::fnv1a(name.as_bytes()) ^ run_seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// What the pipeline computes beside the union (see [`synthesize`]).
+struct Away {
+    salient: Vec<[f32; 7]>,
+    salient_ids: Vec<usize>,
+    uniform: Vec<[f32; 7]>,
+    labeller: Labeller,
+    points: Vec<Vec3>,
+    labels: (Vec<[f32; 3]>, Vec<u8>),
+    t_sal: f64,
+    t_uni: f64,
+    t_lab: f64,
 }
 
 /// Names and seconds of the stages, in order.
@@ -138,10 +153,17 @@ pub fn synthesize(
         .map_err(|e| SynthError::HairMesh(e.to_string()))?;
     t = times.record("hair_mesh", t);
 
-    // The union (C++, single-threaded) runs beside the salient and uniform sampling.
-    on_stage("union + salient + uniform");
-    let (surface, (salient, salient_ids, uniform_hair, t_sal, t_uni)) = rayon::join(
-        || mesh_boolean(&m_hair, &shared.bust, BooleanOp::Union).map_err(|e| SynthError::Union(e.to_string())),
+    // The union (C++, single-threaded) runs beside everything that does not need its surface:
+    // the salient and uniform sampling, the label index, and the queries away from the surface
+    // with their labels. Then the near-surface queries, the signed distance of all, and the
+    // labels of the rest.
+    on_stage("union + salient + uniform + labels");
+    let (surface, away) = rayon::join(
+        || {
+            // Both inputs are checked already: the hair mesh by `hair_mesh`, the bust at load.
+            mesh_boolean_prechecked(&m_hair, &shared.bust, BooleanOp::Union)
+                .map_err(|e| SynthError::Union(e.to_string()))
+        },
         || {
             let t0 = Instant::now();
             let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
@@ -155,28 +177,45 @@ pub fn synthesize(
                 cfg.uniform_cell_mm / 1000.0,
                 cfg.keep_dist_mm / 1000.0,
             );
-            (sal, ids, uni, t_sal, t1.elapsed().as_secs_f64())
+            let t_uni = t1.elapsed().as_secs_f64();
+            let t2 = Instant::now();
+            let labeller = Labeller::new(&dense, &shared.bust_points);
+            let points = away_points(&dense.positions, cfg, seed);
+            let labels = labeller.label(&points);
+            let t_lab = t2.elapsed().as_secs_f64();
+            Away { salient: sal, salient_ids: ids, uniform: uni, labeller, points, labels, t_sal, t_uni, t_lab }
         },
     );
     let surface = surface?;
-    times.0.push(("salient".into(), t_sal));
-    times.0.push(("uniform".into(), t_uni));
+    times.0.push(("salient".into(), away.t_sal));
+    times.0.push(("uniform".into(), away.t_uni));
+    times.0.push(("away_labels".into(), away.t_lab));
     t = times.record("union_parallel", t);
 
     on_stage("queries");
-    // Indexing the surface, drawing the points and building the label tree are independent.
-    let ((points, sdf), labeller) = rayon::join(
-        || rayon::join(|| query_points(&surface, &dense.positions, cfg, seed), || MeshSdf::new(&surface)),
-        || Labeller::new(&dense, &shared.bust_points),
+    // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
+    // near-surface queries.
+    let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
+        || {
+            let near = near_surface_points(&surface, cfg, seed);
+            let labels = away.labeller.label(&near);
+            (near, labels)
+        },
+        || MeshSdf::new(&surface),
     );
     let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
+    points.extend(away.points);
+    orientation.extend(away.labels.0);
+    class.extend(away.labels.1);
     let sdf_values = signed_distances(&sdf, &points);
-    let (orientation, class) = labeller.label(&points);
     let bin = bins(&orientation, &class, &shared.anchors);
     times.record("queries", t);
+    let Away { salient, salient_ids, uniform: uniform_hair, .. } = away;
 
     let mut uniform = uniform_hair;
     let hair_uniform = uniform.len();
+    // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice its size.
+    uniform.reserve_exact(shared.bust_points.len());
     uniform.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
     let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
     let counts = serde_json::json!({

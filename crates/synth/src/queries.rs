@@ -96,23 +96,38 @@ fn fill_part(out: &mut [Vec3], seed: u64, part: u64, draw: impl Fn(&mut ChaCha8R
 /// independent of the thread count. Parts that cannot be drawn are left out: the near-surface
 /// ones when `surface` has no area, the hair ones when `dense` is empty (the pipeline never
 /// gets there in either case), so the length is `cfg.queries` otherwise.
+///
+/// Exactly `near_surface_points` followed by `away_points`: the pipeline draws the two halves
+/// separately, the second before the surface exists.
 pub fn query_points(surface: &Mesh, dense: &[Vec3], cfg: &SynthConfig, seed: u64) -> Vec<Vec3> {
+    let mut out = near_surface_points(surface, cfg, seed);
+    out.extend(away_points(dense, cfg, seed));
+    out
+}
+
+/// The near-surface queries (the first `near_fine + near_coarse` of [`query_points`]); none
+/// when `surface` has no area.
+pub fn near_surface_points(surface: &Mesh, cfg: &SynthConfig, seed: u64) -> Vec<Vec3> {
     let counts = QueryCounts::of(cfg);
-    let sampler = SurfaceSampler::new(surface).ok();
-    let near = if sampler.is_some() { counts.near_fine + counts.near_coarse } else { 0 };
-    let hair = if dense.is_empty() { 0 } else { counts.hair };
-    let mut out = vec![Vec3::ZERO; near + counts.in_box + hair];
-    let (near_out, rest) = out.split_at_mut(near);
-    let (box_out, hair_out) = rest.split_at_mut(counts.in_box);
-    if let Some(s) = &sampler {
-        let (fine, coarse) = near_out.split_at_mut(counts.near_fine);
-        for (part, (buf, sigma_mm)) in
-            [(fine, cfg.near_sigma_mm[0]), (coarse, cfg.near_sigma_mm[1])].into_iter().enumerate()
-        {
-            let sigma = sigma_mm / 1000.0;
-            fill_part(buf, seed, part as u64, |r| s.sample(r) + gauss3(r) * sigma);
-        }
+    let Ok(sampler) = SurfaceSampler::new(surface) else { return Vec::new() };
+    let mut out = vec![Vec3::ZERO; counts.near_fine + counts.near_coarse];
+    let (fine, coarse) = out.split_at_mut(counts.near_fine);
+    for (part, (buf, sigma_mm)) in
+        [(fine, cfg.near_sigma_mm[0]), (coarse, cfg.near_sigma_mm[1])].into_iter().enumerate()
+    {
+        let sigma = sigma_mm / 1000.0;
+        fill_part(buf, seed, part as u64, |r| sampler.sample(r) + gauss3(r) * sigma);
     }
+    out
+}
+
+/// The queries that do not need the surface (the rest of [`query_points`]): uniform in the
+/// box, then jittered dense points (none when `dense` is empty).
+pub fn away_points(dense: &[Vec3], cfg: &SynthConfig, seed: u64) -> Vec<Vec3> {
+    let counts = QueryCounts::of(cfg);
+    let hair = if dense.is_empty() { 0 } else { counts.hair };
+    let mut out = vec![Vec3::ZERO; counts.in_box + hair];
+    let (box_out, hair_out) = out.split_at_mut(counts.in_box);
     let (lo, hi) = (Vec3::from(cfg.box_min_m), Vec3::from(cfg.box_max_m));
     fill_part(box_out, seed, 2, |r| lo + (hi - lo) * Vec3::new(r.random(), r.random(), r.random()));
     let sigma = cfg.hair_jitter_mm / 1000.0;

@@ -216,15 +216,26 @@ pub struct AdamSettings {
     pub beta_1: f32,
     pub beta_2: f32,
     pub epsilon: f32,
+    /// Training only: the learning rate falls along a half cosine from `learning_rate` to
+    /// `learning_rate · final_lr_fraction` over the run (its `iterations`, or its `--minutes`
+    /// budget when that ends it first). 1 (the default): constant, the paper's.
+    pub final_lr_fraction: f64,
 }
 
 impl Default for AdamSettings {
     fn default() -> Self {
-        Self { learning_rate: 1e-4, beta_1: 0.9, beta_2: 0.999, epsilon: 1e-8 }
+        Self { learning_rate: 1e-4, beta_1: 0.9, beta_2: 0.999, epsilon: 1e-8, final_lr_fraction: 1.0 }
     }
 }
 
 impl AdamSettings {
+    /// The learning rate at `progress` (0 at the start of the run, 1 at its end; clamped).
+    pub fn learning_rate_at(&self, progress: f64) -> f64 {
+        let t = progress.clamp(0.0, 1.0);
+        let f = self.final_lr_fraction;
+        self.learning_rate * (f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+    }
+
     /// burn's Adam with these settings.
     pub fn adam_config(&self) -> burn::optim::AdamConfig {
         burn::optim::AdamConfig::new().with_beta_1(self.beta_1).with_beta_2(self.beta_2).with_epsilon(self.epsilon)
@@ -342,6 +353,14 @@ impl TrainConfig {
         if self.optimizer.learning_rate.is_nan() || self.optimizer.learning_rate <= 0.0 {
             return Err(DoaeError::Config { what: "`optimizer.learning_rate` must be positive".into() });
         }
+        if !(self.optimizer.final_lr_fraction > 0.0 && self.optimizer.final_lr_fraction <= 1.0) {
+            return Err(DoaeError::Config {
+                what: format!(
+                    "`optimizer.final_lr_fraction` must be in (0, 1], not {}",
+                    self.optimizer.final_lr_fraction
+                ),
+            });
+        }
         Ok(())
     }
 
@@ -373,6 +392,29 @@ fn parse_file<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_learning_rate_falls_along_a_half_cosine_to_its_final_fraction() {
+        let constant = AdamSettings::default();
+        for t in [0.0, 0.3, 1.0, 2.0] {
+            assert_eq!(constant.learning_rate_at(t), 1e-4);
+        }
+        let a = AdamSettings { learning_rate: 1e-3, final_lr_fraction: 0.1, ..AdamSettings::default() };
+        assert!((a.learning_rate_at(0.0) - 1e-3).abs() < 1e-12);
+        assert!((a.learning_rate_at(0.5) - 0.55e-3).abs() < 1e-12);
+        assert!((a.learning_rate_at(1.0) - 1e-4).abs() < 1e-12);
+        assert!((a.learning_rate_at(7.0) - 1e-4).abs() < 1e-12, "clamped past the end");
+        let mut prev = f64::INFINITY;
+        for i in 0..=100 {
+            let lr = a.learning_rate_at(i as f64 / 100.0);
+            assert!(lr <= prev);
+            prev = lr;
+        }
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut c = TrainConfig::load(&root.join("train-tiny.toml")).unwrap();
+        c.optimizer.final_lr_fraction = 0.0;
+        assert!(c.validate().is_err());
+    }
 
     #[test]
     fn shipped_configs_parse_and_nest() {

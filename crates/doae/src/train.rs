@@ -152,10 +152,17 @@ impl Trainer {
         &self.optimizer
     }
 
-    /// One optimisation step on `batch` with the KL `noise` (`batch·2T·latent` normals).
+    /// One optimisation step on `batch` with the KL `noise` (`batch·2T·latent` normals), at
+    /// the configured (initial) learning rate.
     pub fn step(&mut self, batch: &HostBatch, noise: &[f32]) -> LossValues {
+        self.step_at(batch, noise, 0.0)
+    }
+
+    /// [`Self::step`] at `progress` (0 → 1) through the run: the learning rate of the
+    /// configured schedule ([`crate::config::AdamSettings::learning_rate_at`]).
+    pub fn step_at(&mut self, batch: &HostBatch, noise: &[f32], progress: f64) -> LossValues {
         let model = self.model.take().expect("the trainer always holds a model between steps");
-        let lr = self.config.optimizer.learning_rate;
+        let lr = self.config.optimizer.learning_rate_at(progress);
         let weights = self.config.loss;
         let n_dev = self.devices.len().min(batch.batch).max(1);
         let (model, values) = if n_dev == 1 {
@@ -437,7 +444,11 @@ pub fn train(
         }
         let t0 = Instant::now();
         let (batch, noise) = iteration_batch(train, config, iteration)?;
-        let values = trainer.step(&batch, &noise);
+        // How far through the run: by iterations, or by the time budget when it ends first
+        // (a resumed run restarts its time budget, and with it the time part of the schedule).
+        let by_time = options.time_budget.map_or(0.0, |b| started.elapsed().as_secs_f64() / b.as_secs_f64().max(1e-9));
+        let progress = (iteration as f64 / config.iterations.max(1) as f64).max(by_time);
+        let values = trainer.step_at(&batch, &noise, progress);
         let done = iteration + 1;
         report.iterations = done;
         report.last_train = Some(values);

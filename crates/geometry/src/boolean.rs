@@ -149,6 +149,7 @@ fn smallest_first([a, b, c]: [u32; 3]) -> [u32; 3] {
 
 extern "C" {
     fn hairtool_manifold_set_cleanup_triangles(on: bool);
+    #[cfg(test)]
     fn hairtool_manifold_cleanup_triangles() -> bool;
 }
 
@@ -162,7 +163,8 @@ fn keep_input_triangles() {
 }
 
 /// Whether manifold3d's triangle cleanup is on (off once a boolean has run here).
-pub fn cleanup_triangles() -> bool {
+#[cfg(test)]
+fn cleanup_triangles() -> bool {
     // SAFETY: reads one bool of manifold3d's static parameters.
     unsafe { hairtool_manifold_cleanup_triangles() }
 }
@@ -205,10 +207,10 @@ pub fn mesh_boolean(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh, BooleanEr
     let mut checks = Ok(());
     let result = rayon::scope(|s| {
         s.spawn(|_| checks = check_input(a, Operand::First).and_then(|()| check_input(b, Operand::Second)));
-        run_manifold(a, b, op)
+        mesh_boolean_prechecked(a, b, op)
     });
     checks?;
-    check_result(result?, op)
+    result
 }
 
 /// [`mesh_boolean`] of meshes the caller has already checked closed, manifold, outward and

@@ -187,9 +187,11 @@ pub fn synthesize(
         },
     );
     let surface = surface?;
-    times.0.push(("salient".into(), away.t_sal));
-    times.0.push(("uniform".into(), away.t_uni));
-    times.0.push(("away_labels".into(), away.t_lab));
+    let Away { salient, salient_ids, mut uniform, labeller, points: away, labels: away_labels, t_sal, t_uni, t_lab } =
+        away;
+    times.0.push(("salient".into(), t_sal));
+    times.0.push(("uniform".into(), t_uni));
+    times.0.push(("away_labels".into(), t_lab));
     t = times.record("union_parallel", t);
 
     on_stage("queries");
@@ -198,21 +200,19 @@ pub fn synthesize(
     let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
         || {
             let near = near_surface_points(&surface, cfg, seed);
-            let labels = away.labeller.label(&near);
+            let labels = labeller.label(&near);
             (near, labels)
         },
         || MeshSdf::new(&surface),
     );
     let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
-    points.extend(away.points);
-    orientation.extend(away.labels.0);
-    class.extend(away.labels.1);
+    points.extend(away);
+    orientation.extend(away_labels.0);
+    class.extend(away_labels.1);
     let sdf_values = signed_distances(&sdf, &points);
     let bin = bins(&orientation, &class, &shared.anchors);
     times.record("queries", t);
-    let Away { salient, salient_ids, uniform: uniform_hair, .. } = away;
 
-    let mut uniform = uniform_hair;
     let hair_uniform = uniform.len();
     // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice its size.
     uniform.reserve_exact(shared.bust_points.len());

@@ -65,8 +65,11 @@ impl GridSpec {
     /// `Some` when `g` is a valid node.
     pub fn checked_node(&self, g: IVec3) -> Option<[usize; 3]> {
         let ok = |v: i32, d: usize| v >= 0 && (v as usize) < d;
-        (ok(g.x, self.dims[0]) && ok(g.y, self.dims[1]) && ok(g.z, self.dims[2]))
-            .then_some([g.x as usize, g.y as usize, g.z as usize])
+        (ok(g.x, self.dims[0]) && ok(g.y, self.dims[1]) && ok(g.z, self.dims[2])).then_some([
+            g.x as usize,
+            g.y as usize,
+            g.z as usize,
+        ])
     }
 
     /// World bounds `(min, max)` of the nodes.

@@ -28,9 +28,24 @@ pub struct DoaeConfig {
     pub latent_channels: usize,
     /// FPS tokens per branch (uniform and salient); the latent has `2·tokens` rows.
     pub tokens: usize,
-    /// Log-spaced Fourier frequencies `2^0 … 2^(n−1)` of the position embedding (8 ⇒ 51 dims).
+    /// Log-spaced Fourier frequencies `base·2^0 … base·2^(n−1)` of the position embedding
+    /// (8 ⇒ 51 dims).
     #[serde(default = "default_frequencies")]
     pub fourier_frequencies: usize,
+    /// `base` of the embedding frequencies (default 1, the peer's; 3DShape2VecSet and Dora
+    /// use π on positions normalised to [−1, 1]).
+    #[serde(default = "default_one")]
+    pub frequency_base: f32,
+    /// Positions are embedded as `u = (x − position_centre_m) / position_half_extent_m`
+    /// (default: the raw metres, the peer's). The bench and paper configurations map the
+    /// synth box of the USC frame, x∈[−0.3, 0.3], y∈[1.0, 2.0], z∈[−0.3, 0.35], into [−1, 1]
+    /// (centre (0, 1.5, 0.025), half extent 0.5 m): on raw metres the highest of 8
+    /// frequencies has a 49 mm wavelength, too coarse for curls; normalised with base π it
+    /// has 7.8 mm.
+    #[serde(default)]
+    pub position_centre_m: [f32; 3],
+    #[serde(default = "default_one")]
+    pub position_half_extent_m: f32,
     /// Hidden width of the MLPs as a multiple of `width`.
     #[serde(default = "default_mlp_ratio")]
     pub mlp_ratio: usize,
@@ -46,6 +61,9 @@ pub struct DoaeConfig {
 
 fn default_frequencies() -> usize {
     8
+}
+fn default_one() -> f32 {
+    1.0
 }
 fn default_mlp_ratio() -> usize {
     4
@@ -70,7 +88,17 @@ impl DoaeConfig {
     /// The paper-scale configuration (Dora): width 768, 12 heads, 8 + 8 layers, latent 64,
     /// 1 024 tokens per branch. Also `configs/model/doae-paper.json`.
     pub fn paper() -> Self {
-        Self::new(768, 12, 8, 8, 64, 1024)
+        Self::new(768, 12, 8, 8, 64, 1024).with_usc_box_embedding()
+    }
+
+    /// Embeds positions normalised from the synth box of the USC frame (x∈[−0.3, 0.3],
+    /// y∈[1.0, 2.0], z∈[−0.3, 0.35]) into [−1, 1] with frequencies π·2^k, as Dora embeds its
+    /// unit-cube shapes (the paper and bench configurations).
+    pub fn with_usc_box_embedding(mut self) -> Self {
+        self.frequency_base = std::f32::consts::PI;
+        self.position_centre_m = [0.0, 1.5, 0.025];
+        self.position_half_extent_m = 0.5;
+        self
     }
 
     /// A configuration with the given sizes and default embedding, MLP ratio and clamps.
@@ -90,6 +118,9 @@ impl DoaeConfig {
             latent_channels,
             tokens,
             fourier_frequencies: default_frequencies(),
+            frequency_base: 1.0,
+            position_centre_m: [0.0; 3],
+            position_half_extent_m: 1.0,
             mlp_ratio: default_mlp_ratio(),
             logvar_min: default_logvar_min(),
             logvar_max: default_logvar_max(),
@@ -116,6 +147,17 @@ impl DoaeConfig {
         }
         if self.latent_channels == 0 || self.tokens == 0 || self.mlp_ratio == 0 {
             return bad("`latent_channels`, `tokens` and `mlp_ratio` must be positive".into());
+        }
+        if !(self.frequency_base.is_finite() && self.frequency_base > 0.0) {
+            return bad(format!("`frequency_base` ({}) must be positive", self.frequency_base));
+        }
+        if !(self.position_half_extent_m.is_finite() && self.position_half_extent_m > 0.0)
+            || self.position_centre_m.iter().any(|c| !c.is_finite())
+        {
+            return bad(format!(
+                "`position_half_extent_m` ({}) must be positive and `position_centre_m` ({:?}) finite",
+                self.position_half_extent_m, self.position_centre_m
+            ));
         }
         if self.logvar_min >= self.logvar_max {
             return bad(format!("`logvar_min` ({}) must be below `logvar_max` ({})", self.logvar_min, self.logvar_max));
@@ -421,6 +463,8 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         assert_eq!(DoaeConfig::load(&root.join("model/doae-tiny.json")).unwrap(), DoaeConfig::tiny());
         assert_eq!(DoaeConfig::load(&root.join("model/doae-paper.json")).unwrap(), DoaeConfig::paper());
+        let bench = DoaeConfig::load(&root.join("model/doae-bench.json")).unwrap();
+        assert_eq!(bench, DoaeConfig::new(64, 4, 2, 1, 16, 128).with_usc_box_embedding());
         let train = TrainConfig::load(&root.join("train-tiny.toml")).unwrap();
         assert_eq!(train.model().unwrap(), &DoaeConfig::tiny());
         let paper = TrainConfig::load(&root.join("train-paper.toml")).unwrap();
@@ -433,6 +477,12 @@ mod tests {
     fn bad_sizes_are_config_errors() {
         let mut c = DoaeConfig::tiny();
         c.heads = 3;
+        assert!(matches!(c.validate(), Err(DoaeError::Config { .. })));
+        let mut c = DoaeConfig::tiny();
+        c.position_half_extent_m = 0.0;
+        assert!(matches!(c.validate(), Err(DoaeError::Config { .. })));
+        let mut c = DoaeConfig::tiny();
+        c.frequency_base = f32::NAN;
         assert!(matches!(c.validate(), Err(DoaeError::Config { .. })));
     }
 }

@@ -352,8 +352,16 @@ impl DoaeConfig {
 /// # Shapes
 /// - `xyz`: `[batch, n, 3]` → `[batch, n, 3 + 6·frequencies]`
 pub fn fourier_embedding(xyz: Tensor<3>, frequencies: usize) -> Tensor<3> {
+    fourier_embedding_with_base(xyz, frequencies, 1.0)
+}
+
+/// [`fourier_embedding`] with frequencies `base·2^k`.
+///
+/// # Shapes
+/// - `xyz`: `[batch, n, 3]` → `[batch, n, 3 + 6·frequencies]`
+pub fn fourier_embedding_with_base(xyz: Tensor<3>, frequencies: usize, base: f32) -> Tensor<3> {
     let [b, n, _] = xyz.dims();
-    let freqs: Vec<f32> = (0..frequencies).map(|k| (1u32 << k) as f32).collect();
+    let freqs: Vec<f32> = (0..frequencies).map(|k| base * (1u32 << k) as f32).collect();
     let freqs =
         Tensor::<1>::from_data(TensorData::new(freqs, [frequencies]), &xyz.device()).reshape([1, 1, 1, frequencies]);
     let scaled = (xyz.clone().unsqueeze_dim::<4>(3) * freqs).reshape([b, n, 3 * frequencies]); // [batch, n, 3·f]
@@ -366,6 +374,22 @@ impl Doae {
         &self.config
     }
 
+    /// `PosEmb(u)` of the normalised positions `u = (xyz − centre) / half_extent`.
+    ///
+    /// # Shapes
+    /// - `xyz`: `[batch, n, 3]` → `[batch, n, embed_dims]`
+    fn embed_positions(&self, xyz: Tensor<3>) -> Tensor<3> {
+        let c = &self.config;
+        let u = if c.position_centre_m == [0.0; 3] && c.position_half_extent_m == 1.0 {
+            xyz
+        } else {
+            let centre = Tensor::<1>::from_data(TensorData::new(c.position_centre_m.to_vec(), [3]), &xyz.device())
+                .reshape([1, 1, 3]);
+            (xyz - centre).div_scalar(c.position_half_extent_m)
+        };
+        fourier_embedding_with_base(u, c.fourier_frequencies, c.frequency_base)
+    }
+
     /// `proj(PosEmb(xyz) ⊕ (o, c))`.
     ///
     /// # Shapes
@@ -373,7 +397,7 @@ impl Doae {
     fn embed_rows(&self, rows: Tensor<3>, proj: &Linear) -> Tensor<3> {
         let xyz = rows.clone().narrow(2, 0, 3); // [batch, n, 3]
         let rest = rows.narrow(2, 3, 4); // [batch, n, 4]
-        let features = Tensor::cat(vec![fourier_embedding(xyz, self.config.fourier_frequencies), rest], 2); // [batch, n, 55]
+        let features = Tensor::cat(vec![self.embed_positions(xyz), rest], 2); // [batch, n, 55]
         proj.forward(features)
     }
 
@@ -432,7 +456,7 @@ impl Doae {
     /// # Shapes
     /// - `queries`: `[batch, Q, 3]` → see [`Decoded`]
     pub fn decode_memory(&self, memory: &DecoderMemory, queries: Tensor<3>) -> Decoded {
-        let e = fourier_embedding(queries, self.config.fourier_frequencies); // [batch, Q, 51]
+        let e = self.embed_positions(queries); // [batch, Q, 51]
         Decoded {
             sdf: self.sdf_head.query(memory.sdf.clone(), e.clone()),
             orientation: self.orientation_head.query(memory.orientation.clone(), e.clone()),

@@ -178,6 +178,57 @@ fn output_shapes_and_chunked_decoding() {
     }
 }
 
+/// The position normalisation is exactly an affine change of the input positions: a model
+/// embedding `(x − c) / h` gives the outputs of the same weights on raw `(x − c) / h`.
+#[test]
+fn position_normalisation_is_the_affine_map_of_the_inputs() {
+    let device = Device::flex();
+    let raw = DoaeConfig::new(32, 2, 1, 1, 8, 16);
+    let mut normalised = raw.clone();
+    normalised.position_centre_m = [0.05, 1.6, -0.02];
+    normalised.position_half_extent_m = 0.4;
+    let (a, b) = (raw.init_seeded(&device, 7), normalised.init_seeded(&device, 7));
+    let map = |rows: &[[f32; 7]]| -> Vec<[f32; 7]> {
+        rows.iter()
+            .map(|r| {
+                let mut m = *r;
+                for k in 0..3 {
+                    m[k] = (r[k] - normalised.position_centre_m[k]) / normalised.position_half_extent_m;
+                }
+                m
+            })
+            .collect()
+    };
+    let t = synthetic_tuple("a", 4, true, 0.0);
+    let (u, s) = (&t.uniform[..100], &t.salient[..40]);
+    let (um, sm) = (map(u), map(s));
+    let (mean_b, _) = b.encode(Cloud::from_rows(&[u], 16, &device), Cloud::from_rows(&[s], 16, &device));
+    let (mean_a, _) = a.encode(Cloud::from_rows(&[&um], 16, &device), Cloud::from_rows(&[&sm], 16, &device));
+    let (mean_a, mean_b) = (tensor_vec(mean_a), tensor_vec(mean_b));
+    for (x, y) in mean_a.iter().zip(&mean_b) {
+        assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+    }
+    let q: Vec<[f32; 3]> = t.queries.points[..50].to_vec();
+    let qm: Vec<[f32; 3]> = map(&q.iter().map(|p| [p[0], p[1], p[2], 0.0, 0.0, 0.0, 0.0]).collect::<Vec<_>>())
+        .iter()
+        .map(|r| [r[0], r[1], r[2]])
+        .collect();
+    let z = Tensor::<3>::from_data(TensorData::new(mean_b.clone(), [1, 32, 8]), &device);
+    let (da, db) = (a.decode_chunked(z.clone(), &qm, 64), b.decode_chunked(z, &q, 64));
+    for (x, y) in da.sdf.iter().zip(&db.sdf) {
+        assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+    }
+    // A different base changes the embedding (the switch is not ignored).
+    let mut based = raw.clone();
+    based.frequency_base = std::f32::consts::PI;
+    let dc = based.init_seeded(&device, 7).decode_chunked(
+        Tensor::<3>::from_data(TensorData::new(mean_b, [1, 32, 8]), &device),
+        &qm,
+        64,
+    );
+    assert!(da.sdf.iter().zip(&dc.sdf).any(|(x, y)| (x - y).abs() > 1e-3));
+}
+
 #[test]
 fn encoder_is_invariant_to_permuting_its_input_points() {
     let device = Device::flex();

@@ -1,9 +1,16 @@
-//! Signed distance to a closed triangle mesh (negative inside), through parry3d's BVH with
-//! angle-weighted pseudo-normals for the sign.
+//! Signed distance to a closed triangle mesh (negative inside): distances through parry3d's
+//! BVH, the sign from angle-weighted pseudo-normals (Bærentsen & Aanæs) computed here.
+//!
+//! parry can compute the same pseudo-normals itself (`TriMeshFlags::ORIENTED`), but it does so
+//! on one thread through two hash maps of the edges: on a 650 k-face synth surface that took
+//! 2–3× as long as the BVH. Here they come from a parallel sort of the half-edges, beside the
+//! BVH build, and the sign rule is parry's own (a point is inside when it lies behind the
+//! pseudo-normal of the face, edge or vertex it projects to); a test checks both agree.
 
 use glam::Vec3;
-use parry3d::query::PointQuery;
-use parry3d::shape::{TriMesh, TriMeshFlags};
+use parry3d::query::{PointProjection, PointQueryWithLocation};
+use parry3d::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
+use rayon::prelude::*;
 
 use crate::grid::{GridSpec, ScalarGrid};
 use crate::Mesh;
@@ -20,48 +27,119 @@ pub enum SdfError {
 /// A closed mesh prepared for signed-distance and closest-point queries.
 pub struct MeshSdf {
     mesh: TriMesh,
+    normals: PseudoNormals,
+}
+
+/// Angle-weighted vertex normals and per-face-edge sums of the unit normals of the faces
+/// sharing the edge (edges AB, BC, CA of each face, parry's order). Not normalised: only
+/// signs of dot products are taken.
+struct PseudoNormals {
+    vertices: Vec<Vec3>,
+    edges: Vec<[Vec3; 3]>,
+}
+
+impl PseudoNormals {
+    fn new(vertices: &[Vec3], faces: &[[u32; 3]]) -> Self {
+        let corner = |f: &[u32; 3], k: usize| vertices.get(f[k] as usize).copied().unwrap_or(Vec3::NAN);
+        // Unit face normals (zero for degenerate faces, which parry skips too).
+        let unit: Vec<Vec3> = faces
+            .par_iter()
+            .map(|f| {
+                let (a, b, c) = (corner(f, 0), corner(f, 1), corner(f, 2));
+                (b - a).cross(c - a).try_normalize().unwrap_or(Vec3::ZERO)
+            })
+            .collect();
+        let mut vertex = vec![Vec3::ZERO; vertices.len()];
+        for (f, n) in faces.iter().zip(&unit) {
+            if *n == Vec3::ZERO {
+                continue;
+            }
+            let (a, b, c) = (corner(f, 0), corner(f, 1), corner(f, 2));
+            let angles = [(b - a).angle_between(c - a), (a - b).angle_between(c - b), (b - c).angle_between(a - c)];
+            for (k, angle) in angles.into_iter().enumerate() {
+                if let Some(v) = vertex.get_mut(f[k] as usize) {
+                    *v += *n * angle;
+                }
+            }
+        }
+        // Half-edges keyed by their undirected edge, sorted so that the faces of an edge meet.
+        let mut half: Vec<(u64, u32)> = faces
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(i, f)| {
+                (0..3).map(move |k| {
+                    let (a, b) = (f[k], f[(k + 1) % 3]);
+                    ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), (i * 3 + k) as u32)
+                })
+            })
+            .collect();
+        half.par_sort_unstable();
+        let mut edges = vec![[Vec3::ZERO; 3]; faces.len()];
+        for group in half.chunk_by(|x, y| x.0 == y.0) {
+            let sum: Vec3 = group.iter().map(|&(_, h)| unit[h as usize / 3]).sum();
+            for &(_, h) in group {
+                edges[h as usize / 3][h as usize % 3] = sum;
+            }
+        }
+        Self { vertices: vertex, edges }
+    }
 }
 
 impl MeshSdf {
-    /// Indexes `mesh` (a BVH plus pseudo-normals). The mesh should be closed, manifold and
-    /// outward-oriented, otherwise signs are unreliable near its defects.
+    /// Indexes `mesh` (a BVH, and pseudo-normals beside it). The mesh should be closed,
+    /// manifold and outward-oriented, otherwise signs are unreliable near its defects.
     pub fn new(mesh: &Mesh) -> Result<Self, SdfError> {
         if mesh.faces.is_empty() {
             return Err(SdfError::Empty);
         }
-        let mesh = TriMesh::with_flags(mesh.vertices.clone(), mesh.faces.clone(), TriMeshFlags::ORIENTED)
-            .map_err(|e| SdfError::Build(format!("{e:?}")))?;
-        Ok(Self { mesh })
+        let (tri, normals) = rayon::join(
+            || TriMesh::with_flags(mesh.vertices.clone(), mesh.faces.clone(), TriMeshFlags::empty()),
+            || PseudoNormals::new(&mesh.vertices, &mesh.faces),
+        );
+        let mesh = tri.map_err(|e| SdfError::Build(format!("{e:?}")))?;
+        Ok(Self { mesh, normals })
+    }
+
+    /// The closest point within `max_dist_m` and whether `p` is inside (behind the
+    /// pseudo-normal of the feature it projects to).
+    fn project(&self, p: Vec3, max_dist_m: f32) -> Option<(Vec3, bool)> {
+        let (proj, (tri, location)): (PointProjection, _) =
+            self.mesh.project_local_point_and_get_location_with_max_dist(p, false, max_dist_m)?;
+        let face = self.mesh.indices().get(tri as usize)?;
+        let normal = match location {
+            TrianglePointLocation::OnFace(..) | TrianglePointLocation::OnSolid => {
+                self.mesh.triangle(tri).scaled_normal()
+            }
+            TrianglePointLocation::OnEdge(i, _) => self.normals.edges.get(tri as usize)?[i as usize % 3],
+            TrianglePointLocation::OnVertex(i) => *self.normals.vertices.get(face[i as usize % 3] as usize)?,
+        };
+        Some((proj.point, (p - proj.point).dot(normal) <= 0.0))
     }
 
     /// Signed distance at `p`, negative inside.
     pub fn signed_distance(&self, p: Vec3) -> f32 {
-        let proj = self.mesh.project_local_point(p, false);
-        let d = (proj.point - p).length();
-        if proj.is_inside {
-            -d
-        } else {
-            d
+        match self.project(p, f32::MAX) {
+            Some((q, inside)) => signed((q - p).length(), inside),
+            None => f32::NAN,
         }
     }
 
     /// Signed distance at `p` when the surface is within `max_dist_m`, else `None`. Much faster
     /// than [`Self::signed_distance`] far from the surface.
     pub fn signed_distance_within(&self, p: Vec3, max_dist_m: f32) -> Option<f32> {
-        let proj = self.mesh.project_local_point_with_max_dist(p, false, max_dist_m)?;
-        let d = (proj.point - p).length();
-        Some(if proj.is_inside { -d } else { d })
+        let (q, inside) = self.project(p, max_dist_m)?;
+        Some(signed((q - p).length(), inside))
     }
 
-    /// Closest surface point to `p` and whether `p` is inside.
+    /// Closest surface point to `p` and whether `p` is inside (`(p, false)` for a non-finite
+    /// `p`).
     pub fn closest_point(&self, p: Vec3) -> (Vec3, bool) {
-        let proj = self.mesh.project_local_point(p, false);
-        (proj.point, proj.is_inside)
+        self.project(p, f32::MAX).unwrap_or((p, false))
     }
 
     /// Whether `p` is inside the mesh.
     pub fn contains(&self, p: Vec3) -> bool {
-        self.mesh.project_local_point(p, false).is_inside
+        self.closest_point(p).1
     }
 
     /// Samples the signed distance on a grid (in parallel), e.g. for fast repeated lookups.
@@ -87,11 +165,65 @@ impl MeshSdf {
     }
 }
 
+fn signed(d: f32, inside: bool) -> f32 {
+    if inside {
+        -d
+    } else {
+        d
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::marching_cubes::marching_cubes;
     use rand::{Rng, SeedableRng};
+
+    /// The sign rule and pseudo-normals equal parry's own (`TriMeshFlags::ORIENTED`) on a
+    /// coarse non-convex mesh, where many points project to edges and vertices.
+    #[test]
+    fn signs_and_distances_equal_parrys_oriented_mesh() {
+        use parry3d::query::PointQuery;
+        let field = |p: Vec3| {
+            let a = (p - Vec3::new(-0.04, 0.0, 0.0)).length() - 0.06;
+            let b = (p - Vec3::new(0.05, 0.01, 0.0)).length() - 0.05;
+            let torus = Vec3::new(Vec3::new(p.x, 0.0, p.z).length() - 0.07, p.y + 0.05, 0.0).length() - 0.02;
+            a.min(b).min(torus)
+        };
+        let spec = GridSpec::covering(Vec3::splat(-0.13), Vec3::splat(0.13), 0.012, 2);
+        let m = marching_cubes(&ScalarGrid::from_fn(spec, field), 0.0);
+        let ours = MeshSdf::new(&m).unwrap();
+        let parry = TriMesh::with_flags(m.vertices.clone(), m.faces.clone(), TriMeshFlags::ORIENTED).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut edges_or_vertices, mut inside) = (0, 0);
+        for i in 0..20_000 {
+            let p = if i % 2 == 0 {
+                Vec3::new(rng.random_range(-0.15..0.15), rng.random_range(-0.15..0.15), rng.random_range(-0.15..0.15))
+            } else {
+                // Near the surface: a vertex plus a small offset.
+                let v = m.vertices[rng.random_range(0..m.vertices.len())];
+                v + Vec3::new(
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                )
+            };
+            let (proj, (_, loc)) = parry.project_local_point_and_get_location(p, false);
+            if !matches!(loc, TrianglePointLocation::OnFace(..)) {
+                edges_or_vertices += 1;
+            }
+            let d = (proj.point - p).length();
+            let expected = if proj.is_inside { -d } else { d };
+            let got = ours.signed_distance(p);
+            assert_eq!(got.to_bits(), expected.to_bits(), "at {p}: {got} vs parry {expected} ({loc:?})");
+            assert_eq!(ours.contains(p), proj.is_inside);
+            inside += usize::from(proj.is_inside);
+        }
+        assert!(edges_or_vertices > 2000, "only {edges_or_vertices} points met an edge or a vertex");
+        assert!(inside > 1000, "only {inside} points inside");
+        assert!(PointQuery::project_local_point(&parry, Vec3::NAN, false).point.is_nan());
+        assert!(ours.signed_distance(Vec3::NAN).is_nan());
+    }
 
     #[test]
     fn sphere_sdf_matches_analytic_distance_and_sign() {

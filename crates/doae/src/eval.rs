@@ -371,10 +371,13 @@ fn cell_iou(a: &[[i32; 3]], b: &[[i32; 3]]) -> f64 {
     }
 }
 
+/// Hair rows (position, tangent) hashed by their occupancy cell.
+type RowsByCell = HashMap<[i32; 3], Vec<[f32; 6]>>;
+
 /// The training hairstyles' hair occupancies and hair rows, for the nearest-training baseline.
 struct NearestIndex {
     /// Per training hairstyle: occupancy cells, and its hair rows hashed by cell.
-    hairstyles: Vec<(Vec<[i32; 3]>, HashMap<[i32; 3], Vec<[f32; 6]>>)>,
+    hairstyles: Vec<(Vec<[i32; 3]>, RowsByCell)>,
 }
 
 impl NearestIndex {

@@ -82,8 +82,8 @@ fn shard_file(out: &Path, folder: &str, shard: (usize, usize)) -> PathBuf {
 /// and frees large buffers (clouds of millions of points, the meshes, sort scratch): glibc
 /// serves those above 32 MiB, and every thread arena's heap, with `mmap`s that it returns to
 /// the kernel when freed, so the next buffer faults in freshly zeroed pages again. On wavy_10k
-/// that was 330 k page faults (1.3 GiB for a 0.9 GiB peak) and 1.3 s of kernel time; with no
-/// `mmap` chunks, no trimming and one arena it is 228 k faults and 0.6 s. One arena means one
+/// that was 330–400 k page faults (1.4 GB for a 0.9 GB peak) and 0.9–1.0 s of kernel time; with
+/// no `mmap` chunks, no trimming and one arena it is 210 k faults and 0.65–0.7 s. One arena means one
 /// lock, which costs little here: the stages allocate few, large buffers. Call it before any
 /// thread allocates (the CLI does it first); no-op off glibc.
 pub fn tune_allocator() {

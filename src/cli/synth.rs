@@ -3,8 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
+use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_synth::inputs::{collect_inputs, shard};
-use hairtool_synth::run::{merge_manifests, run, tune_allocator, RunOptions};
+use hairtool_synth::run::{merge_manifests, run, RunOptions};
 use hairtool_synth::SynthConfig;
 
 use super::bust::load_bust;
@@ -57,7 +58,7 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 impl SynthCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        tune_allocator(); // before any thread allocates
+        keep_freed_memory(Arenas::One); // before any thread allocates
         let mut cfg = match &self.config {
             Some(p) => SynthConfig::load(p)?,
             None => SynthConfig::default(),

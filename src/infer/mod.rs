@@ -435,7 +435,7 @@ pub fn load_model(
 
 /// Runs the whole reconstruction (see the module docs) and writes the outputs.
 pub fn run_infer(inputs: &InferInputs) -> Result<InferReport> {
-    hairtool_doae::run::tune_allocator();
+    hairtool_dataset::alloc::keep_freed_memory(hairtool_dataset::alloc::Arenas::PerThread);
     let started = Instant::now();
     let cfg = &inputs.config;
     let mut stages = Stages { times: Vec::new(), progress: inputs.progress };

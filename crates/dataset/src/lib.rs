@@ -21,6 +21,7 @@
 //! the same hairstyle, parameters and seed give a byte-identical file; `hairtool synth` writes
 //! per-stage times to `timings/NAME.json` beside `tuples/`.
 
+pub mod alloc;
 pub mod h5;
 pub mod manifest;
 pub mod tuple;

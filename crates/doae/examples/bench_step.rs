@@ -49,7 +49,7 @@ fn main() {
     let profile = args.iter().any(|a| a == "--profile");
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().ok();
     if !args.iter().any(|a| a == "--no-tune-allocator") {
-        hairtool_doae::run::tune_allocator();
+        hairtool_dataset::alloc::keep_freed_memory(hairtool_dataset::alloc::Arenas::PerThread);
     }
 
     let model_config = DoaeConfig::new(width, heads, enc, dec, latent, tokens);

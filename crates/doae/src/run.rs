@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::Split;
 
 use crate::backend::{self, BackendKind};
@@ -32,7 +33,7 @@ pub struct TrainRun {
 
 /// Runs a training from the dataset's train split (validating on its val split).
 pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
-    tune_allocator();
+    keep_freed_memory(Arenas::PerThread);
     let config_path = match (&run.config, run.resume) {
         (Some(p), _) => p.clone(),
         (None, true) => run.out.join(checkpoint::CONFIG_FILE),
@@ -80,7 +81,7 @@ pub struct EvalRun {
 /// Evaluates a checkpoint on a split and writes `eval-<split>.json` and `.md`; returns the
 /// report and the two paths.
 pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
-    tune_allocator();
+    keep_freed_memory(Arenas::PerThread);
     let dir = checkpoint::latest_checkpoint(&run.checkpoint)?.ok_or_else(|| DoaeError::Checkpoint {
         what: "has no complete checkpoint".into(),
         path: run.checkpoint.clone(),
@@ -127,25 +128,6 @@ pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
     std::fs::write(&json, text).map_err(io_err("writing the evaluation", &json))?;
     std::fs::write(&md, report.to_markdown()).map_err(io_err("writing the evaluation", &md))?;
     Ok((report, json, md))
-}
-
-/// Keeps freed memory in the process (glibc): training allocates and frees the same large
-/// buffers every step, and glibc serves those above 32 MiB with fresh `mmap`s whose pages the
-/// kernel zeroes on every touch (a quarter of a step's time was page faults). No-op elsewhere.
-pub fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        extern "C" {
-            fn mallopt(param: i32, value: i32) -> i32;
-        }
-        const M_TRIM_THRESHOLD: i32 = -1;
-        const M_MMAP_MAX: i32 = -4;
-        // SAFETY: mallopt only changes glibc's allocation policy; it is safe to call at any time.
-        unsafe {
-            mallopt(M_MMAP_MAX, 0);
-            mallopt(M_TRIM_THRESHOLD, i32::MAX);
-        }
-    }
 }
 
 /// The dataset split of a name (`train`, `val`, `test`).

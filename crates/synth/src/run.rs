@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
+use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
 use hairtool_dataset::{read_tuple, write_tuple, Parts};
 use hairtool_geometry::Mesh;
@@ -78,35 +79,10 @@ fn shard_file(out: &Path, folder: &str, shard: (usize, usize)) -> PathBuf {
     out.join(folder).join(format!("shard-{}-of-{}.json", shard.0, shard.1))
 }
 
-/// Keeps freed memory in the process and serves it from one glibc arena. A tuple allocates
-/// and frees large buffers (clouds of millions of points, the meshes, sort scratch): glibc
-/// serves those above 32 MiB, and every thread arena's heap, with `mmap`s that it returns to
-/// the kernel when freed, so the next buffer faults in freshly zeroed pages again. On wavy_10k
-/// that was 330–400 k page faults (1.4 GB for a 0.9 GB peak) and 0.9–1.0 s of kernel time; with
-/// no `mmap` chunks, no trimming and one arena it is 210 k faults and 0.65–0.7 s. One arena means one
-/// lock, which costs little here: the stages allocate few, large buffers. Call it before any
-/// thread allocates (the CLI does it first); no-op off glibc.
-pub fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        extern "C" {
-            fn mallopt(param: i32, value: i32) -> i32;
-        }
-        const M_TRIM_THRESHOLD: i32 = -1;
-        const M_MMAP_MAX: i32 = -4;
-        const M_ARENA_MAX: i32 = -8;
-        // SAFETY: mallopt only changes glibc's allocation policy; it is safe to call at any time.
-        unsafe {
-            mallopt(M_MMAP_MAX, 0);
-            mallopt(M_TRIM_THRESHOLD, i32::MAX);
-            mallopt(M_ARENA_MAX, 1);
-        }
-    }
-}
-
 /// Synthesises every input not done yet; see the module docs.
 pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -> Result<RunSummary, RunError> {
-    tune_allocator();
+    // One arena; the CLI sets it before any thread allocates, this is for library callers.
+    keep_freed_memory(Arenas::One);
     let started = Instant::now();
     let preset: FramePreset = cfg.frame.parse().map_err(|_| RunError::Frame(cfg.frame.clone()))?;
     for sub in ["tuples", "manifests", "failures"] {

@@ -346,20 +346,12 @@ impl DoaeConfig {
     }
 }
 
-/// NeRF/Fourier position embedding: `[x, sin(2^k x), cos(2^k x)]`, k = 0…n−1, the sines and
-/// cosines ordered axis-major (x·2⁰ … x·2ⁿ⁻¹, y·2⁰ …), as the peer's `Fourier`.
+/// NeRF/Fourier position embedding: `[x, sin(b·2^k x), cos(b·2^k x)]`, k = 0…n−1, the sines
+/// and cosines ordered axis-major (x·2⁰ … x·2ⁿ⁻¹, y·2⁰ …), as the peer's `Fourier` (b = 1).
 ///
 /// # Shapes
 /// - `xyz`: `[batch, n, 3]` → `[batch, n, 3 + 6·frequencies]`
-pub fn fourier_embedding(xyz: Tensor<3>, frequencies: usize) -> Tensor<3> {
-    fourier_embedding_with_base(xyz, frequencies, 1.0)
-}
-
-/// [`fourier_embedding`] with frequencies `base·2^k`.
-///
-/// # Shapes
-/// - `xyz`: `[batch, n, 3]` → `[batch, n, 3 + 6·frequencies]`
-pub fn fourier_embedding_with_base(xyz: Tensor<3>, frequencies: usize, base: f32) -> Tensor<3> {
+pub fn fourier_embedding(xyz: Tensor<3>, frequencies: usize, base: f32) -> Tensor<3> {
     let [b, n, _] = xyz.dims();
     let freqs: Vec<f32> = (0..frequencies).map(|k| base * (1u32 << k) as f32).collect();
     let freqs =
@@ -380,14 +372,10 @@ impl Doae {
     /// - `xyz`: `[batch, n, 3]` → `[batch, n, embed_dims]`
     fn embed_positions(&self, xyz: Tensor<3>) -> Tensor<3> {
         let c = &self.config;
-        let u = if c.position_centre_m == [0.0; 3] && c.position_half_extent_m == 1.0 {
-            xyz
-        } else {
-            let centre = Tensor::<1>::from_data(TensorData::new(c.position_centre_m.to_vec(), [3]), &xyz.device())
-                .reshape([1, 1, 3]);
-            (xyz - centre).div_scalar(c.position_half_extent_m)
-        };
-        fourier_embedding_with_base(u, c.fourier_frequencies, c.frequency_base)
+        let centre = Tensor::<1>::from_data(TensorData::new(c.position_centre_m.to_vec(), [3]), &xyz.device())
+            .reshape([1, 1, 3]);
+        let u = (xyz - centre).div_scalar(c.position_half_extent_m); // exact for the defaults (x − 0) / 1
+        fourier_embedding(u, c.fourier_frequencies, c.frequency_base)
     }
 
     /// `proj(PosEmb(xyz) ⊕ (o, c))`.

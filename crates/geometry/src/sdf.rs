@@ -105,23 +105,22 @@ impl MeshSdf {
     fn project(&self, p: Vec3, max_dist_m: f32) -> Option<(Vec3, bool)> {
         let (proj, (tri, location)): (PointProjection, _) =
             self.mesh.project_local_point_and_get_location_with_max_dist(p, false, max_dist_m)?;
-        let face = self.mesh.indices().get(tri as usize)?;
         let normal = match location {
             TrianglePointLocation::OnFace(..) | TrianglePointLocation::OnSolid => {
                 self.mesh.triangle(tri).scaled_normal()
             }
             TrianglePointLocation::OnEdge(i, _) => self.normals.edges.get(tri as usize)?[i as usize % 3],
-            TrianglePointLocation::OnVertex(i) => *self.normals.vertices.get(face[i as usize % 3] as usize)?,
+            TrianglePointLocation::OnVertex(i) => {
+                let face = self.mesh.indices().get(tri as usize)?;
+                *self.normals.vertices.get(face[i as usize % 3] as usize)?
+            }
         };
         Some((proj.point, (p - proj.point).dot(normal) <= 0.0))
     }
 
     /// Signed distance at `p`, negative inside.
     pub fn signed_distance(&self, p: Vec3) -> f32 {
-        match self.project(p, f32::MAX) {
-            Some((q, inside)) => signed((q - p).length(), inside),
-            None => f32::NAN,
-        }
+        self.signed_distance_within(p, f32::MAX).unwrap_or(f32::NAN)
     }
 
     /// Signed distance at `p` when the surface is within `max_dist_m`, else `None`. Much faster

@@ -5,12 +5,13 @@
 //! ```text
 //! cargo run --release -p hairtool-doae --example bench_step -- [--width 128 --heads 4
 //!     --enc-layers 2 --dec-layers 2 --latent 32 --tokens 256 --uniform 4096 --salient 2048
-//!     --queries 8192 --batch 4 --steps 10 --threads 2 --profile]
+//!     --queries 8192 --batch 4 --steps 10 --threads 2 --profile --latent-only]
 //! ```
 //!
 //! `--threads` sizes rayon's pool (flex's matmuls and elementwise kernels run on it), like
 //! the peer's `torch.set_num_threads`. `--profile` also times the forward alone and the
-//! decoder's parts, to see where the step goes.
+//! decoder's parts, to see where the step goes; `--latent-only` skips the timed training
+//! steps (to profile the latent step).
 
 use std::time::Instant;
 
@@ -84,12 +85,13 @@ fn main() {
     };
     let noise = normals(batch * 2 * tokens * latent, &mut rng);
 
+    let train_steps = if args.iter().any(|a| a == "--latent-only") { 0 } else { steps };
     trainer.step(&host, &noise);
     let t = Instant::now();
-    for _ in 0..steps {
+    for _ in 0..train_steps {
         trainer.step(&host, &noise);
     }
-    let train_s = t.elapsed().as_secs_f64() / steps as f64;
+    let train_s = t.elapsed().as_secs_f64() / train_steps.max(1) as f64;
 
     // Latent step: batch 1, the first hairstyle's queries, z from zeros, lr 1e-2 as the peer.
     let frozen = trainer.model().clone().frozen();

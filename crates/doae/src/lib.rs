@@ -25,13 +25,14 @@ pub mod encode;
 pub mod error;
 pub mod eval;
 pub mod fps;
+pub mod fused;
+pub mod kernels;
 pub mod latent;
 pub mod loss;
 pub mod metrics;
 pub mod model;
 pub mod run;
 pub mod sampling;
-pub mod softmax;
 pub mod train;
 
 pub use backend::BackendKind;

@@ -21,7 +21,7 @@
 
 use burn::module::Module;
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
+use burn::tensor::activation::{gelu, softmax};
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -55,39 +55,64 @@ impl Attention {
     /// - `context`: `[batch, nk, width]`
     /// - output: `[batch, nq, width]`
     pub fn forward(&self, queries: Tensor<3>, context: Tensor<3>) -> Tensor<3> {
-        let [batch, nq, width] = queries.dims();
-        let nk = context.dims()[1];
-        let (h, d) = (self.heads, width / self.heads);
-        let q = self.query.forward(queries).reshape([batch, nq, h, d]).swap_dims(1, 2); // [batch, heads, nq, d]
-        let kv = self.key_value.forward(context).reshape([batch, nk, 2, h, d]); // [batch, nk, 2, heads, d]
-        let k = kv.clone().narrow(2, 0, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
-        let v = kv.narrow(2, 1, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
-        let o = if q.is_autodiff() {
-            // Training: the score matrix is materialised for backward; chunk the queries so
-            // each chunk's scores stay cache-sized (and below the allocator's mmap threshold).
-            let rows = (ATTENTION_SCORE_BUDGET / (batch * h * nk).max(1)).clamp(1, nq);
-            let kt = k.swap_dims(2, 3); // [batch, heads, d, nk]
-            let scale = 1.0 / (d as f64).sqrt();
-            let chunks: Vec<Tensor<4>> = (0..nq.div_ceil(rows))
-                .map(|c| {
-                    let (start, len) = (c * rows, rows.min(nq - c * rows));
-                    let qc = q.clone().narrow(2, start, len).mul_scalar(scale); // [batch, heads, len, d]
-                    let scores = qc.matmul(kt.clone()); // [batch, heads, len, nk]
-                    crate::softmax::softmax_last(scores).matmul(v.clone()) // [batch, heads, len, d]
-                })
-                .collect();
-            if chunks.len() == 1 {
-                chunks.into_iter().next().expect("one chunk")
-            } else {
-                Tensor::cat(chunks, 2)
-            }
-        } else {
-            // Inference: burn's fused attention (flash attention on flex for long sequences).
-            attention(q, k, v, None, None, AttentionModuleOptions::default()) // [batch, heads, nq, d]
-        };
-        let o = o.swap_dims(1, 2).reshape([batch, nq, width]); // [batch, nq, width]
-        self.out.forward(o)
+        let h = self.heads;
+        let q = self.query.forward(queries); // [batch, nq, width]
+        let kv = self.key_value.forward(context); // [batch, nk, 2·width]: keys, then values
+        if let Some(o) = crate::fused::attention(&q, &kv, h) {
+            // flex: one fused node (no score matrix kept for the backward).
+            return self.out.forward(o);
+        }
+        self.out.forward(attend_reference(q, kv, h))
     }
+}
+
+/// `ln(x)` with epsilon `eps`, through the fused flex kernel when it applies.
+fn norm<const D: usize>(ln: &LayerNorm, eps: f64, x: Tensor<D>) -> Tensor<D> {
+    if let Some(beta) = &ln.beta {
+        if let Some(y) = crate::fused::layer_norm(&x, &ln.gamma.val(), &beta.val(), eps) {
+            return y;
+        }
+    }
+    ln.forward(x)
+}
+
+/// Multi-head attention from burn's own operations, for backends without a fused kernel
+/// (and the reference [`crate::fused::attention`] is tested against).
+///
+/// # Shapes
+/// - `q`: `[batch, nq, width]`, `kv`: `[batch, nk, 2·width]` (keys, then values) → `[batch, nq, width]`
+pub fn attend_reference(q: Tensor<3>, kv: Tensor<3>, heads: usize) -> Tensor<3> {
+    let [batch, nq, width] = q.dims();
+    let nk = kv.dims()[1];
+    let (h, d) = (heads, width / heads);
+    let q = q.reshape([batch, nq, h, d]).swap_dims(1, 2); // [batch, heads, nq, d]
+    let kv = kv.reshape([batch, nk, 2, h, d]); // [batch, nk, 2, heads, d]
+    let k = kv.clone().narrow(2, 0, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
+    let v = kv.narrow(2, 1, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
+    let o = if q.is_autodiff() {
+        // Training: the score matrix is materialised for backward; chunk the queries so
+        // each chunk's scores stay cache-sized (and below the allocator's mmap threshold).
+        let rows = (ATTENTION_SCORE_BUDGET / (batch * h * nk).max(1)).clamp(1, nq);
+        let kt = k.swap_dims(2, 3); // [batch, heads, d, nk]
+        let scale = 1.0 / (d as f64).sqrt();
+        let chunks: Vec<Tensor<4>> = (0..nq.div_ceil(rows))
+            .map(|c| {
+                let (start, len) = (c * rows, rows.min(nq - c * rows));
+                let qc = q.clone().narrow(2, start, len).mul_scalar(scale); // [batch, heads, len, d]
+                let scores = qc.matmul(kt.clone()); // [batch, heads, len, nk]
+                softmax(scores, 3).matmul(v.clone()) // [batch, heads, len, d]
+            })
+            .collect();
+        if chunks.len() == 1 {
+            chunks.into_iter().next().expect("one chunk")
+        } else {
+            Tensor::cat(chunks, 2)
+        }
+    } else {
+        // Inference: burn's attention op.
+        attention(q, k, v, None, None, AttentionModuleOptions::default()) // [batch, heads, nq, d]
+    };
+    o.swap_dims(1, 2).reshape([batch, nq, width]) // [batch, nq, width]
 }
 
 /// Attention scores (elements) per query chunk in training.
@@ -104,6 +129,9 @@ pub struct Block {
     ln_mlp: LayerNorm,
     mlp_in: Linear,
     mlp_out: Linear,
+    /// The LayerNorms' epsilon (burn's `LayerNorm` keeps its own private).
+    #[module(skip)]
+    eps: f64,
 }
 
 impl Block {
@@ -117,6 +145,7 @@ impl Block {
             ln_mlp: ln(),
             mlp_in: LinearConfig::new(w, config.mlp_ratio * w).init(device),
             mlp_out: LinearConfig::new(config.mlp_ratio * w, w).init(device),
+            eps: config.layer_norm_eps,
         }
     }
 
@@ -125,7 +154,7 @@ impl Block {
     /// # Shapes
     /// - `x`: `[batch, n, width]` → `[batch, n, width]`
     pub fn forward_self(&self, x: Tensor<3>) -> Tensor<3> {
-        let q = self.ln_query.forward(x.clone()); // [batch, n, width]
+        let q = norm(&self.ln_query, self.eps, x.clone()); // [batch, n, width]
         let x = x + self.attention.forward(q.clone(), q);
         self.mlp(x)
     }
@@ -142,20 +171,21 @@ impl Block {
     /// The context LayerNorm of a cross block (identity for a self block).
     fn normalise_context(&self, context: Tensor<3>) -> Tensor<3> {
         match &self.ln_context {
-            Some(ln) => ln.forward(context),
+            Some(ln) => norm(ln, self.eps, context),
             None => context,
         }
     }
 
     /// A cross block on an already normalised context (chunked decoding normalises once).
     fn forward_cross_normalised(&self, x: Tensor<3>, context: Tensor<3>) -> Tensor<3> {
-        let q = self.ln_query.forward(x.clone()); // [batch, nq, width]
+        let q = norm(&self.ln_query, self.eps, x.clone()); // [batch, nq, width]
         let x = x + self.attention.forward(q, context);
         self.mlp(x)
     }
 
     fn mlp(&self, x: Tensor<3>) -> Tensor<3> {
-        let h = gelu(self.mlp_in.forward(self.ln_mlp.forward(x.clone()))); // [batch, n, ratio·width]
+        let h = self.mlp_in.forward(norm(&self.ln_mlp, self.eps, x.clone())); // [batch, n, ratio·width]
+        let h = crate::fused::gelu(&h).unwrap_or_else(|| gelu(h));
         x + self.mlp_out.forward(h)
     }
 }
@@ -169,6 +199,8 @@ pub struct DecoderHead {
     cross: Block,
     ln_out: LayerNorm,
     out: Linear,
+    #[module(skip)]
+    eps: f64,
 }
 
 impl DecoderHead {
@@ -179,6 +211,7 @@ impl DecoderHead {
             cross: Block::new(config, true, device),
             ln_out: LayerNormConfig::new(config.width).with_epsilon(config.layer_norm_eps).init(device),
             out: LinearConfig::new(config.width, outputs).init(device),
+            eps: config.layer_norm_eps,
         }
     }
 
@@ -217,7 +250,7 @@ impl DecoderHead {
     fn query_chunk(&self, memory: Tensor<3>, query_embedding: Tensor<3>) -> Tensor<3> {
         let q = self.query_proj.forward(query_embedding); // [batch, Q, width]
         let y = self.cross.forward_cross_normalised(q, memory); // [batch, Q, width]
-        self.out.forward(self.ln_out.forward(y)) // [batch, Q, outputs]
+        self.out.forward(norm(&self.ln_out, self.eps, y)) // [batch, Q, outputs]
     }
 }
 
@@ -410,7 +443,7 @@ impl Doae {
         for block in &self.encoder {
             x = block.forward_self(x);
         }
-        let moments = self.pre_kl.forward(self.ln_latent.forward(x)); // [batch, 2T, 2·latent]
+        let moments = self.pre_kl.forward(norm(&self.ln_latent, self.config.layer_norm_eps, x)); // [batch, 2T, 2·latent]
         let l = self.config.latent_channels;
         let mean = moments.clone().narrow(2, 0, l);
         let logvar = moments.narrow(2, l, l).clamp(self.config.logvar_min, self.config.logvar_max);

@@ -8,29 +8,36 @@ const LN2_LO: f32 = 1.428_606_8e-6;
 #[inline(always)]
 pub fn exp_neg(x: f32) -> f32 {
     let x = x.max(-87.0);
-    let t = x * LOG2E;
-    // Round to nearest with the 1.5·2²³ trick (vectorises, unlike f32::round).
-    let n = (t + 12_582_912.0) - 12_582_912.0;
+    // Round x·log2(e) to the nearest integer n with the 1.5·2²³ trick (vectorises, unlike
+    // f32::round): the sum's low mantissa bits then hold n itself, so 2ⁿ is built from the
+    // bits without a float → int cast (`as i32` saturates and compiles to scalar code).
+    let shifted = x * LOG2E + 12_582_912.0;
+    let n = shifted - 12_582_912.0;
+    let n_bits = shifted.to_bits().wrapping_sub(0x4B40_0000); // n, two's complement
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    p * f32::from_bits(n_bits.wrapping_add(127) << 23)
 }
 
 /// `erf(x)`, Abramowitz & Stegun 7.1.26 (PyTorch's vectorised CPU `erf` uses the same
 /// formula): absolute error 1.5e-7 in exact arithmetic, below 6e-7 in f32.
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
+    erf_with_exp(x, exp_neg(-x * x))
+}
+
+/// [`erf`] given `exp(−x²)`.
+#[inline(always)]
+fn erf_with_exp(x: f32, exp_minus_x2: f32) -> f32 {
     const P: f32 = 0.327_591_1;
     const A1: f32 = 0.254_829_6;
     const A2: f32 = -0.284_496_74;
     const A3: f32 = 1.421_413_7;
     const A4: f32 = -1.453_152_1;
     const A5: f32 = 1.061_405_4;
-    let a = x.abs();
-    let t = 1.0 / (1.0 + P * a);
+    let t = 1.0 / (1.0 + P * x.abs());
     let poly = t * (A1 + t * (A2 + t * (A3 + t * (A4 + t * A5))));
-    let y = 1.0 - poly * exp_neg(-a * a);
-    y.copysign(x)
+    (1.0 - poly * exp_minus_x2).copysign(x)
 }
 
 const FRAC_1_SQRT_2: f32 = std::f32::consts::FRAC_1_SQRT_2;
@@ -43,11 +50,12 @@ pub fn gelu(x: f32) -> f32 {
     0.5 * x * (1.0 + erf(x * FRAC_1_SQRT_2))
 }
 
-/// d GELU / dx = `Φ(x) + x·φ(x)`.
+/// d GELU / dx = `Φ(x) + x·φ(x)`; `erf(x/√2)` and `φ(x)` share one `exp(−x²/2)`.
 #[inline(always)]
 pub fn gelu_grad(x: f32) -> f32 {
-    let cdf = 0.5 * (1.0 + erf(x * FRAC_1_SQRT_2));
-    cdf + x * FRAC_1_SQRT_2PI * exp_neg(-0.5 * x * x)
+    let e = exp_neg(-0.5 * x * x);
+    let cdf = 0.5 * (1.0 + erf_with_exp(x * FRAC_1_SQRT_2, e));
+    cdf + x * FRAC_1_SQRT_2PI * e
 }
 
 #[cfg(test)]

@@ -126,12 +126,31 @@ impl StageTimes {
 /// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
 /// told the name of each stage as it starts (for progress display).
 pub fn synthesize(
+    hair: Hairstyle,
+    name: &str,
+    source: &str,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<Tuple, SynthError> {
+    synthesize_with(hair, name, source, shared, cfg, on_stage, None)
+}
+
+/// Receives the final `/uniform` rows of a tuple (see [`synthesize_with`]).
+pub type UniformSink<'a> = &'a (dyn Fn(&[[f32; 7]]) + Sync);
+
+/// [`synthesize`], and `on_uniform` is handed the final `/uniform` rows (hair then bust) as
+/// soon as they exist, on a thread of its own while the queries are computed — `hairtool
+/// synth` writes them to the tuple file there, so most of the file's writing overlaps the
+/// computation. The call returns after `on_uniform` has.
+pub fn synthesize_with(
     mut hair: Hairstyle,
     name: &str,
     source: &str,
     shared: &Shared,
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
+    on_uniform: Option<UniformSink<'_>>,
 ) -> Result<Tuple, SynthError> {
     let started = Instant::now();
     let seed = hairstyle_seed(cfg.seed, name);
@@ -194,29 +213,44 @@ pub fn synthesize(
     times.0.push(("away_labels".into(), t_lab));
     t = times.record("union_parallel", t);
 
-    on_stage("queries");
-    // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
-    // near-surface queries.
-    let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
-        || {
-            let near = near_surface_points(&surface, cfg, seed);
-            let labels = labeller.label(&near);
-            (near, labels)
-        },
-        || MeshSdf::new(&surface),
-    );
-    let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
-    points.extend(away);
-    orientation.extend(away_labels.0);
-    class.extend(away_labels.1);
-    let sdf_values = signed_distances(&sdf, &points);
-    let bin = bins(&orientation, &class, &shared.anchors);
-    times.record("queries", t);
-
     let hair_uniform = uniform.len();
     // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice its size.
     uniform.reserve_exact(shared.bust_points.len());
     uniform.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
+
+    on_stage("queries");
+    let queries = || -> Result<_, SynthError> {
+        // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
+        // near-surface queries.
+        let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
+            || {
+                let near = near_surface_points(&surface, cfg, seed);
+                let labels = labeller.label(&near);
+                (near, labels)
+            },
+            || MeshSdf::new(&surface),
+        );
+        let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
+        points.extend(away);
+        orientation.extend(away_labels.0);
+        class.extend(away_labels.1);
+        let sdf_values = signed_distances(&sdf, &points);
+        let bin = bins(&orientation, &class, &shared.anchors);
+        Ok((points, orientation, class, sdf_values, bin))
+    };
+    let done = match on_uniform {
+        None => queries(),
+        Some(hand_over) => std::thread::scope(|scope| {
+            let writer = scope.spawn(|| hand_over(&uniform));
+            let done = queries();
+            if let Err(panic) = writer.join() {
+                std::panic::resume_unwind(panic);
+            }
+            done
+        }),
+    };
+    let (points, orientation, class, sdf_values, bin) = done?;
+    times.record("queries", t);
     let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
     let counts = serde_json::json!({
         "strands": hair.num_strands(),

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
-use hairtool_dataset::{read_tuple, write_tuple, Parts};
+use hairtool_dataset::{read_tuple, Parts, TupleWriter};
 use hairtool_geometry::Mesh;
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 use hairtool_strands::frames::{FramePreset, FrameSpec};
@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::SynthConfig;
 use crate::inputs::Input;
-use crate::pipeline::{synthesize, Shared};
+use crate::pipeline::{synthesize_with, Shared};
 
 /// How a collection run behaves.
 #[derive(Debug, Clone)]
@@ -171,13 +171,32 @@ fn one(
         read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
     FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
     let source = input.path.to_string_lossy();
-    let tuple =
-        synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
+    // The tuple file is opened now and `/uniform` (90 % of its bytes) written while the
+    // queries are computed; a failure anywhere drops the writer, which removes the file.
+    let writer = std::sync::Mutex::new(
+        TupleWriter::create(&tuple_path(out, &input.name), cfg.compression).map_err(|e| e.to_string())?,
+    );
+    let early_error = std::sync::Mutex::new(None);
+    let write_uniform = |uniform: &[[f32; 7]]| {
+        let result = writer
+            .lock()
+            .map_err(|_| "the tuple writer panicked".to_string())
+            .and_then(|mut w| w.write_uniform(uniform).map_err(|e| e.to_string()));
+        if let Err(e) = result {
+            *early_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
+        }
+    };
+    let tuple = synthesize_with(hair, &input.name, &source, shared, cfg, on_stage, Some(&write_uniform))
+        .map_err(|e| format!("{e}, in {source}"))?;
+    if let Some(e) = early_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        return Err(e);
+    }
     on_stage("write");
     let timings = out.join("timings").join(format!("{}.json", input.name));
     hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())
         .map_err(|e| format!("writing {}: {e}", timings.display()))?;
-    write_tuple(&tuple_path(out, &input.name), &tuple, cfg.compression).map_err(|e| e.to_string())
+    let writer = writer.into_inner().map_err(|_| "the tuple writer panicked".to_string())?;
+    writer.finish(&tuple).map_err(|e| e.to_string())
 }
 
 /// The manifest of the inputs whose tuples exist, from the tuples' own attributes.

@@ -395,6 +395,16 @@ mod tests {
     }
 
     #[test]
+    fn a_nan_query_gives_a_nan_row_not_a_silent_number() {
+        let dims = AttentionDims { batch: 1, nq: 3, nk: 5, heads: 1, head_dim: 2 };
+        let mut q = values(6, 7);
+        q[2] = f32::NAN; // row 1
+        let f = forward(&q, &values(20, 8), dims);
+        assert!(f.output[2].is_nan() && f.output[3].is_nan(), "{:?}", f.output);
+        assert!(f.output[0].is_finite() && f.output[5].is_finite());
+    }
+
+    #[test]
     fn backward_equals_finite_differences() {
         let dims = AttentionDims { batch: 2, nq: 19, nk: 11, heads: 2, head_dim: 3 };
         let q = values(dims.batch * dims.nq * dims.width(), 3);

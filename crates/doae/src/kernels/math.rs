@@ -4,10 +4,11 @@ const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_145_75;
 const LN2_LO: f32 = 1.428_606_8e-6;
 
-/// `exp(x)` for `x ≤ 0` (clamped at −87), within 5e-7 relative.
+/// `exp(x)` for `x ≤ 0` (clamped at −87), within 5e-7 relative; NaN stays NaN.
 #[inline(always)]
 pub fn exp_neg(x: f32) -> f32 {
-    let x = x.max(-87.0);
+    // Not `x.max(-87.0)`: that would turn a NaN into e⁻⁸⁷ and hide it.
+    let x = if x < -87.0 { -87.0 } else { x };
     // Round x·log2(e) to the nearest integer n with the 1.5·2²³ trick (vectorises, unlike
     // f32::round): the sum's low mantissa bits then hold n itself, so 2ⁿ is built from the
     // bits without a float → int cast (`as i32` saturates and compiles to scalar code).
@@ -94,5 +95,6 @@ mod tests {
         assert_eq!(erf(f32::INFINITY), 1.0);
         assert_eq!(erf(f32::NEG_INFINITY), -1.0);
         assert_eq!(gelu(0.0), 0.0);
+        assert!(exp_neg(f32::NAN).is_nan() && gelu(f32::NAN).is_nan() && gelu_grad(f32::NAN).is_nan());
     }
 }

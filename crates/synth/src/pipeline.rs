@@ -31,6 +31,27 @@ pub enum SynthError {
     Union(String),
     #[error("signed distance: {0}")]
     Sdf(String),
+    #[error("preparing the bust: {0}")]
+    Bust(String),
+}
+
+/// The run's [`Shared`] inputs: ready, or being prepared on another thread (`hairtool synth`
+/// prepares the bust beside the first hairstyles' cleaning, densifying and hair mesh, which do
+/// not need it).
+#[derive(Clone, Copy)]
+pub enum SharedRef<'a> {
+    Ready(&'a Shared),
+    Pending(&'a std::sync::OnceLock<Result<Shared, String>>),
+}
+
+impl<'a> SharedRef<'a> {
+    /// The shared inputs, waiting for them if they are being prepared.
+    pub fn get(self) -> Result<&'a Shared, SynthError> {
+        match self {
+            SharedRef::Ready(s) => Ok(s),
+            SharedRef::Pending(cell) => cell.wait().as_ref().map_err(|e| SynthError::Bust(e.clone())),
+        }
+    }
 }
 
 /// What every hairstyle of a run shares: the bust, its signed distance, its interior samples
@@ -133,13 +154,14 @@ pub fn synthesize(
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
 ) -> Result<Tuple, SynthError> {
-    synthesize_with(hair, name, source, shared, cfg, on_stage, None)
+    synthesize_with(hair, name, source, SharedRef::Ready(shared), cfg, on_stage, None)
 }
 
 /// Receives the final `/uniform` rows of a tuple (see [`synthesize_with`]).
 pub type UniformSink<'a> = &'a (dyn Fn(&[[f32; 7]]) + Sync);
 
-/// [`synthesize`], and `on_uniform` is handed the final `/uniform` rows (hair then bust) as
+/// [`synthesize`] with the shared inputs possibly still being prepared (waited for after the
+/// hair mesh), and `on_uniform` is handed the final `/uniform` rows (hair then bust) as
 /// soon as they exist, on a thread of its own while the queries are computed — `hairtool
 /// synth` writes them to the tuple file there, so most of the file's writing overlaps the
 /// computation. The call returns after `on_uniform` has.
@@ -147,7 +169,7 @@ pub fn synthesize_with(
     mut hair: Hairstyle,
     name: &str,
     source: &str,
-    shared: &Shared,
+    shared: SharedRef<'_>,
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
     on_uniform: Option<UniformSink<'_>>,
@@ -171,6 +193,8 @@ pub fn synthesize_with(
     let m_hair = hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels)
         .map_err(|e| SynthError::HairMesh(e.to_string()))?;
     t = times.record("hair_mesh", t);
+    // Everything from here on needs the bust.
+    let shared = shared.get()?;
 
     // The union (C++, single-threaded) runs beside everything that does not need its surface:
     // the salient and uniform sampling, the label index, and the queries away from the surface

@@ -12,7 +12,7 @@
 //!   [`merge_manifests`] / `hairtool manifest`).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::SynthConfig;
 use crate::inputs::Input;
-use crate::pipeline::{synthesize_with, Shared};
+use crate::pipeline::{synthesize_with, Shared, SharedRef};
 
 /// How a collection run behaves.
 #[derive(Debug, Clone)]
@@ -95,8 +95,10 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     }
     let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
     let skipped_existing = inputs.len() - todo.len();
-    let shared =
-        if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
+    // The bust is prepared (checked, indexed, sampled: ~0.2 s) on a thread of its own while the
+    // workers read, clean, densify and mesh their first hairstyles.
+    let shared: std::sync::OnceLock<Result<Shared, String>> = std::sync::OnceLock::new();
+    let bust_failed = AtomicBool::new(false);
 
     let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -107,14 +109,26 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     let next = AtomicUsize::new(0);
     let written = Mutex::new(Vec::new());
     let failed = Mutex::new(Vec::new());
-    if let Some(shared) = &shared {
+    if !todo.is_empty() {
+        let mut bust = Some(bust);
         std::thread::scope(|scope| {
+            scope.spawn(|| {
+                let prepared = bust
+                    .take()
+                    .map_or_else(|| Err("no bust".to_string()), |b| Shared::new(b, cfg).map_err(|e| e.to_string()));
+                bust_failed.store(prepared.is_err(), Ordering::Relaxed);
+                let _ = shared.set(prepared);
+            });
             for _ in 0..opts.jobs.max(1).min(todo.len().max(1)) {
                 scope.spawn(|| loop {
+                    if bust_failed.load(Ordering::Relaxed) {
+                        break;
+                    }
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(input) = todo.get(k) else { break };
                     let show = |stage: &str| bar.set_message(format!("{} · {stage}", input.name));
-                    match one(input, preset, shared, cfg, &opts.out, &show) {
+                    match one(input, preset, SharedRef::Pending(&shared), cfg, &opts.out, &show) {
+                        Err(_) if shared.get().is_some_and(|s| s.is_err()) => break, // the run stops below
                         Ok(()) => written.lock().map(|mut w| w.push(input.name.clone())).unwrap_or(()),
                         Err(reason) => {
                             bar.println(format!("failed: {}: {reason}", input.path.display()));
@@ -132,6 +146,9 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
         });
     }
     bar.finish_and_clear();
+    if let Some(Err(e)) = shared.get() {
+        return Err(RunError::Bust(e.clone()));
+    }
     let mut written = written.into_inner().unwrap_or_default();
     written.sort();
     let mut failed = failed.into_inner().unwrap_or_default();
@@ -161,7 +178,7 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
 fn one(
     input: &Input,
     preset: FramePreset,
-    shared: &Shared,
+    shared: SharedRef<'_>,
     cfg: &SynthConfig,
     out: &Path,
     on_stage: &(dyn Fn(&str) + Sync),
@@ -268,4 +285,38 @@ fn pathdiff(target: &Path, base: &Path) -> PathBuf {
         .strip_prefix(base)
         .map(Path::to_path_buf)
         .unwrap_or_else(|_| std::fs::canonicalize(target).unwrap_or_else(|_| target.to_path_buf()))
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+    use hairtool_strands::formats::{write_strands, WriteOptions};
+    use hairtool_strands::Hairstyle;
+
+    use super::*;
+
+    /// The bust is prepared beside the first hairstyle; when it cannot be, the run stops with
+    /// the bust's error and leaves no tuple and no temporary file behind.
+    #[test]
+    fn a_bust_that_cannot_be_prepared_stops_the_run_and_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let strands: Vec<Vec<Vec3>> = (0..50)
+            .map(|i| (0..20).map(|k| Vec3::new(i as f32 * 0.002, 1.6 - k as f32 * 0.005, 0.1)).collect())
+            .collect();
+        let file = dir.path().join("h.data");
+        write_strands(&file, &Hairstyle::from_strands(strands), &WriteOptions::default()).unwrap();
+        // One triangle: open, so the bust check fails.
+        let bust = Mesh {
+            vertices: vec![Vec3::new(0.0, 1.5, 0.0), Vec3::new(0.1, 1.5, 0.0), Vec3::new(0.0, 1.6, 0.0)],
+            faces: vec![[0, 1, 2]],
+        };
+        let out = dir.path().join("out");
+        let opts = RunOptions { out: out.clone(), shard: (0, 1), jobs: 2, progress: false };
+        let inputs = vec![Input { name: "h".into(), path: file }];
+        let err = run(&inputs, bust, &SynthConfig::default(), &opts).unwrap_err().to_string();
+        assert!(err.starts_with("preparing the bust"), "{err}");
+        let left: Vec<_> = std::fs::read_dir(out.join("tuples")).unwrap().filter_map(|e| e.ok()).collect();
+        assert!(left.is_empty(), "{left:?}");
+        assert!(!out.join("manifest.json").exists());
+    }
 }

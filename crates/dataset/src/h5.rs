@@ -105,103 +105,35 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
 /// looks finished. `compression` is the gzip level of the large arrays (0 = none).
 pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), DatasetError> {
-    TupleWriter::create(path, compression)?.finish(tuple)
-}
-
-/// A tuple file being written: the temporary file of [`write_tuple`], open. The big
-/// `/uniform` array can go first ([`TupleWriter::write_uniform`], e.g. on another thread
-/// while the queries are still being computed), the rest with [`TupleWriter::finish`], which
-/// renames the file into place. Dropped unfinished (an error, a panic), it removes the
-/// temporary file.
-pub struct TupleWriter {
-    file: Option<hdf5::File>,
-    tmp: PathBuf,
-    path: PathBuf,
-    compression: u8,
-    uniform_rows: Option<usize>,
-}
-
-impl TupleWriter {
-    /// Creates the temporary file next to `path` (and `path`'s folder).
-    pub fn create(path: &Path, compression: u8) -> Result<Self, DatasetError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
-                action: "creating the output folder",
-                source,
-                path: dir.to_path_buf(),
-            })?;
-        }
-        let tmp = temp_path(path);
-        // No object timestamps: the same tuple gives the same bytes.
-        let file = hdf5::File::with_options()
-            .with_fcpl(|p| p.obj_track_times(false))
-            .create(&tmp)
-            .map_err(h5err("creating the file", &tmp))?;
-        Ok(Self { file: Some(file), tmp, path: path.to_path_buf(), compression, uniform_rows: None })
-    }
-
-    fn file(&self) -> Result<&hdf5::File, DatasetError> {
-        self.file.as_ref().ok_or_else(|| DatasetError::Invalid {
-            what: "the tuple file is already closed".into(),
-            path: self.tmp.clone(),
-        })
-    }
-
-    /// Writes `/uniform` now; [`TupleWriter::finish`] then checks the tuple's uniform rows
-    /// have the same count instead of writing them again.
-    pub fn write_uniform(&mut self, uniform: &[[f32; 7]]) -> Result<(), DatasetError> {
-        if self.uniform_rows.is_some() {
-            return Err(DatasetError::Invalid { what: "/uniform is written already".into(), path: self.tmp.clone() });
-        }
-        write_2d(self.file()?, "uniform", uniform, self.compression, &self.tmp)?;
-        self.uniform_rows = Some(uniform.len());
-        Ok(())
-    }
-
-    /// Writes the rest of `tuple` (all of it if `/uniform` was not written yet), flushes,
-    /// closes and renames the file to its final name.
-    pub fn finish(mut self, tuple: &Tuple) -> Result<(), DatasetError> {
-        match self.uniform_rows {
-            None => self.write_uniform(&tuple.uniform)?,
-            Some(n) if n != tuple.uniform.len() => {
-                return Err(DatasetError::Invalid {
-                    what: format!("/uniform was written with {n} rows, the tuple has {}", tuple.uniform.len()),
-                    path: self.tmp.clone(),
-                })
-            }
-            Some(_) => {}
-        }
-        let file = self.file.take().ok_or_else(|| DatasetError::Invalid {
-            what: "the tuple file is already closed".into(),
-            path: self.tmp.clone(),
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+            action: "creating the output folder",
+            source,
+            path: dir.to_path_buf(),
         })?;
-        write_rest(&file, tuple, self.compression, &self.tmp)?;
-        file.flush().map_err(h5err("flushing", &self.tmp))?;
-        file.close().map_err(h5err("closing", &self.tmp))?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| DatasetError::Io {
+    }
+    let tmp = temp_path(path);
+    let result = write_file(&tmp, tuple, compression).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
             action: "renaming the finished tuple",
             source,
-            path: self.path.clone(),
-        })?;
-        self.tmp = PathBuf::new(); // renamed: nothing to remove
-        Ok(())
+            path: path.to_path_buf(),
+        })
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
+    result
 }
 
-impl Drop for TupleWriter {
-    fn drop(&mut self) {
-        if let Some(file) = self.file.take() {
-            let _ = file.close();
-        }
-        if !self.tmp.as_os_str().is_empty() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
-    }
-}
-
-/// Everything of a tuple file but `/uniform`.
-fn write_rest(file: &hdf5::File, t: &Tuple, compression: u8, path: &Path) -> Result<(), DatasetError> {
-    let root: &hdf5::Group = file;
+fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
+    // No object timestamps: the same tuple gives the same bytes.
+    let file = hdf5::File::with_options()
+        .with_fcpl(|p| p.obj_track_times(false))
+        .create(path)
+        .map_err(h5err("creating the file", path))?;
+    let root: &hdf5::Group = &file;
+    write_2d(root, "uniform", &t.uniform, compression, path)?;
     write_2d(root, "salient", &t.salient, compression, path)?;
     let q =
         root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
@@ -222,18 +154,20 @@ fn write_rest(file: &hdf5::File, t: &Tuple, compression: u8, path: &Path) -> Res
     write_2d(&m, "vertices", &t.mesh_vertices, compression, path)?;
     write_2d(&m, "faces", &t.mesh_faces, compression, path)?;
     let i = &t.info;
-    write_str_attr(file, "hairtool_version", &i.hairtool_version, path)?;
-    write_str_attr(file, "name", &i.name, path)?;
-    write_str_attr(file, "source", &i.source, path)?;
-    write_str_attr(file, "frame", &i.frame, path)?;
-    write_str_attr(file, "params", &i.params.to_string(), path)?;
+    write_str_attr(&file, "hairtool_version", &i.hairtool_version, path)?;
+    write_str_attr(&file, "name", &i.name, path)?;
+    write_str_attr(&file, "source", &i.source, path)?;
+    write_str_attr(&file, "frame", &i.frame, path)?;
+    write_str_attr(&file, "params", &i.params.to_string(), path)?;
     if let Some(obj) = i.params.as_object() {
         for (k, v) in obj {
-            write_str_attr(file, &format!("param_{k}"), &v.to_string(), path)?;
+            write_str_attr(&file, &format!("param_{k}"), &v.to_string(), path)?;
         }
     }
-    write_str_attr(file, "tags", &i.tags.to_string(), path)?;
-    write_str_attr(file, "counts", &i.counts.to_string(), path)?;
+    write_str_attr(&file, "tags", &i.tags.to_string(), path)?;
+    write_str_attr(&file, "counts", &i.counts.to_string(), path)?;
+    file.flush().map_err(h5err("flushing", path))?;
+    file.close().map_err(h5err("closing", path))?;
     Ok(())
 }
 
@@ -434,37 +368,6 @@ mod tests {
         // Only finished files remain: no temporary left behind.
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 2, "{names:?}");
-    }
-
-    #[test]
-    fn uniform_first_gives_the_bytes_of_write_tuple_and_failures_leave_no_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let t = sample();
-        let (whole, staged) = (dir.path().join("whole.h5"), dir.path().join("staged.h5"));
-        write_tuple(&whole, &t, 0).unwrap();
-        let mut w = TupleWriter::create(&staged, 0).unwrap();
-        // The writer can move to another thread (hairtool synth writes /uniform there).
-        std::thread::scope(|s| s.spawn(|| w.write_uniform(&t.uniform).unwrap()).join().unwrap());
-        assert!(!staged.exists(), "not renamed before finish");
-        w.finish(&t).unwrap();
-        assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&staged).unwrap());
-        assert_eq!(read_tuple(&staged, Parts::ALL).unwrap().uniform, t.uniform);
-
-        // Dropped unfinished (a failed hairstyle): neither the file nor its temporary remain.
-        let dropped = dir.path().join("dropped.h5");
-        let mut w = TupleWriter::create(&dropped, 0).unwrap();
-        w.write_uniform(&t.uniform).unwrap();
-        assert!(temp_path(&dropped).exists());
-        drop(w);
-        assert!(!dropped.exists() && !temp_path(&dropped).exists());
-
-        // A tuple whose uniform rows differ from the ones written is refused, and cleaned up.
-        let wrong = dir.path().join("wrong.h5");
-        let mut w = TupleWriter::create(&wrong, 0).unwrap();
-        w.write_uniform(&t.uniform[..1]).unwrap();
-        let err = w.finish(&t).unwrap_err().to_string();
-        assert!(err.contains("1 rows") && err.contains("wrong.h5"), "{err}");
-        assert!(!wrong.exists() && !temp_path(&wrong).exists());
     }
 
     #[test]

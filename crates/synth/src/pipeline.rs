@@ -31,27 +31,6 @@ pub enum SynthError {
     Union(String),
     #[error("signed distance: {0}")]
     Sdf(String),
-    #[error("preparing the bust: {0}")]
-    Bust(String),
-}
-
-/// The run's [`Shared`] inputs: ready, or being prepared on another thread (`hairtool synth`
-/// prepares the bust beside the first hairstyles' cleaning, densifying and hair mesh, which do
-/// not need it).
-#[derive(Clone, Copy)]
-pub enum SharedRef<'a> {
-    Ready(&'a Shared),
-    Pending(&'a std::sync::OnceLock<Result<Shared, String>>),
-}
-
-impl<'a> SharedRef<'a> {
-    /// The shared inputs, waiting for them if they are being prepared.
-    pub fn get(self) -> Result<&'a Shared, SynthError> {
-        match self {
-            SharedRef::Ready(s) => Ok(s),
-            SharedRef::Pending(cell) => cell.wait().as_ref().map_err(|e| SynthError::Bust(e.clone())),
-        }
-    }
 }
 
 /// What every hairstyle of a run shares: the bust, its signed distance, its interior samples
@@ -147,32 +126,12 @@ impl StageTimes {
 /// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
 /// told the name of each stage as it starts (for progress display).
 pub fn synthesize(
-    hair: Hairstyle,
+    mut hair: Hairstyle,
     name: &str,
     source: &str,
     shared: &Shared,
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
-) -> Result<Tuple, SynthError> {
-    synthesize_with(hair, name, source, SharedRef::Ready(shared), cfg, on_stage, None)
-}
-
-/// Receives the final `/uniform` rows of a tuple (see [`synthesize_with`]).
-pub type UniformSink<'a> = &'a (dyn Fn(&[[f32; 7]]) + Sync);
-
-/// [`synthesize`] with the shared inputs possibly still being prepared (waited for after the
-/// hair mesh), and `on_uniform` is handed the final `/uniform` rows (hair then bust) as
-/// soon as they exist, on a thread of its own while the queries are computed — `hairtool
-/// synth` writes them to the tuple file there, so most of the file's writing overlaps the
-/// computation. The call returns after `on_uniform` has.
-pub fn synthesize_with(
-    mut hair: Hairstyle,
-    name: &str,
-    source: &str,
-    shared: SharedRef<'_>,
-    cfg: &SynthConfig,
-    on_stage: &(dyn Fn(&str) + Sync),
-    on_uniform: Option<UniformSink<'_>>,
 ) -> Result<Tuple, SynthError> {
     let started = Instant::now();
     let seed = hairstyle_seed(cfg.seed, name);
@@ -193,8 +152,6 @@ pub fn synthesize_with(
     let m_hair = hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels)
         .map_err(|e| SynthError::HairMesh(e.to_string()))?;
     t = times.record("hair_mesh", t);
-    // Everything from here on needs the bust.
-    let shared = shared.get()?;
 
     // The union (C++, single-threaded) runs beside everything that does not need its surface:
     // the salient and uniform sampling, the label index, and the queries away from the surface
@@ -237,44 +194,29 @@ pub fn synthesize_with(
     times.0.push(("away_labels".into(), t_lab));
     t = times.record("union_parallel", t);
 
+    on_stage("queries");
+    // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
+    // near-surface queries.
+    let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
+        || {
+            let near = near_surface_points(&surface, cfg, seed);
+            let labels = labeller.label(&near);
+            (near, labels)
+        },
+        || MeshSdf::new(&surface),
+    );
+    let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
+    points.extend(away);
+    orientation.extend(away_labels.0);
+    class.extend(away_labels.1);
+    let sdf_values = signed_distances(&sdf, &points);
+    let bin = bins(&orientation, &class, &shared.anchors);
+    times.record("queries", t);
+
     let hair_uniform = uniform.len();
     // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice its size.
     uniform.reserve_exact(shared.bust_points.len());
     uniform.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
-
-    on_stage("queries");
-    let queries = || -> Result<_, SynthError> {
-        // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
-        // near-surface queries.
-        let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
-            || {
-                let near = near_surface_points(&surface, cfg, seed);
-                let labels = labeller.label(&near);
-                (near, labels)
-            },
-            || MeshSdf::new(&surface),
-        );
-        let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
-        points.extend(away);
-        orientation.extend(away_labels.0);
-        class.extend(away_labels.1);
-        let sdf_values = signed_distances(&sdf, &points);
-        let bin = bins(&orientation, &class, &shared.anchors);
-        Ok((points, orientation, class, sdf_values, bin))
-    };
-    let done = match on_uniform {
-        None => queries(),
-        Some(hand_over) => std::thread::scope(|scope| {
-            let writer = scope.spawn(|| hand_over(&uniform));
-            let done = queries();
-            if let Err(panic) = writer.join() {
-                std::panic::resume_unwind(panic);
-            }
-            done
-        }),
-    };
-    let (points, orientation, class, sdf_values, bin) = done?;
-    times.record("queries", t);
     let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
     let counts = serde_json::json!({
         "strands": hair.num_strands(),

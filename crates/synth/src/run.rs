@@ -12,13 +12,13 @@
 //!   [`merge_manifests`] / `hairtool manifest`).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
 use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
-use hairtool_dataset::{read_tuple, Parts, TupleWriter};
+use hairtool_dataset::{read_tuple, write_tuple, Parts};
 use hairtool_geometry::Mesh;
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 use hairtool_strands::frames::{FramePreset, FrameSpec};
@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::SynthConfig;
 use crate::inputs::Input;
-use crate::pipeline::{synthesize_with, Shared, SharedRef};
+use crate::pipeline::{synthesize, Shared};
 
 /// How a collection run behaves.
 #[derive(Debug, Clone)]
@@ -95,10 +95,8 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     }
     let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
     let skipped_existing = inputs.len() - todo.len();
-    // The bust is prepared (checked, indexed, sampled: ~0.2 s) on a thread of its own while the
-    // workers read, clean, densify and mesh their first hairstyles.
-    let shared: std::sync::OnceLock<Result<Shared, String>> = std::sync::OnceLock::new();
-    let bust_failed = AtomicBool::new(false);
+    let shared =
+        if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
 
     let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -109,26 +107,14 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     let next = AtomicUsize::new(0);
     let written = Mutex::new(Vec::new());
     let failed = Mutex::new(Vec::new());
-    if !todo.is_empty() {
-        let mut bust = Some(bust);
+    if let Some(shared) = &shared {
         std::thread::scope(|scope| {
-            scope.spawn(|| {
-                let prepared = bust
-                    .take()
-                    .map_or_else(|| Err("no bust".to_string()), |b| Shared::new(b, cfg).map_err(|e| e.to_string()));
-                bust_failed.store(prepared.is_err(), Ordering::Relaxed);
-                let _ = shared.set(prepared);
-            });
             for _ in 0..opts.jobs.max(1).min(todo.len().max(1)) {
                 scope.spawn(|| loop {
-                    if bust_failed.load(Ordering::Relaxed) {
-                        break;
-                    }
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(input) = todo.get(k) else { break };
                     let show = |stage: &str| bar.set_message(format!("{} · {stage}", input.name));
-                    match one(input, preset, SharedRef::Pending(&shared), cfg, &opts.out, &show) {
-                        Err(_) if shared.get().is_some_and(|s| s.is_err()) => break, // the run stops below
+                    match one(input, preset, shared, cfg, &opts.out, &show) {
                         Ok(()) => written.lock().map(|mut w| w.push(input.name.clone())).unwrap_or(()),
                         Err(reason) => {
                             bar.println(format!("failed: {}: {reason}", input.path.display()));
@@ -146,9 +132,6 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
         });
     }
     bar.finish_and_clear();
-    if let Some(Err(e)) = shared.get() {
-        return Err(RunError::Bust(e.clone()));
-    }
     let mut written = written.into_inner().unwrap_or_default();
     written.sort();
     let mut failed = failed.into_inner().unwrap_or_default();
@@ -178,7 +161,7 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
 fn one(
     input: &Input,
     preset: FramePreset,
-    shared: SharedRef<'_>,
+    shared: &Shared,
     cfg: &SynthConfig,
     out: &Path,
     on_stage: &(dyn Fn(&str) + Sync),
@@ -188,32 +171,13 @@ fn one(
         read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
     FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
     let source = input.path.to_string_lossy();
-    // The tuple file is opened now and `/uniform` (90 % of its bytes) written while the
-    // queries are computed; a failure anywhere drops the writer, which removes the file.
-    let writer = std::sync::Mutex::new(
-        TupleWriter::create(&tuple_path(out, &input.name), cfg.compression).map_err(|e| e.to_string())?,
-    );
-    let early_error = std::sync::Mutex::new(None);
-    let write_uniform = |uniform: &[[f32; 7]]| {
-        let result = writer
-            .lock()
-            .map_err(|_| "the tuple writer panicked".to_string())
-            .and_then(|mut w| w.write_uniform(uniform).map_err(|e| e.to_string()));
-        if let Err(e) = result {
-            *early_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
-        }
-    };
-    let tuple = synthesize_with(hair, &input.name, &source, shared, cfg, on_stage, Some(&write_uniform))
-        .map_err(|e| format!("{e}, in {source}"))?;
-    if let Some(e) = early_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(e);
-    }
+    let tuple =
+        synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
     on_stage("write");
     let timings = out.join("timings").join(format!("{}.json", input.name));
     hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())
         .map_err(|e| format!("writing {}: {e}", timings.display()))?;
-    let writer = writer.into_inner().map_err(|_| "the tuple writer panicked".to_string())?;
-    writer.finish(&tuple).map_err(|e| e.to_string())
+    write_tuple(&tuple_path(out, &input.name), &tuple, cfg.compression).map_err(|e| e.to_string())
 }
 
 /// The manifest of the inputs whose tuples exist, from the tuples' own attributes.
@@ -295,8 +259,8 @@ mod tests {
 
     use super::*;
 
-    /// The bust is prepared beside the first hairstyle; when it cannot be, the run stops with
-    /// the bust's error and leaves no tuple and no temporary file behind.
+    /// A bust that cannot be prepared stops the run with the bust's error and leaves no tuple,
+    /// no temporary file and no manifest behind.
     #[test]
     fn a_bust_that_cannot_be_prepared_stops_the_run_and_writes_nothing() {
         let dir = tempfile::tempdir().unwrap();

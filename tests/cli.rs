@@ -1,5 +1,7 @@
 //! The real binary on real files, in a temporary folder.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed step should fail the test
+
 use std::path::Path;
 use std::process::{Command, Output};
 

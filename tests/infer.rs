@@ -4,6 +4,8 @@
 //! camera rendered), and `infer` must recover the similarity and write every output.
 //! Reconstruction quality needs a trained model: see docs/infer.md for the benchmark figures.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed step should fail the test
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

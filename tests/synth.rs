@@ -1,5 +1,7 @@
 //! `hairtool synth` on the real binary: deterministic tuples, resume, failures reported.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed step should fail the test
+
 use std::path::Path;
 use std::process::Command;
 

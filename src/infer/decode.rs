@@ -45,7 +45,7 @@ pub fn nodes_below(spec: &GridSpec, sdf: &MeshSdf, offset_m: f32) -> Vec<bool> {
         .into_par_iter()
         .map(|idx| {
             let [i, j, k] = spec.unindex(idx);
-            let c = coarse.index((i + 1) / 2, (j + 1) / 2, (k + 1) / 2);
+            let c = coarse.index(i.div_ceil(2), j.div_ceil(2), k.div_ceil(2));
             let d = coarse_sdf[c];
             if d.abs() > reach {
                 d < 0.0

@@ -1,6 +1,8 @@
 //! Mesh fitting: Umeyama and RANSAC against known similarities, and `fit_to_bust` on busts
 //! with hair, moved by random similarities (rotation ≤ 30°, scale 0.5–2 and millimetres).
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed step should fail the test
+
 use std::sync::OnceLock;
 use std::time::Instant;
 

@@ -12,27 +12,23 @@
 //!
 //! The functions return `None` for tensors that are not on flex (GPUs, other dtypes): the
 //! caller then uses burn's own operations, which are the reference the tests compare with.
+//! When any input of an operation is tracked by autodiff, all of them go through autodiff
+//! (the others as constants); otherwise the plain kernel runs.
+
+use std::sync::Arc;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{DType, Tensor, TensorData};
-use rayon::prelude::*;
 
 use crate::kernels::attention::{self, AttentionDims};
-use crate::kernels::layer_norm;
+use crate::kernels::{gelu as gelu_kernel, layer_norm};
 
 type Ad = Autodiff<Flex>;
-type AdTensor = <Ad as burn::backend::BackendTypes>::FloatTensorPrimitive;
-
-/// A tensor split into what the kernels need: its values and, in training, its graph side.
-enum Split {
-    Plain(FlexTensor),
-    Tracked(AdTensor),
-}
 
 /// Whether the fused kernels are used: yes unless the environment sets
 /// `HAIRTOOL_FUSED_KERNELS=0` (then burn's own operations run, to compare speed or numbers).
@@ -41,22 +37,22 @@ pub fn enabled() -> bool {
     *ENABLED.get_or_init(|| std::env::var("HAIRTOOL_FUSED_KERNELS").map_or(true, |v| v.trim() != "0"))
 }
 
-/// The flex primitive of `t` (autodiff or not), or `None` when `t` is not an f32 flex tensor
-/// or the fused kernels are switched off.
-fn split<const D: usize>(t: &Tensor<D>) -> Option<Split> {
-    if t.dtype() != DType::F32 || !enabled() {
-        return None;
-    }
-    if t.is_autodiff() {
-        t.clone().try_into_primitive::<Ad>().ok().map(Split::Tracked)
-    } else {
-        t.clone().try_into_primitive::<Flex>().ok().map(Split::Plain)
-    }
+/// Whether `t` may go to the kernels: f32, and the kernels switched on.
+fn eligible<const D: usize>(t: &Tensor<D>) -> bool {
+    t.dtype() == DType::F32 && enabled()
 }
 
-/// The values of a flex tensor in row-major order (a copy only when it is a strided view).
-fn contiguous(t: &FlexTensor) -> FlexTensor {
-    t.to_contiguous()
+/// The row-major flex values of an untracked tensor, or `None` when it is not on flex.
+fn plain<const D: usize>(t: &Tensor<D>) -> Option<FlexTensor> {
+    t.clone().try_into_primitive::<Flex>().ok().map(|v| v.to_contiguous())
+}
+
+/// The row-major flex values of `t` and its autodiff node (a constant's when `t` is not
+/// tracked), or `None` when it is not on flex.
+fn tracked<const D: usize>(t: &Tensor<D>) -> Option<(FlexTensor, NodeGuard)> {
+    let t = if t.is_autodiff() { t.clone() } else { t.clone().autodiff() };
+    let (values, node) = t.try_into_primitive::<Ad>().ok()?.into_parts();
+    Some((values.to_contiguous(), node))
 }
 
 fn slice(t: &FlexTensor) -> &[f32] {
@@ -78,35 +74,34 @@ pub fn attention(queries: &Tensor<3>, keys_values: &Tensor<3>, heads: usize) -> 
     if kv_batch != batch || kv_width != 2 * width || heads == 0 || width % heads != 0 || nk == 0 {
         return None;
     }
+    if !eligible(queries) || !eligible(keys_values) {
+        return None;
+    }
     let dims = AttentionDims { batch, nq, nk, heads, head_dim: width / heads };
-    match (split(queries)?, split(keys_values)?) {
-        (Split::Plain(q), Split::Plain(kv)) => {
-            let (q, kv) = (contiguous(&q), contiguous(&kv));
-            let f = attention::forward(slice(&q), slice(&kv), dims);
-            Some(Tensor::from_primitive::<Flex>(flex(f.output, &[batch, nq, width])))
-        }
-        (Split::Tracked(q), Split::Tracked(kv)) => Some(Tensor::from_primitive::<Ad>(tracked_attention(q, kv, dims))),
-        // A constant on one side and a tracked tensor on the other: make both autodiff.
-        _ => {
-            let q = split(&lift(queries))?;
-            let kv = split(&lift(keys_values))?;
-            match (q, kv) {
-                (Split::Tracked(q), Split::Tracked(kv)) => {
-                    Some(Tensor::from_primitive::<Ad>(tracked_attention(q, kv, dims)))
-                }
-                _ => None,
-            }
-        }
+    let shape = [batch, nq, width];
+    if !queries.is_autodiff() && !keys_values.is_autodiff() {
+        let (q, kv) = (plain(queries)?, plain(keys_values)?);
+        let f = attention::forward(slice(&q), slice(&kv), dims);
+        return Some(Tensor::from_primitive::<Flex>(flex(f.output, &shape)));
     }
-}
-
-/// `t` as an autodiff tensor (a constant if it was not one).
-fn lift<const D: usize>(t: &Tensor<D>) -> Tensor<D> {
-    if t.is_autodiff() {
-        t.clone()
-    } else {
-        t.clone().autodiff()
-    }
+    let ((q, q_node), (kv, kv_node)) = (tracked(queries)?, tracked(keys_values)?);
+    let f = attention::forward(slice(&q), slice(&kv), dims);
+    let output = flex(f.output, &shape);
+    let out = match AttentionBackward.prepare::<NoCheckpointing>([q_node, kv_node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => {
+            // The state shares the output's buffer (flex tensors are reference-counted).
+            let state = AttentionState {
+                queries: q,
+                keys_values: kv,
+                output: output.clone(),
+                log_sum_exp: f.log_sum_exp.into(),
+                dims,
+            };
+            prep.finish(state, output)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(output),
+    };
+    Some(Tensor::from_primitive::<Ad>(out))
 }
 
 #[derive(Debug)]
@@ -116,7 +111,8 @@ struct AttentionBackward;
 struct AttentionState {
     queries: FlexTensor,
     keys_values: FlexTensor,
-    forward: std::sync::Arc<attention::Forward>,
+    output: FlexTensor,
+    log_sum_exp: Arc<[f32]>,
     dims: AttentionDims,
 }
 
@@ -125,12 +121,12 @@ impl Backward<Flex, 2> for AttentionBackward {
 
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [q_parent, kv_parent] = ops.parents;
-        let d_out = contiguous(&grads.consume::<Flex>(&ops.node));
-        let AttentionState { queries, keys_values, forward, dims } = ops.state;
+        let d_out = grads.consume::<Flex>(&ops.node).to_contiguous();
+        let AttentionState { queries, keys_values, output, log_sum_exp, dims } = ops.state;
         let g = attention::backward(
             slice(&queries),
             slice(&keys_values),
-            &forward,
+            (slice(&output), &log_sum_exp),
             slice(&d_out),
             dims,
             q_parent.is_some(),
@@ -145,23 +141,6 @@ impl Backward<Flex, 2> for AttentionBackward {
     }
 }
 
-fn tracked_attention(q: AdTensor, kv: AdTensor, dims: AttentionDims) -> AdTensor {
-    let (q_values, q_node) = q.into_parts();
-    let (kv_values, kv_node) = kv.into_parts();
-    let (q_values, kv_values) = (contiguous(&q_values), contiguous(&kv_values));
-    let f = attention::forward(slice(&q_values), slice(&kv_values), dims);
-    let shape = [dims.batch, dims.nq, dims.width()];
-    match AttentionBackward.prepare::<NoCheckpointing>([q_node, kv_node]).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => {
-            let output = flex(f.output.clone(), &shape);
-            let state =
-                AttentionState { queries: q_values, keys_values: kv_values, forward: std::sync::Arc::new(f), dims };
-            prep.finish(state, output)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(flex(f.output, &shape)),
-    }
-}
-
 /// LayerNorm over the last axis with scale `gamma` and shift `beta` (both `[n]`), as
 /// `burn::nn::LayerNorm` computes it; `None` when the tensors are not on flex.
 pub fn layer_norm<const D: usize>(x: &Tensor<D>, gamma: &Tensor<1>, beta: &Tensor<1>, eps: f64) -> Option<Tensor<D>> {
@@ -170,21 +149,15 @@ pub fn layer_norm<const D: usize>(x: &Tensor<D>, gamma: &Tensor<1>, beta: &Tenso
     if shape[D - 1] != n || beta.dims() != [n] || n == 0 {
         return None;
     }
-    let parts = (split(x)?, split(gamma)?, split(beta)?);
-    let (x, g, b) = match parts {
-        (Split::Plain(x), Split::Plain(g), Split::Plain(b)) => {
-            let (x, g, b) = (contiguous(&x), contiguous(&g), contiguous(&b));
-            let f = layer_norm::forward(slice(&x), n, slice(&g), Some(slice(&b)), eps as f32);
-            return Some(Tensor::from_primitive::<Flex>(flex(f.output, &shape)));
-        }
-        (Split::Tracked(x), Split::Tracked(g), Split::Tracked(b)) => (x, g, b),
-        _ => match (split(&lift(x))?, split(&lift(gamma))?, split(&lift(beta))?) {
-            (Split::Tracked(x), Split::Tracked(g), Split::Tracked(b)) => (x, g, b),
-            _ => return None,
-        },
-    };
-    let ((x, x_node), (g, g_node), (b, b_node)) = (x.into_parts(), g.into_parts(), b.into_parts());
-    let (x, g, b) = (contiguous(&x), contiguous(&g), contiguous(&b));
+    if !eligible(x) || !eligible(gamma) || !eligible(beta) {
+        return None;
+    }
+    if !x.is_autodiff() && !gamma.is_autodiff() && !beta.is_autodiff() {
+        let (x, g, b) = (plain(x)?, plain(gamma)?, plain(beta)?);
+        let f = layer_norm::forward(slice(&x), n, slice(&g), Some(slice(&b)), eps as f32);
+        return Some(Tensor::from_primitive::<Flex>(flex(f.output, &shape)));
+    }
+    let ((x, x_node), (g, g_node), (b, b_node)) = (tracked(x)?, tracked(gamma)?, tracked(beta)?);
     let f = layer_norm::forward(slice(&x), n, slice(&g), Some(slice(&b)), eps as f32);
     let y = flex(f.output, &shape);
     let out = match LayerNormBackward.prepare::<NoCheckpointing>([x_node, g_node, b_node]).compute_bound().stateful() {
@@ -204,8 +177,8 @@ struct LayerNormBackward;
 struct LayerNormState {
     input: FlexTensor,
     gamma: FlexTensor,
-    mean: std::sync::Arc<[f32]>,
-    inv_std: std::sync::Arc<[f32]>,
+    mean: Arc<[f32]>,
+    inv_std: Arc<[f32]>,
 }
 
 impl Backward<Flex, 3> for LayerNormBackward {
@@ -213,13 +186,13 @@ impl Backward<Flex, 3> for LayerNormBackward {
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [x_parent, g_parent, b_parent] = ops.parents;
-        let dy = contiguous(&grads.consume::<Flex>(&ops.node));
+        let dy = grads.consume::<Flex>(&ops.node).to_contiguous();
         let LayerNormState { input, gamma, mean, inv_std } = ops.state;
         let n = gamma.layout().shape().num_elements();
         let want = [x_parent.is_some(), g_parent.is_some(), b_parent.is_some()];
         let g = layer_norm::backward(slice(&input), n, slice(&gamma), (&mean, &inv_std), slice(&dy), want);
         if let (Some(node), Some(dx)) = (x_parent, g.input) {
-            grads.register::<Flex>(node.id, flex(dx, &input.layout().shape().to_vec()));
+            grads.register::<Flex>(node.id, flex(dx, input.layout().shape()));
         }
         if let (Some(node), Some(dg)) = (g_parent, g.gamma) {
             grads.register::<Flex>(node.id, flex(dg, &[n]));
@@ -233,20 +206,21 @@ impl Backward<Flex, 3> for LayerNormBackward {
 /// GELU (the exact erf form, as `burn::tensor::activation::gelu` and PyTorch's default), or
 /// `None` when `x` is not on flex.
 pub fn gelu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
-    let shape = x.dims();
-    match split(x)? {
-        Split::Plain(t) => Some(Tensor::from_primitive::<Flex>(flex(gelu_values(slice(&contiguous(&t))), &shape))),
-        Split::Tracked(t) => {
-            let (values, node) = t.into_parts();
-            let values = contiguous(&values);
-            let y = flex(gelu_values(slice(&values)), &shape);
-            let out = match GeluBackward.prepare::<NoCheckpointing>([node]).compute_bound().stateful() {
-                OpsKind::Tracked(prep) => prep.finish(values, y),
-                OpsKind::UnTracked(prep) => prep.finish(y),
-            };
-            Some(Tensor::from_primitive::<Ad>(out))
-        }
+    if !eligible(x) {
+        return None;
     }
+    let shape = x.dims();
+    if !x.is_autodiff() {
+        let values = plain(x)?;
+        return Some(Tensor::from_primitive::<Flex>(flex(gelu_kernel::forward(slice(&values)), &shape)));
+    }
+    let (values, node) = tracked(x)?;
+    let y = flex(gelu_kernel::forward(slice(&values)), &shape);
+    let out = match GeluBackward.prepare::<NoCheckpointing>([node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(values, y),
+        OpsKind::UnTracked(prep) => prep.finish(y),
+    };
+    Some(Tensor::from_primitive::<Ad>(out))
 }
 
 #[derive(Debug)]
@@ -257,32 +231,12 @@ impl Backward<Flex, 1> for GeluBackward {
 
     fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [parent] = ops.parents;
-        let grad = contiguous(&grads.consume::<Flex>(&ops.node));
+        let grad = grads.consume::<Flex>(&ops.node).to_contiguous();
         if let Some(node) = parent {
-            let shape = ops.state.layout().shape().to_vec();
-            let dx = gelu_grads(slice(&ops.state), slice(&grad));
-            grads.register::<Flex>(node.id, flex(dx, &shape));
+            let dx = gelu_kernel::backward(slice(&ops.state), slice(&grad));
+            grads.register::<Flex>(node.id, flex(dx, ops.state.layout().shape()));
         }
     }
-}
-
-/// Elements per parallel task of the elementwise kernels.
-const ELEMENTWISE_CHUNK: usize = 1 << 14;
-
-fn gelu_values(x: &[f32]) -> Vec<f32> {
-    let mut y = vec![0f32; x.len()];
-    y.par_chunks_mut(ELEMENTWISE_CHUNK)
-        .zip(x.par_chunks(ELEMENTWISE_CHUNK))
-        .for_each(|(y, x)| crate::kernels::gelu::forward(x, y));
-    y
-}
-
-fn gelu_grads(x: &[f32], grad: &[f32]) -> Vec<f32> {
-    let mut dx = vec![0f32; x.len()];
-    dx.par_chunks_mut(ELEMENTWISE_CHUNK)
-        .zip(x.par_chunks(ELEMENTWISE_CHUNK).zip(grad.par_chunks(ELEMENTWISE_CHUNK)))
-        .for_each(|(dx, (x, g))| crate::kernels::gelu::backward(x, g, dx));
-    dx
 }
 
 #[cfg(test)]

@@ -238,8 +238,8 @@ pub fn forward(q: &[f32], kv: &[f32], dims: AttentionDims) -> Forward {
     Forward { output, log_sum_exp }
 }
 
-/// Gradients of [`forward`] given the output gradient `d_out` (`[batch, nq, width]`), for the
-/// queries and/or the keys/values.
+/// Gradients of [`forward`] given its output and log-sum-exp and the output gradient `d_out`
+/// (`[batch, nq, width]`), for the queries and/or the keys/values.
 ///
 /// # Panics
 /// If the slices do not have the sizes of `dims`.
@@ -247,7 +247,7 @@ pub fn forward(q: &[f32], kv: &[f32], dims: AttentionDims) -> Forward {
 pub fn backward(
     q: &[f32],
     kv: &[f32],
-    forward: &Forward,
+    (o, lse): (&[f32], &[f32]),
     d_out: &[f32],
     dims: AttentionDims,
     want_queries: bool,
@@ -256,7 +256,6 @@ pub fn backward(
     dims.check(q, kv);
     let AttentionDims { batch, nq, nk, heads, head_dim: d } = dims;
     let (w, scale) = (dims.width(), dims.scale());
-    let (o, lse) = (&forward.output, &forward.log_sum_exp);
     assert_eq!(o.len(), q.len(), "attention output does not match {dims:?}");
     assert_eq!(d_out.len(), q.len(), "attention output gradient does not match {dims:?}");
     assert_eq!(lse.len(), batch * heads * nq, "log-sum-exp does not match {dims:?}");
@@ -415,27 +414,26 @@ mod tests {
             reference(q, kv, dims).iter().zip(&weights).map(|(o, w)| o * *w as f64).sum()
         };
         let f = forward(&q, &kv, dims);
-        let g = backward(&q, &kv, &f, &weights, dims, true, true);
+        let g = backward(&q, &kv, (&f.output, &f.log_sum_exp), &weights, dims, true, true);
         let (dq, dkv) = (g.queries.expect("dq"), g.keys_values.expect("dkv"));
+        // The largest |analytic − central difference| over every `step`-th entry of `x`, with
+        // `eval(x')` the loss at a perturbed copy of `x`.
         let h = 1e-2f32;
-        let mut worst = 0f64;
-        for (i, &analytic) in dq.iter().enumerate().step_by(7) {
-            let (mut plus, mut minus) = (q.clone(), q.clone());
-            plus[i] += h;
-            minus[i] -= h;
-            let numeric = (loss(&plus, &kv) - loss(&minus, &kv)) / (2.0 * h as f64);
-            worst = worst.max((analytic as f64 - numeric).abs());
-        }
-        for (i, &analytic) in dkv.iter().enumerate().step_by(5) {
-            let (mut plus, mut minus) = (kv.clone(), kv.clone());
-            plus[i] += h;
-            minus[i] -= h;
-            let numeric = (loss(&q, &plus) - loss(&q, &minus)) / (2.0 * h as f64);
-            worst = worst.max((analytic as f64 - numeric).abs());
-        }
+        let worst_error = |x: &[f32], analytic: &[f32], step: usize, eval: &dyn Fn(&[f32]) -> f64| {
+            let mut worst = 0f64;
+            for (i, &a) in analytic.iter().enumerate().step_by(step) {
+                let (mut plus, mut minus) = (x.to_vec(), x.to_vec());
+                plus[i] += h;
+                minus[i] -= h;
+                let numeric = (eval(&plus) - eval(&minus)) / (2.0 * h as f64);
+                worst = worst.max((a as f64 - numeric).abs());
+            }
+            worst
+        };
+        let worst = worst_error(&q, &dq, 7, &|x| loss(x, &kv)).max(worst_error(&kv, &dkv, 5, &|x| loss(&q, x)));
         assert!(worst < 2e-3, "largest gradient error {worst}");
         // Asking for one gradient gives the same values as asking for both.
-        let only_kv = backward(&q, &kv, &f, &weights, dims, false, true);
+        let only_kv = backward(&q, &kv, (&f.output, &f.log_sum_exp), &weights, dims, false, true);
         assert!(only_kv.queries.is_none());
         assert_eq!(only_kv.keys_values.expect("dkv"), dkv);
     }

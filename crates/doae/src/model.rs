@@ -21,7 +21,7 @@
 
 use burn::module::Module;
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::gelu;
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -89,36 +89,9 @@ pub fn attend_reference(q: Tensor<3>, kv: Tensor<3>, heads: usize) -> Tensor<3> 
     let kv = kv.reshape([batch, nk, 2, h, d]); // [batch, nk, 2, heads, d]
     let k = kv.clone().narrow(2, 0, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
     let v = kv.narrow(2, 1, 1).reshape([batch, nk, h, d]).swap_dims(1, 2); // [batch, heads, nk, d]
-    let o = if q.is_autodiff() {
-        // Training: the score matrix is materialised for backward; chunk the queries so
-        // each chunk's scores stay cache-sized (and below the allocator's mmap threshold).
-        let rows = (ATTENTION_SCORE_BUDGET / (batch * h * nk).max(1)).clamp(1, nq);
-        let kt = k.swap_dims(2, 3); // [batch, heads, d, nk]
-        let scale = 1.0 / (d as f64).sqrt();
-        let chunks: Vec<Tensor<4>> = (0..nq.div_ceil(rows))
-            .map(|c| {
-                let (start, len) = (c * rows, rows.min(nq - c * rows));
-                let qc = q.clone().narrow(2, start, len).mul_scalar(scale); // [batch, heads, len, d]
-                let scores = qc.matmul(kt.clone()); // [batch, heads, len, nk]
-                softmax(scores, 3).matmul(v.clone()) // [batch, heads, len, d]
-            })
-            .collect();
-        if chunks.len() == 1 {
-            chunks.into_iter().next().expect("one chunk")
-        } else {
-            Tensor::cat(chunks, 2)
-        }
-    } else {
-        // Inference: burn's attention op.
-        attention(q, k, v, None, None, AttentionModuleOptions::default()) // [batch, heads, nq, d]
-    };
+    let o = attention(q, k, v, None, None, AttentionModuleOptions::default()); // [batch, heads, nq, d]
     o.swap_dims(1, 2).reshape([batch, nq, width]) // [batch, nq, width]
 }
-
-/// Attention scores (elements) per query chunk in training.
-const ATTENTION_SCORE_BUDGET: usize = 2 << 20;
-/// MLP activations (elements) per query chunk of a decoder head in training.
-const ACTIVATION_BUDGET: usize = 2 << 20;
 
 /// A pre-LayerNorm transformer block; with `ln_context` it is a cross-attention block.
 #[derive(Module, Debug)]
@@ -231,23 +204,6 @@ impl DecoderHead {
     /// # Shapes
     /// - `memory`: `[batch, 2T, width]`, `query_embedding`: `[batch, Q, embed]` → `[batch, Q, outputs]`
     fn query(&self, memory: Tensor<3>, query_embedding: Tensor<3>) -> Tensor<3> {
-        let [batch, nq, _] = query_embedding.dims();
-        let hidden = self.cross.mlp_in.weight.dims()[1];
-        let rows = (ACTIVATION_BUDGET / (batch * hidden).max(1)).clamp(1, nq.max(1));
-        if !query_embedding.is_autodiff() || rows >= nq {
-            return self.query_chunk(memory, query_embedding);
-        }
-        // Training: queries are independent, so the query path runs in chunks whose
-        // activations stay cache-sized; the outputs are small.
-        let parts: Vec<Tensor<3>> = (0..nq.div_ceil(rows))
-            .map(|c| {
-                self.query_chunk(memory.clone(), query_embedding.clone().narrow(1, c * rows, rows.min(nq - c * rows)))
-            })
-            .collect();
-        Tensor::cat(parts, 1)
-    }
-
-    fn query_chunk(&self, memory: Tensor<3>, query_embedding: Tensor<3>) -> Tensor<3> {
         let q = self.query_proj.forward(query_embedding); // [batch, Q, width]
         let y = self.cross.forward_cross_normalised(q, memory); // [batch, Q, width]
         self.out.forward(norm(&self.ln_out, self.eps, y)) // [batch, Q, outputs]

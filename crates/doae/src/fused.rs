@@ -154,11 +154,11 @@ pub fn layer_norm<const D: usize>(x: &Tensor<D>, gamma: &Tensor<1>, beta: &Tenso
     }
     if !x.is_autodiff() && !gamma.is_autodiff() && !beta.is_autodiff() {
         let (x, g, b) = (plain(x)?, plain(gamma)?, plain(beta)?);
-        let f = layer_norm::forward(slice(&x), n, slice(&g), Some(slice(&b)), eps as f32);
+        let f = layer_norm::forward(slice(&x), n, slice(&g), slice(&b), eps as f32);
         return Some(Tensor::from_primitive::<Flex>(flex(f.output, &shape)));
     }
     let ((x, x_node), (g, g_node), (b, b_node)) = (tracked(x)?, tracked(gamma)?, tracked(beta)?);
-    let f = layer_norm::forward(slice(&x), n, slice(&g), Some(slice(&b)), eps as f32);
+    let f = layer_norm::forward(slice(&x), n, slice(&g), slice(&b), eps as f32);
     let y = flex(f.output, &shape);
     let out = match LayerNormBackward.prepare::<NoCheckpointing>([x_node, g_node, b_node]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => {

@@ -55,7 +55,7 @@ fn forward_rows(
     x: &[f32],
     n: usize,
     gamma: &[f32],
-    beta: Option<&[f32]>,
+    beta: &[f32],
     eps: f32,
     y: &mut [f32],
     mean: &mut [f32],
@@ -67,17 +67,8 @@ fn forward_rows(
         let mu = lane_sum(n, |i| row[i]) / n as f32;
         let var = lane_sum(n, |i| (row[i] - mu) * (row[i] - mu)) / n as f32;
         let r = 1.0 / (var + eps).sqrt();
-        match beta {
-            Some(beta) => {
-                for (((o, &v), &g), &b) in out.iter_mut().zip(row).zip(gamma).zip(beta) {
-                    *o = (v - mu) * r * g + b;
-                }
-            }
-            None => {
-                for ((o, &v), &g) in out.iter_mut().zip(row).zip(gamma) {
-                    *o = (v - mu) * r * g;
-                }
-            }
+        for (((o, &v), &g), &b) in out.iter_mut().zip(row).zip(gamma).zip(beta) {
+            *o = (v - mu) * r * g + b;
         }
         (*m, *s) = (mu, r);
     }
@@ -87,10 +78,10 @@ fn forward_rows(
 ///
 /// # Panics
 /// If `x` is not whole rows or `gamma`/`beta` are not `n` long.
-pub fn forward(x: &[f32], n: usize, gamma: &[f32], beta: Option<&[f32]>, eps: f32) -> Forward {
+pub fn forward(x: &[f32], n: usize, gamma: &[f32], beta: &[f32], eps: f32) -> Forward {
     assert!(n > 0 && x.len().is_multiple_of(n), "layer norm: {} values are not rows of {n}", x.len());
     assert_eq!(gamma.len(), n, "layer norm: gamma is not {n} long");
-    assert!(beta.is_none_or(|b| b.len() == n), "layer norm: beta is not {n} long");
+    assert_eq!(beta.len(), n, "layer norm: beta is not {n} long");
     let rows = x.len() / n;
     let (mut output, mut mean, mut inv_std) = (vec![0f32; x.len()], vec![0f32; rows], vec![0f32; rows]);
     let per = rows_per_task(n);

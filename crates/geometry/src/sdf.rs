@@ -1,17 +1,16 @@
-//! Signed distance to a closed triangle mesh (negative inside): distances through parry3d's
-//! BVH, the sign from angle-weighted pseudo-normals (Bærentsen & Aanæs) computed here.
+//! Signed distance to a closed triangle mesh (negative inside): distances through the BVH of
+//! [`crate::closest`], the sign from angle-weighted pseudo-normals (Bærentsen & Aanæs) of the
+//! face, edge or vertex the closest point lies on.
 //!
-//! parry can compute the same pseudo-normals itself (`TriMeshFlags::ORIENTED`), but it does so
-//! on one thread through two hash maps of the edges: on a 650 k-face synth surface that took
-//! 2–3× as long as the BVH. Here they come from a parallel sort of the half-edges, beside the
-//! BVH build, and the sign rule is parry's own (a point is inside when it lies behind the
-//! pseudo-normal of the face, edge or vertex it projects to); a test checks both agree.
+//! The pseudo-normals come from a parallel sort of the half-edges, beside the BVH build. The
+//! sign rule is parry3d's (`TriMeshFlags::ORIENTED`: a point is inside when it lies behind the
+//! pseudo-normal of the feature it projects to), and a test checks that both agree; parry
+//! itself computed them on one thread through two edge hash maps, 2–3× the time of its BVH.
 
 use glam::Vec3;
-use parry3d::query::{PointProjection, PointQueryWithLocation};
-use parry3d::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
 use rayon::prelude::*;
 
+use crate::closest::{Feature, TriangleBvh};
 use crate::grid::{GridSpec, ScalarGrid};
 use crate::Mesh;
 
@@ -26,14 +25,16 @@ pub enum SdfError {
 
 /// A closed mesh prepared for signed-distance and closest-point queries.
 pub struct MeshSdf {
-    mesh: TriMesh,
+    bvh: TriangleBvh,
+    faces: Vec<[u32; 3]>,
     normals: PseudoNormals,
 }
 
 /// Angle-weighted vertex normals and per-face-edge sums of the unit normals of the faces
-/// sharing the edge (edges AB, BC, CA of each face, parry's order). Not normalised: only
-/// signs of dot products are taken.
+/// sharing the edge (edges AB, BC, CA of each face, [`Feature::Edge`]'s order), and the unit
+/// face normals. Not normalised: only signs of dot products are taken.
 struct PseudoNormals {
+    faces: Vec<Vec3>,
     vertices: Vec<Vec3>,
     edges: Vec<[Vec3; 3]>,
 }
@@ -41,7 +42,7 @@ struct PseudoNormals {
 impl PseudoNormals {
     fn new(vertices: &[Vec3], faces: &[[u32; 3]]) -> Self {
         let corner = |f: &[u32; 3], k: usize| vertices.get(f[k] as usize).copied().unwrap_or(Vec3::NAN);
-        // Unit face normals (zero for degenerate faces, which parry skips too).
+        // Unit face normals (zero for degenerate faces).
         let unit: Vec<Vec3> = faces
             .par_iter()
             .map(|f| {
@@ -81,7 +82,7 @@ impl PseudoNormals {
                 edges[h as usize / 3][h as usize % 3] = sum;
             }
         }
-        Self { vertices: vertex, edges }
+        Self { faces: unit, vertices: vertex, edges }
     }
 }
 
@@ -92,30 +93,33 @@ impl MeshSdf {
         if mesh.faces.is_empty() {
             return Err(SdfError::Empty);
         }
-        let (tri, normals) = rayon::join(
-            || TriMesh::with_flags(mesh.vertices.clone(), mesh.faces.clone(), TriMeshFlags::empty()),
+        if let Some(f) = mesh.faces.iter().position(|f| f.iter().any(|&v| v as usize >= mesh.vertices.len())) {
+            return Err(SdfError::Build(format!(
+                "face {f} names a vertex beyond the {} vertices",
+                mesh.vertices.len()
+            )));
+        }
+        let (bvh, normals) = rayon::join(
+            || TriangleBvh::new(&mesh.vertices, &mesh.faces),
             || PseudoNormals::new(&mesh.vertices, &mesh.faces),
         );
-        let mesh = tri.map_err(|e| SdfError::Build(format!("{e:?}")))?;
-        Ok(Self { mesh, normals })
+        if bvh.is_empty() {
+            return Err(SdfError::Build("every face has a non-finite corner".into()));
+        }
+        Ok(Self { bvh, faces: mesh.faces.clone(), normals })
     }
 
     /// The closest point within `max_dist_m` and whether `p` is inside (behind the
     /// pseudo-normal of the feature it projects to).
     fn project(&self, p: Vec3, max_dist_m: f32) -> Option<(Vec3, bool)> {
-        let (proj, (tri, location)): (PointProjection, _) =
-            self.mesh.project_local_point_and_get_location_with_max_dist(p, false, max_dist_m)?;
-        let normal = match location {
-            TrianglePointLocation::OnFace(..) | TrianglePointLocation::OnSolid => {
-                self.mesh.triangle(tri).scaled_normal()
-            }
-            TrianglePointLocation::OnEdge(i, _) => self.normals.edges.get(tri as usize)?[i as usize % 3],
-            TrianglePointLocation::OnVertex(i) => {
-                let face = self.mesh.indices().get(tri as usize)?;
-                *self.normals.vertices.get(face[i as usize % 3] as usize)?
-            }
+        let c = self.bvh.closest_within(p, max_dist_m)?;
+        let face = c.face as usize;
+        let normal = match c.feature {
+            Feature::Face => *self.normals.faces.get(face)?,
+            Feature::Edge(k) => self.normals.edges.get(face)?[k as usize],
+            Feature::Vertex(k) => *self.normals.vertices.get(*self.faces.get(face)?.get(k as usize)? as usize)?,
         };
-        Some((proj.point, (p - proj.point).dot(normal) <= 0.0))
+        Some((c.point, (p - c.point).dot(normal) <= 0.0))
     }
 
     /// Signed distance at `p`, negative inside.
@@ -178,11 +182,13 @@ mod tests {
     use crate::marching_cubes::marching_cubes;
     use rand::{Rng, SeedableRng};
 
-    /// The sign rule and pseudo-normals equal parry's own (`TriMeshFlags::ORIENTED`) on a
-    /// coarse non-convex mesh, where many points project to edges and vertices.
+    /// Distances and signs equal parry's (`TriMeshFlags::ORIENTED`, its own BVH, projection
+    /// and pseudo-normals) on a coarse non-convex mesh, where many points project to edges and
+    /// vertices: distances up to rounding, signs wherever the point is not on the surface.
     #[test]
     fn signs_and_distances_equal_parrys_oriented_mesh() {
-        use parry3d::query::PointQuery;
+        use parry3d::query::{PointQuery, PointQueryWithLocation};
+        use parry3d::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
         let field = |p: Vec3| {
             let a = (p - Vec3::new(-0.04, 0.0, 0.0)).length() - 0.06;
             let b = (p - Vec3::new(0.05, 0.01, 0.0)).length() - 0.05;
@@ -214,8 +220,11 @@ mod tests {
             let d = (proj.point - p).length();
             let expected = if proj.is_inside { -d } else { d };
             let got = ours.signed_distance(p);
-            assert_eq!(got.to_bits(), expected.to_bits(), "at {p}: {got} vs parry {expected} ({loc:?})");
-            assert_eq!(ours.contains(p), proj.is_inside);
+            assert!((got.abs() - d).abs() < 1e-7, "at {p}: {got} vs parry {expected} ({loc:?})");
+            if d > 1e-6 {
+                assert_eq!(got < 0.0, proj.is_inside, "sign at {p}: {got} vs parry {expected} ({loc:?})");
+                assert_eq!(ours.contains(p), proj.is_inside);
+            }
             inside += usize::from(proj.is_inside);
         }
         assert!(edges_or_vertices > 2000, "only {edges_or_vertices} points met an edge or a vertex");

@@ -55,11 +55,23 @@ pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
         .filter(|(p, _)| p.len() >= 2)
         .collect();
     let total = per.iter().map(|(p, _)| p.len()).sum();
+    // The strands' points copied into place in parallel (a serial concatenation of the 4 M
+    // points of a full hairstyle, faulting in 96 MB on one thread, was half of this step).
     let mut out = DensePoints { positions: Vec::with_capacity(total), tangents: Vec::with_capacity(total) };
-    for (p, t) in per {
-        out.positions.extend(p);
-        out.tangents.extend(t);
+    out.positions.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
+    out.tangents.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
+    let mut jobs = Vec::with_capacity(per.len());
+    let (mut pos, mut tan) = (out.positions.as_mut_slice(), out.tangents.as_mut_slice());
+    for (p, t) in &per {
+        let (p_here, p_rest) = pos.split_at_mut(p.len());
+        let (t_here, t_rest) = tan.split_at_mut(t.len());
+        jobs.push((p_here, p, t_here, t));
+        (pos, tan) = (p_rest, t_rest);
     }
+    jobs.into_par_iter().for_each(|(p_out, p, t_out, t)| {
+        p_out.copy_from_slice(p);
+        t_out.copy_from_slice(t);
+    });
     out
 }
 

@@ -197,20 +197,27 @@ pub fn synthesize(
     on_stage("queries");
     // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
     // near-surface queries.
-    let ((mut points, (mut orientation, mut class)), sdf) = rayon::join(
+    let ((mut points, (mut orientation, mut class)), (sdf, t_index)) = rayon::join(
         || {
             let near = near_surface_points(&surface, cfg, seed);
             let labels = labeller.label(&near);
             (near, labels)
         },
-        || MeshSdf::new(&surface),
+        || {
+            let t0 = Instant::now();
+            (MeshSdf::new(&surface), t0.elapsed().as_secs_f64())
+        },
     );
     let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
     points.extend(away);
     orientation.extend(away_labels.0);
     class.extend(away_labels.1);
+    let t_sdf = Instant::now();
     let sdf_values = signed_distances(&sdf, &points);
+    let t_sdf = t_sdf.elapsed().as_secs_f64();
     let bin = bins(&orientation, &class, &shared.anchors);
+    times.0.push(("sdf_index".into(), t_index));
+    times.0.push(("sdf".into(), t_sdf));
     times.record("queries", t);
 
     let hair_uniform = uniform.len();

@@ -25,7 +25,7 @@ use std::fmt;
 
 use glam::Vec3;
 
-use crate::topology::TopologyReport;
+use crate::topology::{is_closed_manifold_outward, TopologyReport};
 use crate::Mesh;
 
 /// Which boolean operation [`mesh_boolean`] computes.
@@ -123,6 +123,10 @@ fn check_input(mesh: &Mesh, operand: Operand) -> Result<(), BooleanError> {
     if let Some(vertex) = mesh.vertices.iter().position(|v| !v.is_finite()) {
         return Err(BooleanError::NonFinite { operand, vertex });
     }
+    if is_closed_manifold_outward(mesh) {
+        return Ok(());
+    }
+    // Something is wrong: the full report says what.
     let report = TopologyReport::of(mesh);
     if !report.is_closed() || report.invalid_faces > 0 {
         return Err(BooleanError::NotClosed { operand, summary: report.summary() });
@@ -228,6 +232,9 @@ pub fn mesh_boolean_prechecked(a: &Mesh, b: &Mesh, op: BooleanOp) -> Result<Mesh
 
 /// The result of a boolean, if it is a closed, manifold, outward mesh.
 fn check_result(mesh: Mesh, op: BooleanOp) -> Result<Mesh, BooleanError> {
+    if is_closed_manifold_outward(&mesh) {
+        return Ok(mesh);
+    }
     let report = TopologyReport::of(&mesh);
     if !report.is_closed() || !report.is_manifold() || !report.is_oriented_outward() || report.invalid_faces > 0 {
         return Err(BooleanError::BadResult { op, summary: report.summary() });

@@ -465,6 +465,78 @@ pub fn orient_outward(mesh: &mut Mesh) -> bool {
     flip
 }
 
+/// Whether `mesh` is a closed, manifold, outward mesh with valid indices: exactly
+/// `r.is_closed() && r.is_manifold() && r.is_oriented_outward() && r.invalid_faces == 0` for
+/// `r = TopologyReport::of(mesh)` (up to the rounding of a signed volume of almost zero),
+/// computed in parallel and without the report's components, examples and fans' union-find.
+///
+/// The cheap test for meshes expected to pass (a marching-cubes surface, a boolean's result:
+/// 0.14 s for the full report of a 650 k-face hair mesh on one thread); build the report only
+/// when this says no, to say what is wrong.
+///
+/// How: the directed half-edges `a → b` of the faces that do not repeat an index, sorted. Closed,
+/// manifold edges and consistent orientation together mean that no directed edge occurs twice
+/// and that the reversed edges are the same set. Then every vertex has one fan when its
+/// outgoing edges form a single cycle: in face `(v, w, c)` the edge `v → w` is followed by
+/// `v → c` (the next face around `v` shares the edge `v – c`).
+pub fn is_closed_manifold_outward(mesh: &Mesh) -> bool {
+    use rayon::prelude::*;
+    let n = mesh.vertices.len();
+    if mesh.faces.is_empty() || mesh.faces.par_iter().any(|f| f.iter().any(|&v| v as usize >= n)) {
+        return false;
+    }
+    let good = |f: &&[u32; 3]| f[0] != f[1] && f[1] != f[2] && f[0] != f[2];
+    // (a << 32 | b, c) for the edge a → b of face (a, b, c) in its order.
+    let mut half: Vec<(u64, u32)> = mesh
+        .faces
+        .par_iter()
+        .filter(good)
+        .flat_map_iter(|f| (0..3).map(move |k| ((u64::from(f[k]) << 32) | u64::from(f[(k + 1) % 3]), f[(k + 2) % 3])))
+        .collect();
+    half.par_sort_unstable();
+    if half.is_empty() || half.par_windows(2).any(|w| w[0].0 == w[1].0) {
+        return false;
+    }
+    let mut reversed: Vec<u64> = half.par_iter().map(|&(k, _)| k.rotate_left(32)).collect();
+    reversed.par_sort_unstable();
+    if !half.par_iter().zip(reversed.par_iter()).all(|(h, &r)| h.0 == r) {
+        return false;
+    }
+    drop(reversed);
+    let source = |i: usize| (half[i].0 >> 32) as u32;
+    let one_fan = |start: usize| {
+        let v = source(start);
+        let end = start + half[start..].iter().take_while(|h| (h.0 >> 32) as u32 == v).count();
+        let out = &half[start..end];
+        let target = |h: &(u64, u32)| h.0 as u32;
+        let (first, mut at) = (target(&out[0]), 0usize);
+        for steps in 1..=out.len() {
+            let next = out[at].1;
+            if next == first {
+                return steps == out.len();
+            }
+            match out.binary_search_by_key(&next, target) {
+                Ok(i) => at = i,
+                Err(_) => return false,
+            }
+        }
+        false
+    };
+    if !(0..half.len()).into_par_iter().filter(|&i| i == 0 || source(i) != source(i - 1)).all(one_fan) {
+        return false;
+    }
+    let volume: f64 = mesh
+        .faces
+        .par_iter()
+        .filter(good)
+        .map(|f| {
+            let [p, q, r] = f.map(|v| dvec(mesh.vertices[v as usize]));
+            p.dot(q.cross(r)) / 6.0
+        })
+        .sum();
+    volume > 0.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -606,6 +678,68 @@ mod tests {
         assert_eq!(r.degenerate_face_examples, [12, 13]);
         let empty = TopologyReport::of(&Mesh::default());
         assert!(!empty.is_closed() && empty.components.is_empty());
+    }
+
+    /// The fast check agrees with the full report on good and broken meshes of every kind.
+    #[test]
+    fn fast_check_agrees_with_the_report() {
+        let verdict = |m: &Mesh| {
+            let r = TopologyReport::of(m);
+            r.is_closed() && r.is_manifold() && r.is_oriented_outward() && r.invalid_faces == 0
+        };
+        let mut cases: Vec<(&str, Mesh)> = vec![("cube", cube()), ("torus", torus(64, 32, 1.0, 0.25))];
+        let mut open = cube();
+        open.faces.drain(2..4);
+        cases.push(("open", open));
+        let (a, b) = (cube(), cube_at(Vec3::new(1.0, 1.0, 0.0)));
+        let mut edge = Mesh::new(
+            [a.vertices, b.vertices].concat(),
+            [a.faces, b.faces.iter().map(|f| f.map(|v| v + 8)).collect()].concat(),
+        );
+        weld(&mut edge, WeldTolerance::default());
+        cases.push(("two cubes sharing an edge", edge));
+        let v = vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z, -Vec3::X, -Vec3::Y, -Vec3::Z];
+        let tet = |o: u32, a: u32, b: u32, c: u32| [[o, b, a], [o, c, b], [o, a, c], [a, b, c]];
+        cases.push(("cones touching at a vertex", Mesh::new(v, [tet(0, 1, 2, 3), tet(0, 4, 6, 5)].concat())));
+        let mut inverted = cube();
+        flip_faces(&mut inverted);
+        cases.push(("inverted", inverted));
+        let mut flipped = cube();
+        flipped.faces[0].swap(1, 2);
+        cases.push(("one flipped face", flipped));
+        let mut doubled = cube();
+        doubled.faces.push(doubled.faces[0]);
+        cases.push(("a face twice", doubled));
+        let mut repeats = cube();
+        repeats.faces.push([0, 0, 1]);
+        cases.push(("a face repeating an index", repeats));
+        let mut zero_area = cube();
+        zero_area.vertices.push(Vec3::new(0.5, 0.0, 0.0));
+        zero_area.faces.push([0, 1, 8]);
+        cases.push(("a zero-area face", zero_area));
+        let mut invalid = cube();
+        invalid.faces.push([0, 1, 99]);
+        cases.push(("an invalid index", invalid));
+        let mut unused = cube();
+        unused.vertices.push(Vec3::splat(9.0));
+        cases.push(("an unused vertex", unused));
+        cases.push(("two disjoint cubes", {
+            let (a, b) = (cube(), cube_at(Vec3::splat(3.0)));
+            Mesh::new(
+                [a.vertices, b.vertices].concat(),
+                [a.faces, b.faces.iter().map(|f| f.map(|v| v + 8)).collect()].concat(),
+            )
+        }));
+        cases.push(("empty", Mesh::default()));
+        cases.push(("only degenerate faces", Mesh::new(vec![Vec3::ZERO, Vec3::X], vec![[0, 0, 1]])));
+        for (name, m) in &cases {
+            assert_eq!(is_closed_manifold_outward(m), verdict(m), "{name}");
+        }
+        let good = cases.iter().filter(|(_, m)| verdict(m)).count();
+        assert!(good >= 4 && good < cases.len() - 8, "{good} of {} pass", cases.len());
+        if let Some(path) = fixture("usc/head_model.obj") {
+            assert!(is_closed_manifold_outward(&read_mesh(&path).unwrap()));
+        }
     }
 
     fn print(name: &str, r: &TopologyReport) {

@@ -14,7 +14,7 @@
 use glam::Vec3;
 use hairtool_geometry::marching_cubes::marching_cubes;
 use hairtool_geometry::morphology::VoxelGrid;
-use hairtool_geometry::topology::TopologyReport;
+use hairtool_geometry::topology::{is_closed_manifold_outward, TopologyReport};
 use hairtool_geometry::Mesh;
 use rayon::prelude::*;
 
@@ -109,6 +109,9 @@ pub fn solid_surface(solid: &VoxelGrid) -> Result<Mesh, HairMeshError> {
     let tight = solid.cropped(lo.map(|v| v.saturating_sub(1)), hi.map(|v| v + 1));
     let tight = if lo.contains(&0) || (0..3).any(|a| hi[a] + 1 >= solid.dims()[a]) { tight.padded(1) } else { tight };
     let mesh = marching_cubes(&tight.to_field(), 0.0);
+    if is_closed_manifold_outward(&mesh) {
+        return Ok(mesh);
+    }
     let report = TopologyReport::of(&mesh);
     if !(report.is_closed() && report.is_manifold() && report.is_oriented_outward()) {
         return Err(HairMeshError::BadMesh { summary: report.summary() });

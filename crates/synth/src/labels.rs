@@ -386,8 +386,13 @@ impl Labeller {
         let n = dense.positions.len().min(dense.tangents.len());
         let (positions, tangents) = (&dense.positions[..n], &dense.tangents[..n]);
         let (mut points, mut orientation): (Vec<[f32; 3]>, Vec<[f32; 3]>) = if positions.par_iter().all(finite) {
-            // The usual case: indexed parallel copies.
-            (positions.par_iter().map(|p| p.to_array()).collect(), tangents.par_iter().map(|t| t.to_array()).collect())
+            // The usual case: indexed parallel copies, with room for the bust (growing the 50 MB
+            // buffers later would copy them into ones twice their size).
+            let mut points = Vec::with_capacity(n + bust.len());
+            let mut orientation = Vec::with_capacity(n + bust.len());
+            points.par_extend(positions.par_iter().map(|p| p.to_array()));
+            orientation.par_extend(tangents.par_iter().map(|t| t.to_array()));
+            (points, orientation)
         } else {
             positions.iter().zip(tangents).filter(|(p, _)| finite(p)).map(|(p, t)| (p.to_array(), t.to_array())).unzip()
         };

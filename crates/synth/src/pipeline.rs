@@ -95,8 +95,10 @@ pub fn hairstyle_seed(run_seed: u64, name: &str) -> u64 {
 struct Away {
     salient: Vec<[f32; 7]>,
     salient_ids: Vec<usize>,
+    /// The hair cells, then the bust samples.
     uniform: Vec<[f32; 7]>,
-    labeller: Labeller,
+    hair_uniform: usize,
+    tags: serde_json::Value,
     points: Vec<Vec3>,
     labels: (Vec<[f32; 3]>, Vec<u8>),
     t_sal: f64,
@@ -149,15 +151,23 @@ pub fn synthesize(
     let dense = densify(&hair, cfg.densify_step_mm / 1000.0);
     t = times.record("densify", t);
     on_stage("hair mesh");
-    let m_hair = hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels)
-        .map_err(|e| SynthError::HairMesh(e.to_string()))?;
+    // The label index beside the hair mesh, whose marching cubes run on one thread.
+    let (m_hair, (labeller, t_index)) = rayon::join(
+        || hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
+        || {
+            let t0 = Instant::now();
+            (Labeller::new(&dense, &shared.bust_points), t0.elapsed().as_secs_f64())
+        },
+    );
+    let m_hair = m_hair.map_err(|e| SynthError::HairMesh(e.to_string()))?;
+    times.0.push(("label_index".into(), t_index));
     t = times.record("hair_mesh", t);
 
     // The union (C++, single-threaded) runs beside everything that does not need its surface:
-    // the salient and uniform sampling, the label index, and the queries away from the surface
+    // the salient and uniform sampling, the style tags, and the queries away from the surface
     // with their labels. Then the near-surface queries, the signed distance of all, and the
     // labels of the rest.
-    on_stage("union + salient + uniform + labels");
+    on_stage("union + salient + uniform + away labels");
     let (surface, away) = rayon::join(
         || {
             // Both inputs are checked already: the hair mesh by `hair_mesh`, the bust at load.
@@ -170,25 +180,51 @@ pub fn synthesize(
             let sal = salient_points(&hair, &ids, cfg.salient_points);
             let t_sal = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
-            let uni = uniform_hair_points(
+            let mut uni = uniform_hair_points(
                 &dense,
                 Vec3::from(cfg.box_min_m),
                 Vec3::from(cfg.box_max_m),
                 cfg.uniform_cell_mm / 1000.0,
                 cfg.keep_dist_mm / 1000.0,
             );
+            let hair_uniform = uni.len();
+            // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice
+            // its size.
+            uni.reserve_exact(shared.bust_points.len());
+            uni.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
             let t_uni = t1.elapsed().as_secs_f64();
+            let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
             let t2 = Instant::now();
-            let labeller = Labeller::new(&dense, &shared.bust_points);
             let points = away_points(&dense.positions, cfg, seed);
             let labels = labeller.label(&points);
             let t_lab = t2.elapsed().as_secs_f64();
-            Away { salient: sal, salient_ids: ids, uniform: uni, labeller, points, labels, t_sal, t_uni, t_lab }
+            Away {
+                salient: sal,
+                salient_ids: ids,
+                uniform: uni,
+                hair_uniform,
+                tags,
+                points,
+                labels,
+                t_sal,
+                t_uni,
+                t_lab,
+            }
         },
     );
     let surface = surface?;
-    let Away { salient, salient_ids, mut uniform, labeller, points: away, labels: away_labels, t_sal, t_uni, t_lab } =
-        away;
+    let Away {
+        salient,
+        salient_ids,
+        uniform,
+        hair_uniform,
+        tags,
+        points: away,
+        labels: away_labels,
+        t_sal,
+        t_uni,
+        t_lab,
+    } = away;
     times.0.push(("salient".into(), t_sal));
     times.0.push(("uniform".into(), t_uni));
     times.0.push(("away_labels".into(), t_lab));
@@ -220,11 +256,6 @@ pub fn synthesize(
     times.0.push(("sdf".into(), t_sdf));
     times.record("queries", t);
 
-    let hair_uniform = uniform.len();
-    // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice its size.
-    uniform.reserve_exact(shared.bust_points.len());
-    uniform.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
-    let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
     let counts = serde_json::json!({
         "strands": hair.num_strands(),
         "cleaning": cleaning,

@@ -13,13 +13,15 @@
 //! - **Build**: triangles sorted along a Morton curve of their centroids (a parallel sort),
 //!   split where the highest differing bit of the codes changes (Karras 2012), leaves of up to
 //!   [`LEAF`] consecutive triangles, tight boxes bottom-up; the top levels build in parallel.
-//! - **Nodes** hold the boxes of both children, so one node visit tests two boxes; children are
-//!   visited nearer first and a pending sibling is dropped when the best distance found since
-//!   has passed its box.
+//! - **Nodes** have up to four children (the largest of their ranges split until there are
+//!   four) and hold their boxes lane by lane, so one node visit tests four boxes at once;
+//!   children are visited nearest first and a pending sibling is dropped when the best
+//!   distance found since has passed its box. (Two-wide nodes were 30 % slower on the synth
+//!   queries, eight-wide 4 %; leaves of 2 triangles beat 1, 3, 4 and 8.)
 //! - **Triangles** are stored in leaf order with their unit normal: the plane distance bounds
 //!   the triangle's distance from below, so most triangles of a visited leaf cost one dot
-//!   product (less a rounding margin). The projection is Ericson's (Real-Time Collision Detection §5.1.5), which names
-//!   the Voronoi region of the closest point as it finds it.
+//!   product (less a rounding margin). The projection is Ericson's (Real-Time Collision
+//!   Detection §5.1.5), which names the Voronoi region of the closest point as it finds it.
 //!
 //! Distances are exact up to f32 rounding (tested against a brute-force scan with the same
 //! projection, and against parry and f64 references).
@@ -28,7 +30,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 /// Most triangles per leaf.
-pub const LEAF: usize = 4;
+pub const LEAF: usize = 2;
 
 /// Ranges at least this long build their two halves in parallel.
 const PARALLEL_BUILD: usize = 32 * 1024;
@@ -37,9 +39,11 @@ const PARALLEL_BUILD: usize = 32 * 1024;
 /// dot product, times the L1 length of the offset).
 const PLANE_SLACK: f32 = 1e-6;
 
-/// Search stack entries. Every level of the tree consumes at least one of the 63 bits of the
-/// Morton codes or halves a range of equal codes (≤ 32 levels), so no path is longer.
-const STACK: usize = 128;
+/// Search stack entries: a node pushes at most `ARITY − 1` children, and a path has at most
+/// 95 nodes below the root (each node splits its range at least once, and each split consumes
+/// at least one of the 63 bits of the Morton codes or halves a range of equal codes, ≤ 32
+/// times).
+const STACK: usize = (ARITY - 1) * 96;
 
 /// Which part of a triangle `[a, b, c]` a closest point lies on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,22 +153,32 @@ fn closest_on_edges(p: Vec3, corners: [Vec3; 3]) -> (Vec3, Feature) {
 /// triangle count beside it.
 const LEAF_BIT: u32 = 1 << 31;
 
-/// An inner node: the boxes of its two children (coordinates lane by lane) and where they are.
+/// Children per inner node.
+const ARITY: usize = 4;
+
+/// An inner node: the boxes of its up to [`ARITY`] children (coordinates lane by lane; unused
+/// lanes are empty boxes) and where they are.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
 struct Node {
-    lo: [[f32; 2]; 3],
-    hi: [[f32; 2]; 3],
-    child: [u32; 2],
-    count: [u32; 2],
+    lo: [[f32; ARITY]; 3],
+    hi: [[f32; ARITY]; 3],
+    child: [u32; ARITY],
+    count: [u32; ARITY],
 }
 
 impl Node {
-    /// Squared distances from `p` to the two child boxes (∞ for an empty box, NaN never
-    /// below anything for a NaN `p`).
+    const EMPTY: Self = Self {
+        lo: [[f32::INFINITY; ARITY]; 3],
+        hi: [[f32::NEG_INFINITY; ARITY]; 3],
+        child: [LEAF_BIT; ARITY],
+        count: [0; ARITY],
+    };
+
+    /// Squared distances from `p` to the child boxes (∞ for an empty lane, NaN for a NaN `p`).
     #[inline(always)]
-    fn distance2(&self, p: [f32; 3]) -> [f32; 2] {
-        let mut out = [0f32; 2];
+    fn distance2(&self, p: [f32; 3]) -> [f32; ARITY] {
+        let mut out = [0f32; ARITY];
         for (l, o) in out.iter_mut().enumerate() {
             let axis = |a: usize| {
                 let (below, above) = (self.lo[a][l] - p[a], p[a] - self.hi[a][l]);
@@ -264,20 +278,8 @@ impl TriangleBvh {
         let keys: Vec<u64> = keyed.into_iter().map(|(key, _)| key).collect();
         let nodes = match build(&keys, &tris, 0) {
             Sub::Nodes(nodes, _) => nodes,
-            // A single leaf (or nothing): a root whose second child is an empty box.
-            Sub::Leaf { first, count, bounds } => {
-                let mut root = Node {
-                    lo: [[f32::INFINITY; 2]; 3],
-                    hi: [[f32::NEG_INFINITY; 2]; 3],
-                    child: [first | LEAF_BIT, LEAF_BIT],
-                    count: [count, 0],
-                };
-                for a in 0..3 {
-                    root.lo[a][0] = bounds.lo[a];
-                    root.hi[a][0] = bounds.hi[a];
-                }
-                vec![root]
-            }
+            // A single leaf (or nothing): a root with one used lane.
+            leaf => vec![node_of(&[leaf]).0],
         };
         Self { nodes, tris, face_of }
     }
@@ -305,12 +307,27 @@ impl TriangleBvh {
         loop {
             let n = &self.nodes[node as usize];
             let d = n.distance2(q);
-            let order = if d[1] < d[0] { [1, 0] } else { [0, 1] };
+            // The lanes nearer than the best so far (NaN distances never are), nearest first.
+            let mut order = [0usize; ARITY];
+            let mut live = 0;
+            for (l, &dl) in d.iter().enumerate() {
+                if dl < best {
+                    let mut k = live;
+                    while k > 0 && d[order[k - 1]] > dl {
+                        order[k] = order[k - 1];
+                        k -= 1;
+                    }
+                    order[k] = l;
+                    live += 1;
+                }
+            }
             let mut next = None;
-            for l in order {
-                // Also skips NaN distances (a NaN query).
-                if d[l].partial_cmp(&best) != Some(std::cmp::Ordering::Less) {
-                    continue;
+            let base = top;
+            for &l in &order[..live] {
+                if d[l] >= best {
+                    // The best improved below this box while testing a nearer leaf; the
+                    // remaining lanes are farther still.
+                    break;
                 }
                 let child = n.child[l];
                 if child & LEAF_BIT != 0 {
@@ -338,6 +355,8 @@ impl TriangleBvh {
                     top += 1;
                 }
             }
+            // This node's pushes are in increasing distance: reversed, the nearest pops first.
+            stack[base..top].reverse();
             node = match next {
                 Some(c) => c,
                 None => loop {
@@ -365,7 +384,33 @@ impl TriangleBvh {
     }
 }
 
-/// Builds the subtree of the sorted triangles `first .. first + keys.len()`.
+/// A node over up to [`ARITY`] built subtrees (their nodes appended after it, indices
+/// shifted), and the nodes it heads.
+fn node_of(subs: &[Sub]) -> (Node, usize) {
+    let mut root = Node::EMPTY;
+    let mut len = 1;
+    for (l, sub) in subs.iter().enumerate() {
+        let b = sub.bounds();
+        for a in 0..3 {
+            root.lo[a][l] = b.lo[a];
+            root.hi[a][l] = b.hi[a];
+        }
+        match sub {
+            Sub::Leaf { first, count, .. } => {
+                root.child[l] = first | LEAF_BIT;
+                root.count[l] = *count;
+            }
+            Sub::Nodes(nodes, _) => {
+                root.child[l] = len as u32;
+                len += nodes.len();
+            }
+        }
+    }
+    (root, len)
+}
+
+/// Builds the subtree of the sorted triangles `first .. first + keys.len()`: each node splits
+/// its range twice (into up to four children).
 fn build(keys: &[u64], tris: &[Tri], first: usize) -> Sub {
     let n = keys.len();
     if n <= LEAF {
@@ -374,49 +419,37 @@ fn build(keys: &[u64], tris: &[Tri], first: usize) -> Sub {
             .fold(Aabb::EMPTY, |b, t| b.union(Aabb { lo: t.a.min(t.b).min(t.c), hi: t.a.max(t.b).max(t.c) }));
         return Sub::Leaf { first: first as u32, count: n as u32, bounds };
     }
-    let split = split_of(keys);
-    let (left, right) = if n >= PARALLEL_BUILD {
-        rayon::join(|| build(&keys[..split], tris, first), || build(&keys[split..], tris, first + split))
-    } else {
-        (build(&keys[..split], tris, first), build(&keys[split..], tris, first + split))
-    };
-    let bounds = left.bounds().union(right.bounds());
-    let left_len = match &left {
-        Sub::Nodes(nodes, _) => nodes.len(),
-        Sub::Leaf { .. } => 0,
-    };
-    let right_len = match &right {
-        Sub::Nodes(nodes, _) => nodes.len(),
-        Sub::Leaf { .. } => 0,
-    };
-    let mut nodes = Vec::with_capacity(1 + left_len + right_len);
-    let mut root = Node { lo: [[0.0; 2]; 3], hi: [[0.0; 2]; 3], child: [0; 2], count: [0; 2] };
-    for (l, sub) in [&left, &right].into_iter().enumerate() {
-        let b = sub.bounds();
-        for a in 0..3 {
-            root.lo[a][l] = b.lo[a];
-            root.hi[a][l] = b.hi[a];
-        }
+    // Up to ARITY ranges: the largest range above a leaf split again and again.
+    let mut ranges: Vec<(usize, usize)> = Vec::with_capacity(ARITY);
+    ranges.push((0, n));
+    while ranges.len() < ARITY {
+        let Some((k, &(s, e))) =
+            ranges.iter().enumerate().filter(|(_, r)| r.1 - r.0 > LEAF).max_by_key(|(_, r)| r.1 - r.0)
+        else {
+            break;
+        };
+        let m = s + split_of(&keys[s..e]);
+        ranges[k] = (s, m);
+        ranges.insert(k + 1, (m, e));
     }
+    let sub = |&(s, e): &(usize, usize)| build(&keys[s..e], tris, first + s);
+    let subs: Vec<Sub> =
+        if n >= PARALLEL_BUILD { ranges.par_iter().map(sub).collect() } else { ranges.iter().map(sub).collect() };
+    let bounds = subs.iter().fold(Aabb::EMPTY, |b, s| b.union(s.bounds()));
+    let (root, len) = node_of(&subs);
+    let mut nodes = Vec::with_capacity(len);
     nodes.push(root);
-    for (l, sub) in [left, right].into_iter().enumerate() {
-        match sub {
-            Sub::Leaf { first, count, .. } => {
-                nodes[0].child[l] = first | LEAF_BIT;
-                nodes[0].count[l] = count;
-            }
-            Sub::Nodes(sub_nodes, _) => {
-                let offset = nodes.len() as u32;
-                nodes[0].child[l] = offset;
-                nodes.extend(sub_nodes.into_iter().map(|mut m| {
-                    for k in 0..2 {
-                        if m.child[k] & LEAF_BIT == 0 {
-                            m.child[k] += offset;
-                        }
+    for sub in subs {
+        if let Sub::Nodes(sub_nodes, _) = sub {
+            let offset = nodes.len() as u32;
+            nodes.extend(sub_nodes.into_iter().map(|mut m| {
+                for c in &mut m.child {
+                    if *c & LEAF_BIT == 0 {
+                        *c += offset;
                     }
-                    m
-                }));
-            }
+                }
+                m
+            }));
         }
     }
     Sub::Nodes(nodes, bounds)

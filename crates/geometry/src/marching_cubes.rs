@@ -20,7 +20,7 @@ use std::sync::OnceLock;
 
 use glam::Vec3;
 
-use crate::grid::ScalarGrid;
+use crate::grid::{GridSpec, ScalarGrid};
 use crate::Mesh;
 
 /// Corner `c` of the unit cube: bit 0 = x, bit 1 = y, bit 2 = z.
@@ -166,6 +166,19 @@ fn build_case(mask: usize) -> Vec<Polygon> {
     polys
 }
 
+/// The surface vertex [`marching_cubes`] puts on the grid edge from `node` one cell along
+/// `axis` (0 = x) whose end values are `v0` and `v1`: the same bits, so that other code can
+/// meet its vertices.
+#[inline]
+pub fn edge_point(spec: &GridSpec, node: [usize; 3], axis: usize, v0: f32, v1: f32, iso: f32) -> Vec3 {
+    // Never exactly on a node: two edges meeting there would get coincident vertices and
+    // zero-area triangles (which upset pseudo-normal signs).
+    let t = ((iso - v0) / (v1 - v0)).clamp(1e-4, 1.0 - 1e-4);
+    let mut off = Vec3::ZERO;
+    off[axis] = t * spec.cell_m;
+    spec.node_position(node[0], node[1], node[2]) + off
+}
+
 /// Extracts the surface `value == iso` of a node-valued field, where `value < iso` is inside
 /// (signed-distance convention; for an occupancy grid pass `0.5 − occupancy`). Vertices are
 /// placed by linear interpolation along grid edges. Nodes on the grid border should be outside
@@ -212,15 +225,8 @@ pub fn marching_cubes(field: &ScalarGrid, iso: f32) -> Mesh {
                         let node = spec.index(i + ax, j + ay, k + az);
                         let id = &mut edge_vertex[axis][node];
                         if *id == u32::MAX {
-                            let (v0, v1) = (vals[c0], vals[c1]);
-                            // Never exactly on a node: two edges meeting there would get coincident vertices
-                            // and zero-area triangles (which upset pseudo-normal signs).
-                            let t = ((iso - v0) / (v1 - v0)).clamp(1e-4, 1.0 - 1e-4);
-                            let p0 = spec.node_position(i + ax, j + ay, k + az);
-                            let mut off = Vec3::ZERO;
-                            off[axis] = t * spec.cell_m;
                             *id = vertices.len() as u32;
-                            vertices.push(p0 + off);
+                            vertices.push(edge_point(&spec, [i + ax, j + ay, k + az], axis, vals[c0], vals[c1], iso));
                         }
                         local[e] = *id;
                     }
@@ -242,7 +248,6 @@ mod tests {
     use std::collections::HashMap;
 
     use super::*;
-    use crate::grid::GridSpec;
     use rand::{Rng, SeedableRng};
 
     /// Every directed edge must appear once and its reverse once: closed, edge-manifold and

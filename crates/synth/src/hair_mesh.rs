@@ -101,30 +101,51 @@ pub fn solidify(occupancy: &VoxelGrid, closing_voxels: usize) -> VoxelGrid {
     occupancy.close(closing_voxels).fill_holes()
 }
 
+/// `M_hair` with the voxel grid its marching cubes ran on (what [`crate::union`] needs to cut
+/// it along grid planes).
+#[derive(Debug, Clone)]
+pub struct HairSurface {
+    /// The closed, manifold, outward surface.
+    pub mesh: Mesh,
+    /// The solid voxels, cropped to one empty voxel around them; marching cubes of its
+    /// [`VoxelGrid::to_field`] at iso 0 gave `mesh`.
+    pub grid: VoxelGrid,
+}
+
 /// The closed surface of a solid voxel set (marching cubes at occupancy 0.5), checked closed,
 /// manifold and outward; vertices in world coordinates.
 pub fn solid_surface(solid: &VoxelGrid) -> Result<Mesh, HairMeshError> {
+    solid_surface_with_grid(solid).map(|s| s.mesh)
+}
+
+/// [`solid_surface`] and the grid it was extracted from.
+pub fn solid_surface_with_grid(solid: &VoxelGrid) -> Result<HairSurface, HairMeshError> {
     let Some((lo, hi)) = solid.occupied_bounds() else { return Err(HairMeshError::NoPoints) };
     // One empty voxel around the set is all marching cubes needs; less grid, less work.
     let tight = solid.cropped(lo.map(|v| v.saturating_sub(1)), hi.map(|v| v + 1));
     let tight = if lo.contains(&0) || (0..3).any(|a| hi[a] + 1 >= solid.dims()[a]) { tight.padded(1) } else { tight };
     let mesh = marching_cubes(&tight.to_field(), 0.0);
     if is_closed_manifold_outward(&mesh) {
-        return Ok(mesh);
+        return Ok(HairSurface { mesh, grid: tight });
     }
     let report = TopologyReport::of(&mesh);
     if !(report.is_closed() && report.is_manifold() && report.is_oriented_outward()) {
         return Err(HairMeshError::BadMesh { summary: report.summary() });
     }
-    Ok(mesh)
+    Ok(HairSurface { mesh, grid: tight })
 }
 
 /// `M_hair`: the closed, manifold, outward surface of the hair volume of `dense` (see the
 /// module docs), with voxels of `voxel_m` and `closing_voxels` iterations of closing.
 pub fn hair_mesh(dense: &[Vec3], voxel_m: f32, closing_voxels: usize) -> Result<Mesh, HairMeshError> {
+    hair_surface(dense, voxel_m, closing_voxels).map(|s| s.mesh)
+}
+
+/// [`hair_mesh`] with its voxel grid.
+pub fn hair_surface(dense: &[Vec3], voxel_m: f32, closing_voxels: usize) -> Result<HairSurface, HairMeshError> {
     let pad = MIN_PAD_VOXELS.max(closing_voxels + 1);
     let occupancy = point_occupancy(dense, voxel_m, pad)?;
-    solid_surface(&solidify(&occupancy, closing_voxels))
+    solid_surface_with_grid(&solidify(&occupancy, closing_voxels))
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //!
 //! Steps, each in its own module, in pipeline order:
 //! [`densify`] → [`hair_mesh`] (occupancy grid, closing, hole filling, marching cubes) →
-//! union with the bust ([`hairtool_geometry::boolean`]) → [`salient`] (strand k-means,
+//! [`union`] with the bust (manifold3d on the part of the hair that meets it) → [`salient`] (strand k-means,
 //! [`kmeans`]) → [`uniform`] (grid cells with the nearest dense tangent, bust interior samples) →
 //! [`queries`] (near-surface, box and hair-jitter points with signed distance; [`labels`]:
 //! orientation, class and [`fibonacci`] orientation bin). [`pipeline`] runs them for one
@@ -20,5 +20,6 @@ pub mod queries;
 pub mod run;
 pub mod salient;
 pub mod uniform;
+pub mod union;
 
 pub use config::SynthConfig;

@@ -4,7 +4,6 @@ use std::time::Instant;
 
 use glam::Vec3;
 use hairtool_dataset::{Queries, Tuple, TupleInfo};
-use hairtool_geometry::boolean::{mesh_boolean_prechecked, BooleanOp};
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
 use hairtool_strands::tags::style_tags;
@@ -14,11 +13,12 @@ use rand::SeedableRng;
 use crate::config::SynthConfig;
 use crate::densify::densify;
 use crate::fibonacci::fibonacci_sphere;
-use crate::hair_mesh::hair_mesh;
+use crate::hair_mesh::hair_surface;
 use crate::labels::{bins, Labeller};
 use crate::queries::{away_points, near_surface_points, signed_distances};
 use crate::salient::{salient_points, salient_strands};
 use crate::uniform::uniform_hair_points;
+use crate::union::hair_bust_union;
 
 /// Why one hairstyle could not be synthesised.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +38,7 @@ pub enum SynthError {
 /// points) and the orientation anchors.
 pub struct Shared {
     pub bust: Mesh,
+    pub bust_sdf: MeshSdf,
     pub bust_points: Vec<Vec3>,
     pub anchors: Vec<Vec3>,
 }
@@ -50,7 +51,7 @@ impl Shared {
         let sdf = MeshSdf::new(&bust).map_err(|e| SynthError::Sdf(e.to_string()))?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xB057);
         let bust_points = hairtool_geometry::sampling::sample_inside(&bust, &sdf, cfg.bust_points, &mut rng);
-        Ok(Self { bust, bust_points, anchors: fibonacci_sphere(cfg.direction_bins) })
+        Ok(Self { bust, bust_sdf: sdf, bust_points, anchors: fibonacci_sphere(cfg.direction_bins) })
     }
 }
 
@@ -153,7 +154,7 @@ pub fn synthesize(
     on_stage("hair mesh");
     // The label index beside the hair mesh, whose marching cubes run on one thread.
     let (m_hair, (labeller, t_index)) = rayon::join(
-        || hair_mesh(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
+        || hair_surface(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
         || {
             let t0 = Instant::now();
             (Labeller::new(&dense, &shared.bust_points), t0.elapsed().as_secs_f64())
@@ -170,9 +171,8 @@ pub fn synthesize(
     on_stage("union + salient + uniform + away labels");
     let (surface, away) = rayon::join(
         || {
-            // Both inputs are checked already: the hair mesh by `hair_mesh`, the bust at load.
-            mesh_boolean_prechecked(&m_hair, &shared.bust, BooleanOp::Union)
-                .map_err(|e| SynthError::Union(e.to_string()))
+            // Both inputs are checked already: the hair mesh by `hair_surface`, the bust at load.
+            hair_bust_union(&m_hair, &shared.bust, &shared.bust_sdf).map_err(|e| SynthError::Union(e.to_string()))
         },
         || {
             let t0 = Instant::now();
@@ -212,7 +212,7 @@ pub fn synthesize(
             }
         },
     );
-    let surface = surface?;
+    let (surface, union_report) = surface?;
     let Away {
         salient,
         salient_ids,
@@ -260,7 +260,8 @@ pub fn synthesize(
         "strands": hair.num_strands(),
         "cleaning": cleaning,
         "dense": dense.len(),
-        "hair_mesh_faces": m_hair.faces.len(),
+        "hair_mesh_faces": m_hair.mesh.faces.len(),
+        "union": union_report,
         "surface_vertices": surface.vertices.len(),
         "surface_faces": surface.faces.len(),
         "salient_strands": salient_ids.len(),

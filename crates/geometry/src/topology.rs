@@ -468,67 +468,95 @@ pub fn orient_outward(mesh: &mut Mesh) -> bool {
 /// Whether `mesh` is a closed, manifold, outward mesh with valid indices: exactly
 /// `r.is_closed() && r.is_manifold() && r.is_oriented_outward() && r.invalid_faces == 0` for
 /// `r = TopologyReport::of(mesh)` (up to the rounding of a signed volume of almost zero),
-/// computed in parallel and without the report's components, examples and fans' union-find.
+/// computed in parallel and without the report's components, examples and union-find.
 ///
 /// The cheap test for meshes expected to pass (a marching-cubes surface, a boolean's result:
-/// 0.14 s for the full report of a 650 k-face hair mesh on one thread); build the report only
-/// when this says no, to say what is wrong.
+/// 0.14 s for the full report of a 650 k-face hair mesh on one thread, ~0.03 s here); build
+/// the report only when this says no, to say what is wrong. Meshes with a face that repeats a
+/// vertex index take the report's path.
 ///
-/// How: the directed half-edges `a → b` of the faces that do not repeat an index, sorted. Closed,
-/// manifold edges and consistent orientation together mean that no directed edge occurs twice
-/// and that the reversed edges are the same set. Then every vertex has one fan when its
-/// outgoing edges form a single cycle: in face `(v, w, c)` the edge `v → w` is followed by
-/// `v → c` (the next face around `v` shares the edge `v – c`).
+/// How: the directed half-edges `a → b` of every face, bucketed by `a` (a counting sort), with
+/// the face's third vertex `c`. Closed manifold edges with a consistent orientation mean that no
+/// bucket holds a target twice and that every `a → b` has its `b → a`. Then every vertex has one
+/// fan when its outgoing edges form a single cycle: in face `(v, w, c)` the edge `v → w` is
+/// followed by `v → c` (the next face around `v` shares the edge `v – c`).
 pub fn is_closed_manifold_outward(mesh: &Mesh) -> bool {
     use rayon::prelude::*;
     let n = mesh.vertices.len();
     if mesh.faces.is_empty() || mesh.faces.par_iter().any(|f| f.iter().any(|&v| v as usize >= n)) {
         return false;
     }
-    let good = |f: &&[u32; 3]| f[0] != f[1] && f[1] != f[2] && f[0] != f[2];
-    // (a << 32 | b, c) for the edge a → b of face (a, b, c) in its order.
-    let mut half: Vec<(u64, u32)> = mesh
-        .faces
-        .par_iter()
-        .filter(good)
-        .flat_map_iter(|f| (0..3).map(move |k| ((u64::from(f[k]) << 32) | u64::from(f[(k + 1) % 3]), f[(k + 2) % 3])))
-        .collect();
-    half.par_sort_unstable();
-    if half.is_empty() || half.par_windows(2).any(|w| w[0].0 == w[1].0) {
+    if mesh.faces.par_iter().any(|f| f[0] == f[1] || f[1] == f[2] || f[0] == f[2]) {
+        let r = TopologyReport::of(mesh);
+        return r.is_closed() && r.is_manifold() && r.is_oriented_outward() && r.invalid_faces == 0;
+    }
+    // Outgoing half-edges per vertex: (target, third vertex), bucket v at start[v]..start[v+1].
+    let mut start = vec![0u32; n + 1];
+    for f in &mesh.faces {
+        for &v in f {
+            start[v as usize + 1] += 1;
+        }
+    }
+    for v in 0..n {
+        start[v + 1] += start[v];
+    }
+    let mut fill = start.clone();
+    let mut out = vec![(0u32, 0u32); 3 * mesh.faces.len()];
+    for f in &mesh.faces {
+        for k in 0..3 {
+            let slot = &mut fill[f[k] as usize];
+            out[*slot as usize] = (f[(k + 1) % 3], f[(k + 2) % 3]);
+            *slot += 1;
+        }
+    }
+    drop(fill);
+    let bucket_of = |v: usize| start[v] as usize..start[v + 1] as usize;
+    // Sorted by target, no target twice.
+    let mut rest = out.as_mut_slice();
+    let mut buckets = Vec::with_capacity(n);
+    for v in 0..n {
+        let (here, tail) = rest.split_at_mut(bucket_of(v).len());
+        buckets.push(here);
+        rest = tail;
+    }
+    let distinct = buckets.into_par_iter().all(|b| {
+        b.sort_unstable_by_key(|h| h.0);
+        b.windows(2).all(|w| w[0].0 != w[1].0)
+    });
+    if !distinct {
         return false;
     }
-    let mut reversed: Vec<u64> = half.par_iter().map(|&(k, _)| k.rotate_left(32)).collect();
-    reversed.par_sort_unstable();
-    if !half.par_iter().zip(reversed.par_iter()).all(|(h, &r)| h.0 == r) {
-        return false;
-    }
-    drop(reversed);
-    let source = |i: usize| (half[i].0 >> 32) as u32;
-    let one_fan = |start: usize| {
-        let v = source(start);
-        let end = start + half[start..].iter().take_while(|h| (h.0 >> 32) as u32 == v).count();
-        let out = &half[start..end];
-        let target = |h: &(u64, u32)| h.0 as u32;
-        let (first, mut at) = (target(&out[0]), 0usize);
-        for steps in 1..=out.len() {
-            let next = out[at].1;
+    let out = out.as_slice();
+    let find = |v: usize, target: u32| out[bucket_of(v)].binary_search_by_key(&target, |h| h.0).ok();
+    let vertex_ok = |v: usize| {
+        let b = &out[bucket_of(v)];
+        if b.is_empty() {
+            return true;
+        }
+        // Every edge has its twin.
+        if !b.iter().all(|&(w, _)| find(w as usize, v as u32).is_some()) {
+            return false;
+        }
+        // One cycle around v.
+        let (first, mut at) = (b[0].0, 0usize);
+        for steps in 1..=b.len() {
+            let next = b[at].1;
             if next == first {
-                return steps == out.len();
+                return steps == b.len();
             }
-            match out.binary_search_by_key(&next, target) {
+            match b.binary_search_by_key(&next, |h| h.0) {
                 Ok(i) => at = i,
                 Err(_) => return false,
             }
         }
         false
     };
-    if !(0..half.len()).into_par_iter().filter(|&i| i == 0 || source(i) != source(i - 1)).all(one_fan) {
+    if !(0..n).into_par_iter().with_min_len(4096).all(vertex_ok) {
         return false;
     }
     let volume: f64 = mesh
         .faces
         .par_iter()
-        .filter(good)
         .map(|f| {
             let [p, q, r] = f.map(|v| dvec(mesh.vertices[v as usize]));
             p.dot(q.cross(r)) / 6.0

@@ -107,6 +107,19 @@ struct Away {
     t_lab: f64,
 }
 
+/// What the pipeline computes after the union, in its branch (see [`synthesize`]).
+struct Near {
+    surface: Mesh,
+    report: crate::union::UnionReport,
+    sdf: MeshSdf,
+    points: Vec<Vec3>,
+    labels: (Vec<[f32; 3]>, Vec<u8>),
+    values: Vec<f32>,
+    t_union: f64,
+    t_index: f64,
+    t_sdf: f64,
+}
+
 /// Names and seconds of the stages, in order.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct StageTimes(pub Vec<(String, f64)>);
@@ -164,15 +177,36 @@ pub fn synthesize(
     times.0.push(("label_index".into(), t_index));
     t = times.record("hair_mesh", t);
 
-    // The union (C++, single-threaded) runs beside everything that does not need its surface:
-    // the salient and uniform sampling, the style tags, and the queries away from the surface
-    // with their labels. Then the near-surface queries, the signed distance of all, and the
-    // labels of the rest.
-    on_stage("union + salient + uniform + away labels");
-    let (surface, away) = rayon::join(
-        || {
+    // Two branches. The union (manifold3d, one thread), then what needs its surface: the
+    // signed-distance index and, beside it, the near-surface queries with their labels, then
+    // their signed distances. Beside that, everything else: the salient and uniform sampling,
+    // the style tags, and the queries away from the surface with their labels. Then the
+    // signed distances of those.
+    on_stage("union + salient + uniform + labels");
+    let (near, away) = rayon::join(
+        || -> Result<Near, SynthError> {
+            let t0 = Instant::now();
             // Both inputs are checked already: the hair mesh by `hair_surface`, the bust at load.
-            hair_bust_union(&m_hair, &shared.bust, &shared.bust_sdf).map_err(|e| SynthError::Union(e.to_string()))
+            let (surface, report) = hair_bust_union(&m_hair, &shared.bust, &shared.bust_sdf)
+                .map_err(|e| SynthError::Union(e.to_string()))?;
+            let t_union = t0.elapsed().as_secs_f64();
+            // Indexing the surface beside drawing and labelling the near-surface queries.
+            let ((points, labels), (sdf, t_index)) = rayon::join(
+                || {
+                    let near = near_surface_points(&surface, cfg, seed);
+                    let labels = labeller.label(&near);
+                    (near, labels)
+                },
+                || {
+                    let t1 = Instant::now();
+                    (MeshSdf::new(&surface), t1.elapsed().as_secs_f64())
+                },
+            );
+            let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
+            let t2 = Instant::now();
+            let values = signed_distances(&sdf, &points);
+            let t_sdf = t2.elapsed().as_secs_f64();
+            Ok(Near { surface, report, sdf, points, labels, values, t_union, t_index, t_sdf })
         },
         || {
             let t0 = Instant::now();
@@ -212,7 +246,17 @@ pub fn synthesize(
             }
         },
     );
-    let (surface, union_report) = surface?;
+    let Near {
+        surface,
+        report: union_report,
+        sdf,
+        mut points,
+        labels: (mut orientation, mut class),
+        values: mut sdf_values,
+        t_union,
+        t_index,
+        t_sdf: t_near_sdf,
+    } = near?;
     let Away {
         salient,
         salient_ids,
@@ -225,36 +269,22 @@ pub fn synthesize(
         t_uni,
         t_lab,
     } = away;
+    times.0.push(("union".into(), t_union));
+    times.0.push(("sdf_index".into(), t_index));
+    times.0.push(("near_sdf".into(), t_near_sdf));
     times.0.push(("salient".into(), t_sal));
     times.0.push(("uniform".into(), t_uni));
     times.0.push(("away_labels".into(), t_lab));
     t = times.record("union_parallel", t);
 
     on_stage("queries");
-    // Indexing the surface (parry, mostly one thread) beside drawing and labelling the
-    // near-surface queries.
-    let ((mut points, (mut orientation, mut class)), (sdf, t_index)) = rayon::join(
-        || {
-            let near = near_surface_points(&surface, cfg, seed);
-            let labels = labeller.label(&near);
-            (near, labels)
-        },
-        || {
-            let t0 = Instant::now();
-            (MeshSdf::new(&surface), t0.elapsed().as_secs_f64())
-        },
-    );
-    let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
+    sdf_values.extend(signed_distances(&sdf, &away));
+    drop(sdf);
     points.extend(away);
     orientation.extend(away_labels.0);
     class.extend(away_labels.1);
-    let t_sdf = Instant::now();
-    let sdf_values = signed_distances(&sdf, &points);
-    let t_sdf = t_sdf.elapsed().as_secs_f64();
     let bin = bins(&orientation, &class, &shared.anchors);
-    times.0.push(("sdf_index".into(), t_index));
-    times.0.push(("sdf".into(), t_sdf));
-    times.record("queries", t);
+    times.record("away_sdf", t);
 
     let counts = serde_json::json!({
         "strands": hair.num_strands(),

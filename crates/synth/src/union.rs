@@ -183,24 +183,68 @@ fn split_union(hair: &HairSurface, bust: &Mesh, bust_sdf: &MeshSdf) -> Result<(M
     // Blocks by the bust's signed distance at their centres.
     let cell = spec.cell_m;
     let margin = MARGIN_CELLS * cell;
-    let class: Vec<u8> = (0..n[0] * n[1] * n[2])
+    let geometry = |b: usize| {
+        let bb = [b % n[0], (b / n[0]) % n[1], b / (n[0] * n[1])];
+        let lo = bb.map(|x| (x * BLOCK) as f32);
+        let hi: [f32; 3] = std::array::from_fn(|a| ((bb[a] + 1) * BLOCK).min(cubes[a]) as f32);
+        let centre = spec.origin + Vec3::new(lo[0] + hi[0], lo[1] + hi[1], lo[2] + hi[2]) * (0.5 * cell);
+        let half = Vec3::new(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]).length() * 0.5 * cell;
+        (centre, half)
+    };
+    let count = n[0] * n[1] * n[2];
+    // Blocks in Morton order, in chunks. A block whose centre is closer to the previous centre
+    // `q` than `|d(q)|` less its reach lies wholly on q's side, far from the bust: no query
+    // (deep inside the bust, where a closest-point search looks at most of its surface, that is
+    // most blocks). The others get a query bounded by `|d(q)| + |p − q|`.
+    let spread = |v: usize| {
+        let mut x = v as u64 & 0x3ff;
+        x = (x | x << 16) & 0x0300_00ff;
+        x = (x | x << 8) & 0x0300_f00f;
+        x = (x | x << 4) & 0x030c_30c3;
+        (x | x << 2) & 0x0924_9249
+    };
+    let mut order: Vec<(u64, u32)> = (0..count)
         .into_par_iter()
         .map(|b| {
-            let bb = [b % n[0], (b / n[0]) % n[1], b / (n[0] * n[1])];
-            let lo = bb.map(|x| (x * BLOCK) as f32);
-            let hi: [f32; 3] = std::array::from_fn(|a| ((bb[a] + 1) * BLOCK).min(cubes[a]) as f32);
-            let centre = spec.origin + Vec3::new(lo[0] + hi[0], lo[1] + hi[1], lo[2] + hi[2]) * (0.5 * cell);
-            let half = Vec3::new(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]).length() * 0.5 * cell;
-            let d = bust_sdf.signed_distance(centre);
-            if d.is_nan() || d.abs() <= half + margin {
-                NEAR
-            } else if d < 0.0 {
-                IN
-            } else {
-                OUT
-            }
+            let (x, y, z) = (b % n[0], (b / n[0]) % n[1], b / (n[0] * n[1]));
+            (spread(x) | spread(y) << 1 | spread(z) << 2, b as u32)
         })
         .collect();
+    order.par_sort_unstable();
+    let mut class = vec![NEAR; count];
+    let classified: Vec<(u32, u8)> = order
+        .par_chunks(256)
+        .flat_map_iter(|chunk| {
+            let mut last: Option<(Vec3, f32)> = None;
+            chunk.iter().map(move |&(_, b)| {
+                let (p, half) = geometry(b as usize);
+                let reach = half + margin;
+                let d = match last {
+                    Some((q, dq)) => {
+                        let gap = (p - q).length();
+                        if gap + reach < dq.abs() * (1.0 - 1e-4) {
+                            return (b, if dq < 0.0 { IN } else { OUT });
+                        }
+                        let bound = (dq.abs() + gap) * (1.0 + 1e-5) + 1e-7;
+                        bust_sdf.signed_distance_within(p, bound).unwrap_or_else(|| bust_sdf.signed_distance(p))
+                    }
+                    None => bust_sdf.signed_distance(p),
+                };
+                last = d.is_finite().then_some((p, d));
+                let c = if d.is_nan() || d.abs() <= reach {
+                    NEAR
+                } else if d < 0.0 {
+                    IN
+                } else {
+                    OUT
+                };
+                (b, c)
+            })
+        })
+        .collect();
+    for (b, c) in classified {
+        class[b as usize] = c;
+    }
     let mut blocks = Blocks { n, class };
     blocks.make_well_composed();
 

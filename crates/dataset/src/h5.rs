@@ -4,7 +4,6 @@ use std::path::{Path, PathBuf};
 
 use hdf5::types::VarLenUnicode;
 use hdf5_metno as hdf5;
-use ndarray::ArrayView2;
 
 use crate::tuple::{Queries, Tuple, TupleInfo};
 
@@ -44,36 +43,98 @@ fn flat<const N: usize, T: Copy>(rows: &[[T; N]]) -> &[T] {
     rows.as_flattened()
 }
 
-fn write_2d<T: hdf5::H5Type + Copy, const N: usize>(
+/// Bytes of a dataset left for [`write_raw`]: its contiguous storage starts at `offset` in the
+/// file.
+struct Raw<'a> {
+    offset: u64,
+    bytes: &'a [u8],
+}
+
+/// Datasets at least this large (uncompressed) are written by [`write_raw`].
+const RAW_MIN_BYTES: usize = 1 << 20;
+
+/// Creates `/name` with the data `values` of shape `shape`. Large uncompressed datasets get
+/// their file space at once (no fill) and are left in `raw` for [`write_raw`]; the rest is
+/// written through HDF5.
+fn write_dataset<'a, T: hdf5::H5Type + bytemuck::Pod>(
     group: &hdf5::Group,
     name: &str,
-    rows: &[[T; N]],
+    values: &'a [T],
+    shape: &[usize],
     compression: u8,
+    raw: &mut Vec<Raw<'a>>,
     path: &Path,
 ) -> Result<(), DatasetError> {
-    let view = ArrayView2::from_shape((rows.len(), N), flat(rows))
-        .map_err(|e| DatasetError::Invalid { what: format!("cannot shape {name}: {e}"), path: path.to_path_buf() })?;
-    let mut b = group.new_dataset_builder().obj_track_times(false);
-    if compression > 0 && rows.len() > 1024 {
-        b = b.chunk((rows.len().min(65_536), N)).deflate(compression);
+    let bytes: &[u8] = bytemuck::cast_slice(values);
+    let rows = shape.first().copied().unwrap_or(0);
+    if compression == 0 && bytes.len() >= RAW_MIN_BYTES {
+        let ds = group
+            .new_dataset_builder()
+            .obj_track_times(false)
+            .alloc_time(Some(hdf5::plist::dataset_create::AllocTime::Early))
+            .fill_time(hdf5::plist::dataset_create::FillTime::Never)
+            .empty::<T>()
+            .shape(shape)
+            .create(name)
+            .map_err(h5err(format!("creating /{name}"), path))?;
+        if let Some(offset) = ds.offset() {
+            raw.push(Raw { offset, bytes });
+            return Ok(());
+        }
+        // No contiguous storage after all: through HDF5.
+        return ds.write_raw(values).map_err(h5err(format!("writing /{name}"), path));
     }
+    let mut b = group.new_dataset_builder().obj_track_times(false);
+    if compression > 0 && rows > 1024 {
+        let mut chunk = shape.to_vec();
+        chunk[0] = if shape.len() == 1 { rows.min(262_144) } else { rows.min(65_536) };
+        b = b.chunk(chunk).deflate(compression);
+    }
+    let view = ndarray::ArrayView::from_shape(shape, values)
+        .map_err(|e| DatasetError::Invalid { what: format!("cannot shape {name}: {e}"), path: path.to_path_buf() })?;
     b.with_data(&view).create(name).map_err(h5err(format!("writing /{name}"), path))?;
     Ok(())
 }
 
-fn write_1d<T: hdf5::H5Type + Copy>(
+fn write_2d<'a, T: hdf5::H5Type + bytemuck::Pod, const N: usize>(
     group: &hdf5::Group,
     name: &str,
-    values: &[T],
+    rows: &'a [[T; N]],
     compression: u8,
+    raw: &mut Vec<Raw<'a>>,
     path: &Path,
 ) -> Result<(), DatasetError> {
-    let mut b = group.new_dataset_builder().obj_track_times(false);
-    if compression > 0 && values.len() > 1024 {
-        b = b.chunk(values.len().min(262_144)).deflate(compression);
+    write_dataset(group, name, flat(rows), &[rows.len(), N], compression, raw, path)
+}
+
+fn write_1d<'a, T: hdf5::H5Type + bytemuck::Pod>(
+    group: &hdf5::Group,
+    name: &str,
+    values: &'a [T],
+    compression: u8,
+    raw: &mut Vec<Raw<'a>>,
+    path: &Path,
+) -> Result<(), DatasetError> {
+    write_dataset(group, name, values, &[values.len()], compression, raw, path)
+}
+
+/// Writes the large datasets' bytes into their storage once HDF5 has closed the file, in
+/// parallel pieces: a full tuple is 120 MB, and copying it into the page cache on one thread
+/// took up to 0.3 s. The datasets are native-typed, so their file bytes are their memory bytes.
+fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
+    use rayon::prelude::*;
+    use std::os::unix::fs::FileExt;
+    if raw.is_empty() {
+        return Ok(());
     }
-    b.with_data(values).create(name).map_err(h5err(format!("writing {name}"), path))?;
-    Ok(())
+    let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
+    let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
+    const PIECE: usize = 4 << 20;
+    let pieces: Vec<(u64, &[u8])> = raw
+        .iter()
+        .flat_map(|r| r.bytes.chunks(PIECE).enumerate().map(move |(k, c)| (r.offset + (k * PIECE) as u64, c)))
+        .collect();
+    pieces.par_iter().try_for_each(|&(at, bytes)| file.write_all_at(bytes, at)).map_err(io("writing the arrays"))
 }
 
 fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str, path: &Path) -> Result<(), DatasetError> {
@@ -133,8 +194,9 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
         .create(path)
         .map_err(h5err("creating the file", path))?;
     let root: &hdf5::Group = &file;
-    write_2d(root, "uniform", &t.uniform, compression, path)?;
-    write_2d(root, "salient", &t.salient, compression, path)?;
+    let mut raw = Vec::new();
+    write_2d(root, "uniform", &t.uniform, compression, &mut raw, path)?;
+    write_2d(root, "salient", &t.salient, compression, &mut raw, path)?;
     let q =
         root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
     let n = t.queries.len();
@@ -145,14 +207,14 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
             path: path.to_path_buf(),
         });
     }
-    write_2d(&q, "points", &t.queries.points, compression, path)?;
-    write_1d(&q, "sdf", &t.queries.sdf, compression, path)?;
-    write_2d(&q, "orientation", &t.queries.orientation, compression, path)?;
-    write_1d(&q, "class", &t.queries.class, compression, path)?;
-    write_1d(&q, "bin", &t.queries.bin, compression, path)?;
+    write_2d(&q, "points", &t.queries.points, compression, &mut raw, path)?;
+    write_1d(&q, "sdf", &t.queries.sdf, compression, &mut raw, path)?;
+    write_2d(&q, "orientation", &t.queries.orientation, compression, &mut raw, path)?;
+    write_1d(&q, "class", &t.queries.class, compression, &mut raw, path)?;
+    write_1d(&q, "bin", &t.queries.bin, compression, &mut raw, path)?;
     let m = root.create_group_builder().obj_track_times(false).create("mesh").map_err(h5err("creating /mesh", path))?;
-    write_2d(&m, "vertices", &t.mesh_vertices, compression, path)?;
-    write_2d(&m, "faces", &t.mesh_faces, compression, path)?;
+    write_2d(&m, "vertices", &t.mesh_vertices, compression, &mut raw, path)?;
+    write_2d(&m, "faces", &t.mesh_faces, compression, &mut raw, path)?;
     let i = &t.info;
     write_str_attr(&file, "hairtool_version", &i.hairtool_version, path)?;
     write_str_attr(&file, "name", &i.name, path)?;
@@ -168,7 +230,7 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     write_str_attr(&file, "counts", &i.counts.to_string(), path)?;
     file.flush().map_err(h5err("flushing", path))?;
     file.close().map_err(h5err("closing", path))?;
-    Ok(())
+    write_raw(path, &raw)
 }
 
 /// A decoded orientation field, as `hairtool infer` writes it (`field.h5`).
@@ -204,9 +266,10 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
             .create(&tmp)
             .map_err(h5err("creating the file", &tmp))?;
         let root: &hdf5::Group = &file;
-        write_2d(root, "points", &field.points, compression, &tmp)?;
-        write_2d(root, "orientation", &field.orientation, compression, &tmp)?;
-        write_1d(root, "hair", &field.hair, compression, &tmp)?;
+        let mut raw = Vec::new();
+        write_2d(root, "points", &field.points, compression, &mut raw, &tmp)?;
+        write_2d(root, "orientation", &field.orientation, compression, &mut raw, &tmp)?;
+        write_1d(root, "hair", &field.hair, compression, &mut raw, &tmp)?;
         if let Some(obj) = field.attributes.as_object() {
             for (k, v) in obj {
                 write_str_attr(&file, k, &v.to_string(), &tmp)?;
@@ -214,6 +277,7 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
         }
         file.flush().map_err(h5err("flushing", &tmp))?;
         file.close().map_err(h5err("closing", &tmp))?;
+        write_raw(&tmp, &raw)?;
         std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
             action: "renaming the finished field",
             source,
@@ -368,6 +432,30 @@ mod tests {
         // Only finished files remain: no temporary left behind.
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 2, "{names:?}");
+    }
+
+    /// Arrays above `RAW_MIN_BYTES` are written straight into their file space: they read
+    /// back equal (here and, in the synth checks, with h5py), compressed or not, and the same
+    /// tuple gives the same bytes.
+    #[test]
+    fn large_arrays_round_trip_and_files_are_reproducible() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = sample();
+        let n = 60_000; // 1.7 MB of /uniform, 0.7 MB of points
+        t.uniform = (0..n).map(|i| [i as f32, 0.5, -(i as f32), 1.0, 0.0, 0.0, (i % 2) as f32]).collect();
+        t.queries.points = (0..n).map(|i| [i as f32 * 1e-3, 1.0, 2.0]).collect();
+        t.queries.sdf = (0..n).map(|i| (i as f32).sin()).collect();
+        t.queries.orientation = vec![[0.0, 0.0, 1.0]; n];
+        t.queries.class = (0..n).map(|i| (i % 2) as u8).collect();
+        t.queries.bin = (0..n).map(|i| (i % 65) as u16).collect();
+        t.mesh_faces = (0..n as u32).map(|i| [i, i + 1, i + 2]).collect();
+        for level in [0, 3] {
+            let (a, b) = (dir.path().join(format!("a{level}.h5")), dir.path().join(format!("b{level}.h5")));
+            write_tuple(&a, &t, level).unwrap();
+            write_tuple(&b, &t, level).unwrap();
+            assert_eq!(read_tuple(&a, Parts::ALL).unwrap(), t);
+            assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        }
     }
 
     #[test]

@@ -118,23 +118,59 @@ fn write_1d<'a, T: hdf5::H5Type + bytemuck::Pod>(
     write_dataset(group, name, values, &[values.len()], compression, raw, path)
 }
 
+/// File offsets (and sizes) of direct writes are multiples of this; HDF5 aligns the large
+/// datasets to it.
+const DIRECT_ALIGN: usize = 4096;
+
+/// A block of a direct-I/O buffer (the memory must be aligned too).
+#[derive(Clone, Copy)]
+#[repr(C, align(4096))]
+struct Block([u8; DIRECT_ALIGN]);
+
 /// Writes the large datasets' bytes into their storage once HDF5 has closed the file, in
-/// parallel pieces: a full tuple is 120 MB, and copying it into the page cache on one thread
-/// took up to 0.3 s. The datasets are native-typed, so their file bytes are their memory bytes.
+/// parallel pieces, with direct I/O (`O_DIRECT`, through an aligned bounce buffer) where the
+/// file system allows it. A full tuple is 120 MB: through the page cache on one thread that
+/// took 0.03–0.3 s (0.3 s whenever the kernel had to find fresh pages), direct 0.05 s; it also
+/// keeps a long run's output from filling the page cache. Unaligned tails, and everything when
+/// the file system refuses direct I/O, go through the page cache. The datasets are
+/// native-typed, so their file bytes are their memory bytes.
 fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
     use rayon::prelude::*;
-    use std::os::unix::fs::FileExt;
+    use std::os::unix::fs::{FileExt, OpenOptionsExt};
     if raw.is_empty() {
         return Ok(());
     }
     let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
     let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
-    const PIECE: usize = 4 << 20;
+    let direct = std::fs::OpenOptions::new().write(true).custom_flags(libc::O_DIRECT).open(path).ok();
+    const PIECE: usize = 1024 * DIRECT_ALIGN; // 4 MiB
     let pieces: Vec<(u64, &[u8])> = raw
         .iter()
         .flat_map(|r| r.bytes.chunks(PIECE).enumerate().map(move |(k, c)| (r.offset + (k * PIECE) as u64, c)))
         .collect();
-    pieces.par_iter().try_for_each(|&(at, bytes)| file.write_all_at(bytes, at)).map_err(io("writing the arrays"))
+    pieces
+        .par_iter()
+        .try_for_each_init(
+            || vec![Block([0; DIRECT_ALIGN]); PIECE / DIRECT_ALIGN],
+            |bounce, &(at, bytes)| {
+                let aligned = if at % DIRECT_ALIGN as u64 == 0 { bytes.len() / DIRECT_ALIGN * DIRECT_ALIGN } else { 0 };
+                let mut done = 0;
+                if let (Some(d), true) = (&direct, aligned > 0) {
+                    // SAFETY: `Block` is `repr(C)` around a byte array, so the blocks are
+                    // `bounce.len() · DIRECT_ALIGN` initialised, contiguous bytes.
+                    let buf: &mut [u8] = unsafe {
+                        std::slice::from_raw_parts_mut(bounce.as_mut_ptr().cast::<u8>(), bounce.len() * DIRECT_ALIGN)
+                    };
+                    buf[..aligned].copy_from_slice(&bytes[..aligned]);
+                    // A refusal (e.g. stricter alignment) falls back to the page cache.
+                    if d.write_all_at(&buf[..aligned], at).is_ok() {
+                        done = aligned;
+                    }
+                }
+                file.write_all_at(&bytes[done..], at + done as u64)
+            },
+        )
+        .map_err(io("writing the arrays"))
 }
 
 fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str, path: &Path) -> Result<(), DatasetError> {
@@ -191,6 +227,7 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     // No object timestamps: the same tuple gives the same bytes.
     let file = hdf5::File::with_options()
         .with_fcpl(|p| p.obj_track_times(false))
+        .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
         .create(path)
         .map_err(h5err("creating the file", path))?;
     let root: &hdf5::Group = &file;
@@ -263,6 +300,7 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
     let result = (|| {
         let file = hdf5::File::with_options()
             .with_fcpl(|p| p.obj_track_times(false))
+            .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
             .create(&tmp)
             .map_err(h5err("creating the file", &tmp))?;
         let root: &hdf5::Group = &file;

@@ -134,6 +134,14 @@ impl MeshSdf {
         Some(signed((q - p).length(), inside))
     }
 
+    /// Signed distance at `p` and the closest surface point, when the surface is within
+    /// `max_dist_m` (else `None`). The point bounds the next query near `p`: the distance from
+    /// there to it is at most this distance plus the gap, and usually much less.
+    pub fn signed_distance_and_point_within(&self, p: Vec3, max_dist_m: f32) -> Option<(f32, Vec3)> {
+        let (q, inside) = self.project(p, max_dist_m)?;
+        Some((signed((q - p).length(), inside), q))
+    }
+
     /// Closest surface point to `p` and whether `p` is inside (`(p, false)` for a non-finite
     /// `p`).
     pub fn closest_point(&self, p: Vec3) -> (Vec3, bool) {

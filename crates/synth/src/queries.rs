@@ -10,10 +10,10 @@
 //!
 //! [`signed_distances`] is the hot spot of synthesis (half a million points against a surface
 //! of ~650 k triangles). The points are visited in Morton (Z-curve) order, in fixed chunks run
-//! in parallel; within a chunk, the distance of the previous point plus the distance between
-//! the two points bounds the next one (distance is 1-Lipschitz), so each BVH query but the
-//! first of a chunk is a bounded one, which prunes most of the tree at once. The values are
-//! the exact distances either way.
+//! in parallel; within a chunk, the distance from the next point to the previous point's
+//! closest surface point bounds its distance (at most the previous distance plus the gap, and
+//! usually far less), so each BVH query but the first of a chunk is a bounded one, which prunes
+//! most of the tree at once. The values are the exact distances either way.
 
 use glam::Vec3;
 use hairtool_geometry::sampling::SurfaceSampler;
@@ -177,21 +177,23 @@ pub fn signed_distances(sdf: &MeshSdf, points: &[Vec3]) -> Vec<f32> {
     order.par_sort_unstable();
     let mut sorted = vec![f32::NAN; points.len()];
     sorted.par_chunks_mut(SDF_CHUNK).zip(order.par_chunks(SDF_CHUNK)).for_each(|(out, idx)| {
-        let mut prev: Option<(Vec3, f32)> = None;
+        // The previous point's closest surface point.
+        let mut prev: Option<Vec3> = None;
         for (d, &(_, i)) in out.iter_mut().zip(idx) {
             let p = points[i as usize];
             if !p.is_finite() {
                 continue;
             }
-            *d = match prev {
-                Some((q, dq)) => {
-                    // Lipschitz bound, with a margin for rounding; a miss falls back.
-                    let bound = (dq.abs() + (p - q).length()) * (1.0 + 1e-5) + 1e-7;
-                    sdf.signed_distance_within(p, bound).unwrap_or_else(|| sdf.signed_distance(p))
-                }
-                None => sdf.signed_distance(p),
-            };
-            prev = Some((p, *d));
+            // The distance to a known surface point bounds the search (with a margin for
+            // rounding); a miss falls back to an unbounded query.
+            let bound = prev.map_or(f32::INFINITY, |c| (p - c).length() * (1.0 + 1e-5) + 1e-7);
+            let found = sdf
+                .signed_distance_and_point_within(p, bound)
+                .or_else(|| sdf.signed_distance_and_point_within(p, f32::INFINITY));
+            if let Some((value, closest)) = found {
+                *d = value;
+                prev = Some(closest);
+            }
         }
     });
     let mut out = vec![f32::NAN; points.len()];

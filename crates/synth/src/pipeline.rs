@@ -100,7 +100,7 @@ struct Away {
     uniform: Vec<[f32; 7]>,
     hair_uniform: usize,
     tags: serde_json::Value,
-    points: Vec<Vec3>,
+    /// Labels of the queries away from the surface.
     labels: (Vec<[f32; 3]>, Vec<u8>),
     t_sal: f64,
     t_uni: f64,
@@ -111,7 +111,6 @@ struct Away {
 struct Near {
     surface: Mesh,
     report: crate::union::UnionReport,
-    sdf: MeshSdf,
     points: Vec<Vec3>,
     labels: (Vec<[f32; 3]>, Vec<u8>),
     values: Vec<f32>,
@@ -179,10 +178,12 @@ pub fn synthesize(
 
     // Two branches. The union (manifold3d, one thread), then what needs its surface: the
     // signed-distance index and, beside it, the near-surface queries with their labels, then
-    // their signed distances. Beside that, everything else: the salient and uniform sampling,
-    // the style tags, and the queries away from the surface with their labels. Then the
-    // signed distances of those.
+    // the signed distances of all queries. Beside that, everything else: the salient and
+    // uniform sampling, the style tags, and the labels of the queries away from the surface.
     on_stage("union + salient + uniform + labels");
+    // The queries away from the surface need no surface: drawn now, their signed distances
+    // are computed in the union's branch and their labels in the other.
+    let away_queries = away_points(&dense.positions, cfg, seed);
     let (near, away) = rayon::join(
         || -> Result<Near, SynthError> {
             let t0 = Instant::now();
@@ -204,9 +205,10 @@ pub fn synthesize(
             );
             let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
             let t2 = Instant::now();
-            let values = signed_distances(&sdf, &points);
+            let mut values = signed_distances(&sdf, &points);
+            values.extend(signed_distances(&sdf, &away_queries));
             let t_sdf = t2.elapsed().as_secs_f64();
-            Ok(Near { surface, report, sdf, points, labels, values, t_union, t_index, t_sdf })
+            Ok(Near { surface, report, points, labels, values, t_union, t_index, t_sdf })
         },
         || {
             let t0 = Instant::now();
@@ -229,8 +231,7 @@ pub fn synthesize(
             let t_uni = t1.elapsed().as_secs_f64();
             let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
             let t2 = Instant::now();
-            let points = away_points(&dense.positions, cfg, seed);
-            let labels = labeller.label(&points);
+            let labels = labeller.label(&away_queries);
             let t_lab = t2.elapsed().as_secs_f64();
             Away {
                 salient: sal,
@@ -238,7 +239,6 @@ pub fn synthesize(
                 uniform: uni,
                 hair_uniform,
                 tags,
-                points,
                 labels,
                 t_sal,
                 t_uni,
@@ -249,10 +249,9 @@ pub fn synthesize(
     let Near {
         surface,
         report: union_report,
-        sdf,
         mut points,
         labels: (mut orientation, mut class),
-        values: mut sdf_values,
+        values: sdf_values,
         t_union,
         t_index,
         t_sdf: t_near_sdf,
@@ -263,7 +262,6 @@ pub fn synthesize(
         uniform,
         hair_uniform,
         tags,
-        points: away,
         labels: away_labels,
         t_sal,
         t_uni,
@@ -271,20 +269,18 @@ pub fn synthesize(
     } = away;
     times.0.push(("union".into(), t_union));
     times.0.push(("sdf_index".into(), t_index));
-    times.0.push(("near_sdf".into(), t_near_sdf));
+    times.0.push(("sdf".into(), t_near_sdf));
     times.0.push(("salient".into(), t_sal));
     times.0.push(("uniform".into(), t_uni));
     times.0.push(("away_labels".into(), t_lab));
     t = times.record("union_parallel", t);
 
     on_stage("queries");
-    sdf_values.extend(signed_distances(&sdf, &away));
-    drop(sdf);
-    points.extend(away);
+    points.extend(away_queries);
     orientation.extend(away_labels.0);
     class.extend(away_labels.1);
     let bin = bins(&orientation, &class, &shared.anchors);
-    times.record("away_sdf", t);
+    times.record("bins", t);
 
     let counts = serde_json::json!({
         "strands": hair.num_strands(),

@@ -11,7 +11,7 @@ use hairtool_strands::Hairstyle;
 use rand::SeedableRng;
 
 use crate::config::SynthConfig;
-use crate::densify::densify;
+use crate::densify::{densify, DensePoints};
 use crate::fibonacci::fibonacci_sphere;
 use crate::hair_mesh::hair_surface;
 use crate::labels::{bins, Labeller};
@@ -138,20 +138,24 @@ impl StageTimes {
     }
 }
 
-/// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
-/// told the name of each stage as it starts (for progress display).
-pub fn synthesize(
+/// A hairstyle cleaned and densified (SPEC steps 1–2): what needs no bust.
+pub struct Prepared {
+    hair: Hairstyle,
+    cleaning: Cleaning,
+    dense: DensePoints,
+    started: Instant,
+    times: StageTimes,
+}
+
+/// Cleans and densifies a hairstyle (already in the USC frame); an error when no strand is
+/// left.
+pub fn prepare(
     mut hair: Hairstyle,
-    name: &str,
-    source: &str,
-    shared: &Shared,
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
-) -> Result<Tuple, SynthError> {
+) -> Result<Prepared, SynthError> {
     let started = Instant::now();
-    let seed = hairstyle_seed(cfg.seed, name);
     let mut times = StageTimes::default();
-    let mut t = Instant::now();
     on_stage("clean");
     let cleaning = clean(&mut hair);
     if hair.is_empty() {
@@ -162,7 +166,35 @@ pub fn synthesize(
     }
     on_stage("densify");
     let dense = densify(&hair, cfg.densify_step_mm / 1000.0);
-    t = times.record("densify", t);
+    times.record("densify", started);
+    Ok(Prepared { hair, cleaning, dense, started, times })
+}
+
+/// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
+/// told the name of each stage as it starts (for progress display).
+pub fn synthesize(
+    hair: Hairstyle,
+    name: &str,
+    source: &str,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<Tuple, SynthError> {
+    synthesize_prepared(prepare(hair, cfg, on_stage)?, name, source, shared, cfg, on_stage)
+}
+
+/// [`synthesize`] from a [`prepare`]d hairstyle.
+pub fn synthesize_prepared(
+    prepared: Prepared,
+    name: &str,
+    source: &str,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<Tuple, SynthError> {
+    let Prepared { hair, cleaning, dense, started, mut times } = prepared;
+    let seed = hairstyle_seed(cfg.seed, name);
+    let mut t = Instant::now();
     on_stage("hair mesh");
     // The label index beside the hair mesh, whose marching cubes run on one thread.
     let (m_hair, (labeller, t_index)) = rayon::join(
@@ -233,17 +265,7 @@ pub fn synthesize(
             let t2 = Instant::now();
             let labels = labeller.label(&away_queries);
             let t_lab = t2.elapsed().as_secs_f64();
-            Away {
-                salient: sal,
-                salient_ids: ids,
-                uniform: uni,
-                hair_uniform,
-                tags,
-                labels,
-                t_sal,
-                t_uni,
-                t_lab,
-            }
+            Away { salient: sal, salient_ids: ids, uniform: uni, hair_uniform, tags, labels, t_sal, t_uni, t_lab }
         },
     );
     let Near {
@@ -256,17 +278,7 @@ pub fn synthesize(
         t_index,
         t_sdf: t_near_sdf,
     } = near?;
-    let Away {
-        salient,
-        salient_ids,
-        uniform,
-        hair_uniform,
-        tags,
-        labels: away_labels,
-        t_sal,
-        t_uni,
-        t_lab,
-    } = away;
+    let Away { salient, salient_ids, uniform, hair_uniform, tags, labels: away_labels, t_sal, t_uni, t_lab } = away;
     times.0.push(("union".into(), t_union));
     times.0.push(("sdf_index".into(), t_index));
     times.0.push(("sdf".into(), t_near_sdf));

@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::SynthConfig;
 use crate::inputs::Input;
-use crate::pipeline::{synthesize, Shared};
+use crate::pipeline::{prepare, synthesize_prepared, Prepared, Shared};
 
 /// How a collection run behaves.
 #[derive(Debug, Clone)]
@@ -95,8 +95,16 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     }
     let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
     let skipped_existing = inputs.len() - todo.len();
-    let shared =
-        if todo.is_empty() { None } else { Some(Shared::new(bust, cfg).map_err(|e| RunError::Bust(e.to_string()))?) };
+    // The bust is prepared beside reading and densifying the first hairstyle.
+    let (shared, first) = match todo.first() {
+        None => (None, None),
+        Some(input) => {
+            let (shared, first) =
+                rayon::join(|| Shared::new(bust, cfg), || read_prepared(input, preset, cfg, &|_: &str| {}));
+            (Some(shared.map_err(|e| RunError::Bust(e.to_string()))?), Some(first))
+        }
+    };
+    let first = Mutex::new(first);
 
     let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -114,7 +122,9 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(input) = todo.get(k) else { break };
                     let show = |stage: &str| bar.set_message(format!("{} · {stage}", input.name));
-                    match one(input, preset, shared, cfg, &opts.out, &show) {
+                    let ready = if k == 0 { first.lock().ok().and_then(|mut f| f.take()) } else { None };
+                    let prepared = ready.unwrap_or_else(|| read_prepared(input, preset, cfg, &show));
+                    match prepared.and_then(|p| finish(input, p, shared, cfg, &opts.out, &show)) {
                         Ok(()) => written.lock().map(|mut w| w.push(input.name.clone())).unwrap_or(()),
                         Err(reason) => {
                             bar.println(format!("failed: {}: {reason}", input.path.display()));
@@ -157,22 +167,32 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     Ok(RunSummary { written, skipped_existing, failed, seconds: started.elapsed().as_secs_f64(), manifest: merged })
 }
 
-/// Reads, converts and synthesises one hairstyle, writing its tuple; the error is the reason.
-fn one(
+/// Reads, converts, cleans and densifies one hairstyle; the error is the reason.
+fn read_prepared(
     input: &Input,
     preset: FramePreset,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+) -> Result<Prepared, String> {
+    on_stage("read");
+    let (mut hair, _) =
+        read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
+    FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
+    prepare(hair, cfg, on_stage).map_err(|e| format!("{e}, in {}", input.path.to_string_lossy()))
+}
+
+/// Synthesises a prepared hairstyle and writes its tuple; the error is the reason.
+fn finish(
+    input: &Input,
+    prepared: Prepared,
     shared: &Shared,
     cfg: &SynthConfig,
     out: &Path,
     on_stage: &(dyn Fn(&str) + Sync),
 ) -> Result<(), String> {
-    on_stage("read");
-    let (mut hair, _) =
-        read_strands(&input.path, &ReadOptions { non_finite: NonFinitePolicy::Drop }).map_err(|e| e.to_string())?;
-    FrameSpec::preset(preset).apply(&mut hair).map_err(|e| e.to_string())?;
     let source = input.path.to_string_lossy();
-    let tuple =
-        synthesize(hair, &input.name, &source, shared, cfg, on_stage).map_err(|e| format!("{e}, in {source}"))?;
+    let tuple = synthesize_prepared(prepared, &input.name, &source, shared, cfg, on_stage)
+        .map_err(|e| format!("{e}, in {source}"))?;
     on_stage("write");
     let timings = out.join("timings").join(format!("{}.json", input.name));
     hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())

@@ -122,6 +122,19 @@ fn write_1d<'a, T: hdf5::H5Type + bytemuck::Pod>(
 /// datasets to it.
 const DIRECT_ALIGN: usize = 4096;
 
+/// [`write_raw`] without positioned or direct I/O: one piece after the other.
+#[cfg(not(unix))]
+fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
+    use std::io::{Seek, SeekFrom, Write};
+    let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
+    let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
+    for r in raw {
+        file.seek(SeekFrom::Start(r.offset)).map_err(io("writing the arrays"))?;
+        file.write_all(r.bytes).map_err(io("writing the arrays"))?;
+    }
+    Ok(())
+}
+
 /// A block of a direct-I/O buffer (the memory must be aligned too).
 #[derive(Clone, Copy)]
 #[repr(C, align(4096))]
@@ -134,15 +147,21 @@ struct Block([u8; DIRECT_ALIGN]);
 /// keeps a long run's output from filling the page cache. Unaligned tails, and everything when
 /// the file system refuses direct I/O, go through the page cache. The datasets are
 /// native-typed, so their file bytes are their memory bytes.
+#[cfg(unix)]
 fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
     use rayon::prelude::*;
-    use std::os::unix::fs::{FileExt, OpenOptionsExt};
+    use std::os::unix::fs::FileExt;
+    #[cfg(target_os = "linux")]
+    use std::os::unix::fs::OpenOptionsExt;
     if raw.is_empty() {
         return Ok(());
     }
     let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
     let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
+    #[cfg(target_os = "linux")]
     let direct = std::fs::OpenOptions::new().write(true).custom_flags(libc::O_DIRECT).open(path).ok();
+    #[cfg(not(target_os = "linux"))]
+    let direct: Option<std::fs::File> = None;
     const PIECE: usize = 1024 * DIRECT_ALIGN; // 4 MiB
     let pieces: Vec<(u64, &[u8])> = raw
         .iter()

@@ -29,6 +29,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use crate::spatial::{box_distance2, morton3};
+
 /// Most triangles per leaf.
 pub const LEAF: usize = 2;
 
@@ -174,26 +176,6 @@ impl Node {
         child: [LEAF_BIT; ARITY],
         count: [0; ARITY],
     };
-
-    /// Squared distances from `p` to the child boxes (∞ for an empty lane, NaN for a NaN `p`).
-    #[inline(always)]
-    fn distance2(&self, p: [f32; 3]) -> [f32; ARITY] {
-        let mut out = [0f32; ARITY];
-        for (l, o) in out.iter_mut().enumerate() {
-            let axis = |a: usize| {
-                let (below, above) = (self.lo[a][l] - p[a], p[a] - self.hi[a][l]);
-                let m = if below > above { below } else { above };
-                if m > 0.0 {
-                    m
-                } else {
-                    0.0
-                }
-            };
-            let (x, y, z) = (axis(0), axis(1), axis(2));
-            *o = x * x + y * y + z * z;
-        }
-        out
-    }
 }
 
 /// An axis-aligned box.
@@ -233,17 +215,6 @@ pub struct TriangleBvh {
     face_of: Vec<u32>,
 }
 
-/// Spreads the low 21 bits of `v` to every third bit.
-fn spread21(v: u64) -> u64 {
-    let mut x = v & 0x1f_ffff;
-    x = (x | x << 32) & 0x001f_0000_0000_ffff;
-    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
-    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
-    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
-    x = (x | x << 2) & 0x1249_2492_4924_9249;
-    x
-}
-
 impl TriangleBvh {
     /// Indexes the faces of a mesh (`vertices` in metres). Faces with an out-of-range index or
     /// a non-finite corner are left out (they can never be the closest).
@@ -264,7 +235,7 @@ impl TriangleBvh {
             .enumerate()
             .map(|(k, (_, c))| {
                 let g = (((c[0] + c[1] + c[2]) / 3.0 - bounds.lo) * scale).max(Vec3::ZERO);
-                (spread21(g.x as u64) | spread21(g.y as u64) << 1 | spread21(g.z as u64) << 2, k as u32)
+                (morton3([g.x as u64, g.y as u64, g.z as u64]), k as u32)
             })
             .collect();
         keyed.par_sort_unstable();
@@ -298,6 +269,9 @@ impl TriangleBvh {
     /// otherwise, for an empty mesh and for a non-finite `p`). Of several equally close
     /// triangles, one is taken.
     pub fn closest_within(&self, p: Vec3, max_dist_m: f32) -> Option<Closest> {
+        if !p.is_finite() {
+            return None;
+        }
         let q = p.to_array();
         let mut best = if max_dist_m.is_finite() { max_dist_m * max_dist_m } else { f32::INFINITY };
         let mut found: Option<(u32, Vec3, Feature)> = None;
@@ -306,8 +280,8 @@ impl TriangleBvh {
         let mut node = 0u32;
         loop {
             let n = &self.nodes[node as usize];
-            let d = n.distance2(q);
-            // The lanes nearer than the best so far (NaN distances never are), nearest first.
+            let d = box_distance2(&n.lo, &n.hi, q);
+            // The lanes nearer than the best so far, nearest first.
             let mut order = [0usize; ARITY];
             let mut live = 0;
             for (l, &dl) in d.iter().enumerate() {

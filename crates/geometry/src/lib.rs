@@ -10,6 +10,7 @@ pub mod mesh_io;
 pub mod morphology;
 pub mod sampling;
 pub mod sdf;
+pub mod spatial;
 pub mod topology;
 pub mod weld;
 

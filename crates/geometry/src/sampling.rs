@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::sdf::MeshSdf;
+use crate::spatial::morton3;
 use crate::Mesh;
 
 /// Why a mesh's surface cannot be sampled.
@@ -90,16 +91,6 @@ pub fn sample_surface(mesh: &Mesh, n: usize, rng: &mut impl Rng) -> Vec<Vec3> {
 /// Candidates per chunk of [`sample_inside`]; each chunk has its own generator stream.
 const INSIDE_CHUNK: usize = 8192;
 
-/// Spreads the low 10 bits of `v` to every third bit (30-bit Morton keys).
-fn spread10(v: u32) -> u32 {
-    let mut x = v & 0x3ff;
-    x = (x | x << 16) & 0x0300_00ff;
-    x = (x | x << 8) & 0x0300_f00f;
-    x = (x | x << 4) & 0x030c_30c3;
-    x = (x | x << 2) & 0x0924_9249;
-    x
-}
-
 /// Whether each point is inside the closed mesh of `sdf`: the sign of
 /// [`MeshSdf::signed_distance`], as [`MeshSdf::contains`] gives it, computed fast (the two
 /// agree exactly on a clean mesh; next to sliver triangles, where the pseudo-normal sign
@@ -117,7 +108,7 @@ fn inside_flags(sdf: &MeshSdf, points: &[Vec3], lo: Vec3, extent: Vec3) -> Vec<b
         .enumerate()
         .map(|(i, p)| {
             let g = ((*p - lo) * scale).clamp(Vec3::ZERO, Vec3::splat(1023.0));
-            (spread10(g.x as u32) | spread10(g.y as u32) << 1 | spread10(g.z as u32) << 2, i as u32)
+            (morton3([g.x as u64, g.y as u64, g.z as u64]) as u32, i as u32)
         })
         .collect();
     order.sort_unstable();

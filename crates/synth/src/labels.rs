@@ -33,6 +33,7 @@
 //! thread count.
 
 use glam::Vec3;
+use hairtool_geometry::spatial::{box_distance2, morton3};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -79,15 +80,7 @@ const MORTON_BITS: u32 = 10;
 /// The low [`MORTON_BITS`] bits of each coordinate interleaved into a 30-bit Morton code.
 #[inline]
 fn morton30(g: [u32; 3]) -> u64 {
-    let spread = |v: u32| {
-        let mut x = (v & ((1 << MORTON_BITS) - 1)) as u64;
-        x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
-        x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
-        x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
-        x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
-        (x | (x << 2)) & 0x1249_2492_4924_9249
-    };
-    spread(g[0]) | (spread(g[1]) << 1) | (spread(g[2]) << 2)
+    morton3(g.map(|v| u64::from(v & ((1 << MORTON_BITS) - 1))))
 }
 
 /// `ids` reordered along the Morton curve of their `points` over the box `[lo, hi]`, equal
@@ -167,27 +160,11 @@ impl BoxGroup {
         g
     }
 
-    /// Squared distance from `q` to every box ([`Aabb::distance2`] lane by lane).
+    /// Squared distance from `q` to every box (the labeller's `(dx² + dy²) + dz²`, lane by
+    /// lane; queries are finite, boxes finite or the ±∞ of empty lanes).
     #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // lane loops, kept index-shaped for vectorisation
     fn distance2(&self, q: [f32; 3]) -> [f32; WIDTH] {
-        let mut out = [0f32; WIDTH];
-        for l in 0..WIDTH {
-            // Plain comparisons rather than `f32::max` (no NaN here: boxes are finite or the
-            // ±∞ of empty lanes, queries finite), so that the loop compiles to packed min/max.
-            let axis = |a: usize| {
-                let (below, above) = (self.lo[a][l] - q[a], q[a] - self.hi[a][l]);
-                let m = if below > above { below } else { above };
-                if m > 0.0 {
-                    m
-                } else {
-                    0.0
-                }
-            };
-            let (x, y, z) = (axis(0), axis(1), axis(2));
-            out[l] = (x * x + y * y) + z * z;
-        }
-        out
+        box_distance2(&self.lo, &self.hi, q)
     }
 }
 

@@ -18,6 +18,7 @@
 use glam::Vec3;
 use hairtool_geometry::sampling::SurfaceSampler;
 use hairtool_geometry::sdf::MeshSdf;
+use hairtool_geometry::spatial::morton3;
 use hairtool_geometry::Mesh;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -135,17 +136,6 @@ pub fn away_points(dense: &[Vec3], cfg: &SynthConfig, seed: u64) -> Vec<Vec3> {
     out
 }
 
-/// Spreads the low 21 bits of `v` to every third bit (for a 63-bit Morton key).
-fn spread(v: u64) -> u64 {
-    let mut x = v & 0x1f_ffff;
-    x = (x | x << 32) & 0x001f_0000_0000_ffff;
-    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
-    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
-    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
-    x = (x | x << 2) & 0x1249_2492_4924_9249;
-    x
-}
-
 /// Signed distance (negative inside) of every point to the surface of `sdf`, in parallel;
 /// `NaN` for a non-finite point. Exactly [`MeshSdf::signed_distance`] of each point, computed
 /// in Morton order with chained distance bounds (see the module docs).
@@ -167,7 +157,7 @@ pub fn signed_distances(sdf: &MeshSdf, points: &[Vec3]) -> Vec<f32> {
         .map(|(i, p)| {
             let key = if finite(p) {
                 let g = ((*p - lo) * scale).max(Vec3::ZERO);
-                spread(g.x as u64) | spread(g.y as u64) << 1 | spread(g.z as u64) << 2
+                morton3([g.x as u64, g.y as u64, g.z as u64])
             } else {
                 u64::MAX
             };

@@ -32,6 +32,7 @@ use glam::Vec3;
 use hairtool_geometry::boolean::{mesh_boolean_prechecked, BooleanError, BooleanOp};
 use hairtool_geometry::marching_cubes::edge_point;
 use hairtool_geometry::sdf::MeshSdf;
+use hairtool_geometry::spatial::morton3;
 use hairtool_geometry::topology::is_closed_manifold_outward;
 use hairtool_geometry::Mesh;
 use rayon::prelude::*;
@@ -196,18 +197,11 @@ fn split_union(hair: &HairSurface, bust: &Mesh, bust_sdf: &MeshSdf) -> Result<(M
     // `q` than `|d(q)|` less its reach lies wholly on q's side, far from the bust: no query
     // (deep inside the bust, where a closest-point search looks at most of its surface, that is
     // most blocks). The others get a query bounded by `|d(q)| + |p − q|`.
-    let spread = |v: usize| {
-        let mut x = v as u64 & 0x3ff;
-        x = (x | x << 16) & 0x0300_00ff;
-        x = (x | x << 8) & 0x0300_f00f;
-        x = (x | x << 4) & 0x030c_30c3;
-        (x | x << 2) & 0x0924_9249
-    };
     let mut order: Vec<(u64, u32)> = (0..count)
         .into_par_iter()
         .map(|b| {
             let (x, y, z) = (b % n[0], (b / n[0]) % n[1], b / (n[0] * n[1]));
-            (spread(x) | spread(y) << 1 | spread(z) << 2, b as u32)
+            (morton3([x as u64, y as u64, z as u64]), b as u32)
         })
         .collect();
     order.par_sort_unstable();

@@ -30,7 +30,9 @@ use std::collections::{HashMap, HashSet};
 
 use glam::Vec3;
 use hairtool_geometry::boolean::{mesh_boolean_prechecked, BooleanError, BooleanOp};
+use hairtool_geometry::grid::GridSpec;
 use hairtool_geometry::marching_cubes::edge_point;
+use hairtool_geometry::morphology::VoxelGrid;
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::spatial::morton3;
 use hairtool_geometry::topology::is_closed_manifold_outward;
@@ -127,13 +129,7 @@ impl Blocks {
                 for k in 0..self.n[axis] {
                     for i in 0..self.n[u].saturating_sub(1) {
                         for j in 0..self.n[v].saturating_sub(1) {
-                            let at = |di: usize, dj: usize| {
-                                let mut b = [0; 3];
-                                b[axis] = k;
-                                b[u] = i + di;
-                                b[v] = j + dj;
-                                b
-                            };
+                            let at = |di: usize, dj: usize| on_plane(axis, k, i + di, j + dj);
                             let q = [at(0, 0), at(1, 0), at(0, 1), at(1, 1)];
                             let s = q.map(|b| self.near(b));
                             if s[0] == s[3] && s[1] == s[2] && s[0] != s[1] {
@@ -168,6 +164,115 @@ impl Blocks {
                 }
             }
         }
+    }
+}
+
+/// Grid coordinates: `k` along `axis`, `i` and `j` along the next two axes (cyclically).
+fn on_plane(axis: usize, k: usize, i: usize, j: usize) -> [usize; 3] {
+    let mut g = [0; 3];
+    g[axis] = k;
+    g[(axis + 1) % 3] = i;
+    g[(axis + 2) % 3] = j;
+    g
+}
+
+/// The closed solid `C` of the module docs as it is built: the near hair faces, then caps.
+struct CutSolid<'g> {
+    spec: GridSpec,
+    grid: &'g VoxelGrid,
+    vertices: Vec<Vec3>,
+    faces: Vec<[u32; 3]>,
+    /// The near hair vertices by exact position (where the caps meet them).
+    hair_at: HashMap<[u32; 3], u32>,
+    /// Cap corners by grid node index.
+    corners: HashMap<usize, u32>,
+    /// The caps towards outside blocks, by [`tri_key`].
+    out_caps: HashSet<[[u32; 3]; 3]>,
+}
+
+impl CutSolid<'_> {
+    /// The marching-cubes field value at a grid node (inside: −½).
+    fn value(&self, node: [usize; 3]) -> f32 {
+        if self.grid.get(node[0], node[1], node[2]) {
+            -0.5
+        } else {
+            0.5
+        }
+    }
+
+    /// The vertex at a grid node (a cap corner inside the solid).
+    fn corner(&mut self, c: [usize; 3]) -> u32 {
+        let (vertices, spec) = (&mut self.vertices, &self.spec);
+        *self.corners.entry(spec.index(c[0], c[1], c[2])).or_insert_with(|| {
+            vertices.push(spec.node_position(c[0], c[1], c[2]));
+            (vertices.len() - 1) as u32
+        })
+    }
+
+    /// The hair vertex marching cubes put on the grid edge between nodes `a` and `z` (one
+    /// cell apart along `axis`).
+    fn side_point(&self, a: [usize; 3], z: [usize; 3], axis: usize) -> Result<u32, String> {
+        let (lower, upper) = if a[axis] < z[axis] { (a, z) } else { (z, a) };
+        let p = edge_point(&self.spec, lower, axis, self.value(lower), self.value(upper), 0.0);
+        self.hair_at.get(&key(p)).copied().ok_or_else(|| format!("a cap vertex at {p} has no hair vertex"))
+    }
+
+    /// Caps the grid square at `plane` along `axis` whose lowest corner is `ij` on the other
+    /// two axes: the part inside the solid, cut like marching cubes cuts a cube face, facing
+    /// `normal`. `outside`: the square faces an outside block (its caps come back).
+    fn cap_square(
+        &mut self,
+        axis: usize,
+        plane: usize,
+        ij: [usize; 2],
+        normal: Vec3,
+        outside: bool,
+    ) -> Result<(), String> {
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        let node = |di: usize, dj: usize| on_plane(axis, plane, ij[0] + di, ij[1] + dj);
+        // Corners in cyclic order, and the axis of each side (corner k → k + 1).
+        let corners = [node(0, 0), node(1, 0), node(1, 1), node(0, 1)];
+        let side_axis = [u, v, u, v];
+        let inside = corners.map(|c| self.value(c) < 0.0);
+        if !inside.iter().any(|&x| x) {
+            return Ok(());
+        }
+        let crossing = |k: usize| inside[k] != inside[(k + 1) % 4];
+        let side = |cut: &Self, k: usize| cut.side_point(corners[k], corners[(k + 1) % 4], side_axis[k]);
+        let mut polygons: Vec<Vec<u32>> = Vec::new();
+        if (0..4).filter(|&k| crossing(k)).count() == 4 {
+            // Inside corners on one diagonal: one triangle around each.
+            for k in (0..4).filter(|&k| inside[k]) {
+                polygons.push(vec![side(self, (k + 3) % 4)?, self.corner(corners[k]), side(self, k)?]);
+            }
+        } else {
+            let mut poly = Vec::new();
+            for k in 0..4 {
+                if inside[k] {
+                    poly.push(self.corner(corners[k]));
+                }
+                if crossing(k) {
+                    poly.push(side(self, k)?);
+                }
+            }
+            polygons.push(poly);
+        }
+        for poly in polygons {
+            let mut tris: Vec<[u32; 3]> = (1..poly.len() - 1).map(|t| [poly[0], poly[t], poly[t + 1]]).collect();
+            let [a, b, c] = tris[0].map(|x| self.vertices[x as usize]);
+            if (b - a).cross(c - a).dot(normal) < 0.0 {
+                for t in &mut tris {
+                    t.swap(1, 2);
+                }
+            }
+            for t in tris {
+                if outside {
+                    self.out_caps.insert(tri_key(t.map(|x| self.vertices[x as usize])));
+                }
+                self.faces.push(t);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -270,111 +375,42 @@ fn split_union(hair: &HairSurface, bust: &Mesh, bust_sdf: &MeshSdf) -> Result<(M
         }));
     }
     let near_faces = c_faces.len();
-    let at_position: HashMap<[u32; 3], u32> = c_vertices.iter().enumerate().map(|(i, p)| (key(*p), i as u32)).collect();
-    let mut corner_vertex: HashMap<usize, u32> = HashMap::new();
-    let mut out_caps: HashSet<[[u32; 3]; 3]> = HashSet::new();
-    let mut cap_faces = 0usize;
-    let value = |node: [usize; 3]| if grid.get(node[0], node[1], node[2]) { -0.5f32 } else { 0.5 };
-    for bz in 0..n[2] {
-        for by in 0..n[1] {
-            for bx in 0..n[0] {
-                let b = [bx, by, bz];
-                if !blocks.near(b) {
-                    continue;
-                }
-                for (axis, up) in (0..3).flat_map(|a| [(a, false), (a, true)]) {
-                    let other = if up { b[axis] + 1 } else { b[axis].wrapping_sub(1) };
-                    if other >= n[axis] {
-                        continue; // the grid's border: no solid there
-                    }
-                    let mut nb = b;
-                    nb[axis] = other;
-                    let kind = blocks.class[blocks.index(nb)];
-                    if kind == NEAR {
-                        continue;
-                    }
-                    let plane = if up { ((b[axis] + 1) * BLOCK).min(cubes[axis]) } else { b[axis] * BLOCK };
-                    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
-                    let range = |a: usize| b[a] * BLOCK..((b[a] + 1) * BLOCK).min(cubes[a]);
-                    let mut normal = Vec3::ZERO;
-                    normal[axis] = if up { 1.0 } else { -1.0 };
-                    for i in range(u) {
-                        for j in range(v) {
-                            let node = |di: usize, dj: usize| {
-                                let mut p = [0; 3];
-                                p[axis] = plane;
-                                p[u] = i + di;
-                                p[v] = j + dj;
-                                p
-                            };
-                            // Corners in cyclic order and the axis of each side (corner k → k+1).
-                            let corners = [node(0, 0), node(1, 0), node(1, 1), node(0, 1)];
-                            let side_axis = [u, v, u, v];
-                            let inside = corners.map(|c| value(c) < 0.0);
-                            if !inside.iter().any(|&x| x) {
-                                continue;
-                            }
-                            let mut corner_id = |c: [usize; 3]| {
-                                *corner_vertex.entry(spec.index(c[0], c[1], c[2])).or_insert_with(|| {
-                                    c_vertices.push(spec.node_position(c[0], c[1], c[2]));
-                                    (c_vertices.len() - 1) as u32
-                                })
-                            };
-                            let side_point = |k: usize| -> Result<u32, String> {
-                                let (a, z) = (corners[k], corners[(k + 1) % 4]);
-                                let lower = if a[side_axis[k]] < z[side_axis[k]] { a } else { z };
-                                let upper = if lower == a { z } else { a };
-                                let p = edge_point(&spec, lower, side_axis[k], value(lower), value(upper), 0.0);
-                                at_position.get(&key(p)).copied().ok_or_else(|| {
-                                    format!("a cap vertex at {p} has no hair vertex (block {b:?}, axis {axis})")
-                                })
-                            };
-                            let crossing = |k: usize| inside[k] != inside[(k + 1) % 4];
-                            let mut polygons: Vec<Vec<u32>> = Vec::new();
-                            if (0..4).filter(|&k| crossing(k)).count() == 4 {
-                                // Inside corners on one diagonal: one triangle around each.
-                                for k in (0..4).filter(|&k| inside[k]) {
-                                    polygons.push(vec![
-                                        side_point((k + 3) % 4)?,
-                                        corner_id(corners[k]),
-                                        side_point(k)?,
-                                    ]);
-                                }
-                            } else {
-                                let mut poly = Vec::new();
-                                for k in 0..4 {
-                                    if inside[k] {
-                                        poly.push(corner_id(corners[k]));
-                                    }
-                                    if crossing(k) {
-                                        poly.push(side_point(k)?);
-                                    }
-                                }
-                                polygons.push(poly);
-                            }
-                            for poly in polygons {
-                                let mut tris: Vec<[u32; 3]> =
-                                    (1..poly.len() - 1).map(|t| [poly[0], poly[t], poly[t + 1]]).collect();
-                                let [a, bb, c] = tris[0].map(|x| c_vertices[x as usize]);
-                                if (bb - a).cross(c - a).dot(normal) < 0.0 {
-                                    for t in &mut tris {
-                                        t.swap(1, 2);
-                                    }
-                                }
-                                for t in tris {
-                                    if kind == OUT {
-                                        out_caps.insert(tri_key(t.map(|x| c_vertices[x as usize])));
-                                    }
-                                    c_faces.push(t);
-                                    cap_faces += 1;
-                                }
-                            }
-                        }
-                    }
+    let hair_at = c_vertices.iter().enumerate().map(|(i, p)| (key(*p), i as u32)).collect();
+    let mut cut = CutSolid {
+        spec,
+        grid,
+        vertices: c_vertices,
+        faces: c_faces,
+        hair_at,
+        corners: HashMap::new(),
+        out_caps: HashSet::new(),
+    };
+    for (index, _) in blocks.class.iter().enumerate().filter(|(_, &c)| c == NEAR) {
+        let b = [index % n[0], (index / n[0]) % n[1], index / (n[0] * n[1])];
+        for (axis, up) in (0..3).flat_map(|a| [(a, false), (a, true)]) {
+            let other = if up { b[axis] + 1 } else { b[axis].wrapping_sub(1) };
+            if other >= n[axis] {
+                continue; // the grid's border: no solid there
+            }
+            let mut nb = b;
+            nb[axis] = other;
+            let kind = blocks.class[blocks.index(nb)];
+            if kind == NEAR {
+                continue;
+            }
+            let plane = if up { ((b[axis] + 1) * BLOCK).min(cubes[axis]) } else { b[axis] * BLOCK };
+            let range = |a: usize| b[a] * BLOCK..((b[a] + 1) * BLOCK).min(cubes[a]);
+            let mut normal = Vec3::ZERO;
+            normal[axis] = if up { 1.0 } else { -1.0 };
+            for i in range((axis + 1) % 3) {
+                for j in range((axis + 2) % 3) {
+                    cut.cap_square(axis, plane, [i, j], normal, kind == OUT)?;
                 }
             }
         }
     }
+    let CutSolid { vertices: c_vertices, faces: c_faces, out_caps, .. } = cut;
+    let cap_faces = c_faces.len() - near_faces;
     let passed = face_class.iter().filter(|&&c| c == OUT).count();
     let report = UnionReport {
         hair_faces_in_boolean: near_faces,

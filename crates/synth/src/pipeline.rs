@@ -102,9 +102,7 @@ struct Away {
     tags: serde_json::Value,
     /// Labels of the queries away from the surface.
     labels: (Vec<[f32; 3]>, Vec<u8>),
-    t_sal: f64,
-    t_uni: f64,
-    t_lab: f64,
+    times: StageTimes,
 }
 
 /// What the pipeline computes after the union, in its branch (see [`synthesize`]).
@@ -113,20 +111,38 @@ struct Near {
     report: crate::union::UnionReport,
     points: Vec<Vec3>,
     labels: (Vec<[f32; 3]>, Vec<u8>),
+    /// Signed distances of `points`, then of the queries away from the surface.
     values: Vec<f32>,
-    t_union: f64,
-    t_index: f64,
-    t_sdf: f64,
+    times: StageTimes,
 }
 
 /// Names and seconds of the stages, in order.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct StageTimes(pub Vec<(String, f64)>);
 
+/// `f()` and the wall seconds it took.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let out = f();
+    (out, t.elapsed().as_secs_f64())
+}
+
 impl StageTimes {
+    fn push(&mut self, name: &str, seconds: f64) {
+        self.0.push((name.to_string(), seconds));
+    }
+
+    /// Records the seconds since `since` as stage `name`; returns now.
     fn record(&mut self, name: &str, since: Instant) -> Instant {
-        self.0.push((name.to_string(), since.elapsed().as_secs_f64()));
+        self.push(name, since.elapsed().as_secs_f64());
         Instant::now()
+    }
+
+    /// Runs `f` as stage `name`.
+    fn time<T>(&mut self, name: &str, f: impl FnOnce() -> T) -> T {
+        let (out, seconds) = timed(f);
+        self.push(name, seconds);
+        out
     }
 
     pub fn to_json(&self) -> serde_json::Value {
@@ -199,13 +215,10 @@ pub fn synthesize_prepared(
     // The label index beside the hair mesh, whose marching cubes run on one thread.
     let (m_hair, (labeller, t_index)) = rayon::join(
         || hair_surface(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
-        || {
-            let t0 = Instant::now();
-            (Labeller::new(&dense, &shared.bust_points), t0.elapsed().as_secs_f64())
-        },
+        || timed(|| Labeller::new(&dense, &shared.bust_points)),
     );
     let m_hair = m_hair.map_err(|e| SynthError::HairMesh(e.to_string()))?;
-    times.0.push(("label_index".into(), t_index));
+    times.push("label_index", t_index);
     t = times.record("hair_mesh", t);
 
     // Two branches. The union (manifold3d, one thread), then what needs its surface: the
@@ -218,11 +231,11 @@ pub fn synthesize_prepared(
     let away_queries = away_points(&dense.positions, cfg, seed);
     let (near, away) = rayon::join(
         || -> Result<Near, SynthError> {
-            let t0 = Instant::now();
+            let mut times = StageTimes::default();
             // Both inputs are checked already: the hair mesh by `hair_surface`, the bust at load.
-            let (surface, report) = hair_bust_union(&m_hair, &shared.bust, &shared.bust_sdf)
+            let (surface, report) = times
+                .time("union", || hair_bust_union(&m_hair, &shared.bust, &shared.bust_sdf))
                 .map_err(|e| SynthError::Union(e.to_string()))?;
-            let t_union = t0.elapsed().as_secs_f64();
             // Indexing the surface beside drawing and labelling the near-surface queries.
             let ((points, labels), (sdf, t_index)) = rayon::join(
                 || {
@@ -230,42 +243,42 @@ pub fn synthesize_prepared(
                     let labels = labeller.label(&near);
                     (near, labels)
                 },
-                || {
-                    let t1 = Instant::now();
-                    (MeshSdf::new(&surface), t1.elapsed().as_secs_f64())
-                },
+                || timed(|| MeshSdf::new(&surface)),
             );
+            times.push("sdf_index", t_index);
             let sdf = sdf.map_err(|e| SynthError::Sdf(e.to_string()))?;
-            let t2 = Instant::now();
-            let mut values = signed_distances(&sdf, &points);
-            values.extend(signed_distances(&sdf, &away_queries));
-            let t_sdf = t2.elapsed().as_secs_f64();
-            Ok(Near { surface, report, points, labels, values, t_union, t_index, t_sdf })
+            let values = times.time("sdf", || {
+                let mut values = signed_distances(&sdf, &points);
+                values.extend(signed_distances(&sdf, &away_queries));
+                values
+            });
+            Ok(Near { surface, report, points, labels, values, times })
         },
         || {
-            let t0 = Instant::now();
-            let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
-            let sal = salient_points(&hair, &ids, cfg.salient_points);
-            let t_sal = t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            let mut uni = uniform_hair_points(
-                &dense,
-                Vec3::from(cfg.box_min_m),
-                Vec3::from(cfg.box_max_m),
-                cfg.uniform_cell_mm / 1000.0,
-                cfg.keep_dist_mm / 1000.0,
-            );
-            let hair_uniform = uni.len();
-            // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer twice
-            // its size.
-            uni.reserve_exact(shared.bust_points.len());
-            uni.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
-            let t_uni = t1.elapsed().as_secs_f64();
+            let mut times = StageTimes::default();
+            let (salient_ids, salient) = times.time("salient", || {
+                let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
+                let points = salient_points(&hair, &ids, cfg.salient_points);
+                (ids, points)
+            });
+            let (uniform, hair_uniform) = times.time("uniform", || {
+                let mut uni = uniform_hair_points(
+                    &dense,
+                    Vec3::from(cfg.box_min_m),
+                    Vec3::from(cfg.box_max_m),
+                    cfg.uniform_cell_mm / 1000.0,
+                    cfg.keep_dist_mm / 1000.0,
+                );
+                let hair_uniform = uni.len();
+                // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer
+                // twice its size.
+                uni.reserve_exact(shared.bust_points.len());
+                uni.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
+                (uni, hair_uniform)
+            });
             let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
-            let t2 = Instant::now();
-            let labels = labeller.label(&away_queries);
-            let t_lab = t2.elapsed().as_secs_f64();
-            Away { salient: sal, salient_ids: ids, uniform: uni, hair_uniform, tags, labels, t_sal, t_uni, t_lab }
+            let labels = times.time("away_labels", || labeller.label(&away_queries));
+            Away { salient, salient_ids, uniform, hair_uniform, tags, labels, times }
         },
     );
     let Near {
@@ -274,17 +287,11 @@ pub fn synthesize_prepared(
         mut points,
         labels: (mut orientation, mut class),
         values: sdf_values,
-        t_union,
-        t_index,
-        t_sdf: t_near_sdf,
+        times: near_times,
     } = near?;
-    let Away { salient, salient_ids, uniform, hair_uniform, tags, labels: away_labels, t_sal, t_uni, t_lab } = away;
-    times.0.push(("union".into(), t_union));
-    times.0.push(("sdf_index".into(), t_index));
-    times.0.push(("sdf".into(), t_near_sdf));
-    times.0.push(("salient".into(), t_sal));
-    times.0.push(("uniform".into(), t_uni));
-    times.0.push(("away_labels".into(), t_lab));
+    let Away { salient, salient_ids, uniform, hair_uniform, tags, labels: away_labels, times: away_times } = away;
+    times.0.extend(near_times.0);
+    times.0.extend(away_times.0);
     t = times.record("union_parallel", t);
 
     on_stage("queries");
@@ -309,7 +316,7 @@ pub fn synthesize_prepared(
         "uniform": uniform.len(),
         "queries": points.len(),
     });
-    times.0.push(("total".into(), started.elapsed().as_secs_f64()));
+    times.push("total", started.elapsed().as_secs_f64());
     Ok(Tuple {
         info: TupleInfo {
             name: name.to_string(),

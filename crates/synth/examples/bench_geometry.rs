@@ -181,6 +181,12 @@ fn main() -> anyhow::Result<()> {
         "signed_distances    {t_sdf:7.3} s (cpu {c_sdf:.2} s)   {} inside",
         d.iter().filter(|v| **v < 0.0).count()
     );
+    // Labels of the same queries: the labeller's index, then nearest labelled points.
+    let (labeller, t_lab_index, c_lab_index) =
+        best_of(runs, || hairtool_synth::labels::Labeller::new(&dense, &bust_points));
+    let (_, t_lab, c_lab) = best_of(runs, || labeller.label(&points));
+    println!("Labeller::new       {t_lab_index:7.3} s (cpu {c_lab_index:.2} s)   {} labelled points", labeller.len());
+    println!("Labeller::label     {t_lab:7.3} s (cpu {c_lab:.2} s)");
     if compare {
         let t = Instant::now();
         let plain: Vec<f32> = points.par_iter().map(|p| sdf.signed_distance(*p)).collect();

@@ -25,6 +25,14 @@
 //! (Tried and dropped: batching nearby queries into one traversal — Morton jumps make the
 //! batch boxes large, 20× slower; 4- or 16-wide nodes; AVX2 code generation — all slower.)
 //!
+//! Most of the pipeline's queries lie among the points (jittered hair points, near-surface
+//! points), where the tree's descent is most of the cost. The tree therefore also records
+//! where each coarse Morton cell's run of points starts ([`crate::point_grid`]), and a query
+//! first searches the cells around its own; only when that cannot certify the answer (73 %
+//! of the pipeline's 500 k queries are certified) does it descend the tree, from the best
+//! point found. On the pipeline's queries of `wavy_10k`, one thread: 0.70 → 0.49–0.50 s, the
+//! index 0.01 s longer to build.
+//!
 //! **Exact and deterministic**: the answer is the labelled point with the smallest
 //! `(d², index)`, `d²` in f32 as `(dx² + dy²) + dz²`, labelled points indexed dense first,
 //! then bust (hair wins exact ties). Box distances use the same rounding and are never above
@@ -38,6 +46,7 @@ use rayon::prelude::*;
 
 use crate::densify::DensePoints;
 use crate::fibonacci::AnchorLookup;
+use crate::point_grid::MortonCells;
 
 /// Class of a labelled bust sample.
 pub const CLASS_BUST: u8 = 0;
@@ -52,6 +61,26 @@ const QUERY_CHUNK: usize = 2048;
 pub fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
     let (x, y, z) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
     (x * x + y * y) + z * z
+}
+
+/// A labelled point found for a query: its squared distance, index and position
+/// (`id == u32::MAX` for none yet).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Found {
+    pub d2: f32,
+    pub id: u32,
+    pub point: [f32; 3],
+}
+
+impl Found {
+    /// Nothing found (infinitely far).
+    pub const NONE: Self = Self { d2: f32::INFINITY, id: u32::MAX, point: [f32::NAN; 3] };
+
+    /// The labelled point `id` at `point`, as a starting bound for the query `q`.
+    #[inline]
+    pub fn at(q: [f32; 3], id: u32, point: [f32; 3]) -> Self {
+        Self { d2: distance2(point, q), id, point }
+    }
 }
 
 /// An axis-aligned box.
@@ -83,11 +112,19 @@ fn morton30(g: [u32; 3]) -> u64 {
     morton3(g.map(|v| u64::from(v & ((1 << MORTON_BITS) - 1))))
 }
 
-/// `ids` reordered along the Morton curve of their `points` over the box `[lo, hi]`, equal
-/// codes in input order (a counting pass on the top 10 bits, then parallel sorts).
-fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u32> {
+/// The scale of the Morton coordinates over the box `[lo, hi]`: `(p − lo) · scale` spans
+/// `[0, 2^MORTON_BITS − 1]`.
+fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
-    let scale: [f32; 3] = std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20));
+    std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20))
+}
+
+/// `ids` sorted along the Morton curve of their `points` over the box `[lo, hi]` (equal codes
+/// in input order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then
+/// parallel sorts).
+fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u64> {
+    let max = ((1u32 << MORTON_BITS) - 1) as f32;
+    let scale = morton_scale(lo, hi);
     let keys: Vec<u64> = points
         .par_iter()
         .zip(ids.par_iter())
@@ -123,8 +160,7 @@ fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) ->
         rest = tail;
     }
     buckets.into_par_iter().for_each(|b| b.sort_unstable());
-    let keys = sorted;
-    keys.into_iter().map(|k| k as u32).collect()
+    sorted
 }
 
 /// Bounding box of points.
@@ -188,6 +224,8 @@ pub struct PointTree {
     /// leaves, the children of level-`k` node `j` are the level-`(k − 1)` nodes in
     /// `levels[k − 1][j]`; the last level is a single group.
     levels: Vec<Vec<BoxGroup>>,
+    /// Where each coarse Morton cell's points start: the fast path for near queries.
+    cells: Option<MortonCells>,
     len: usize,
 }
 
@@ -197,17 +235,25 @@ impl PointTree {
     pub fn new(points: &[[f32; 3]]) -> Self {
         let n = points.len();
         if n == 0 {
-            return Self { leaves: Vec::new(), levels: Vec::new(), len: 0 };
+            return Self { leaves: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
         }
         let bounds = bounds_of(points);
         let ids: Vec<u32> = (0..n as u32).collect();
         let order = morton_order(points, &ids, bounds.lo, bounds.hi);
         drop(ids);
+        let cells = MortonCells::new(
+            order.iter().map(|k| k >> 32),
+            n,
+            MORTON_BITS,
+            bounds.lo,
+            morton_scale(bounds.lo, bounds.hi),
+        );
         let leaves: Vec<PointGroup> = order
             .par_chunks(WIDTH)
             .map(|c| {
                 let mut g = PointGroup { p: [[f32::NAN; WIDTH]; 3], id: [u32::MAX; WIDTH] };
-                for (l, &i) in c.iter().enumerate() {
+                for (l, &key) in c.iter().enumerate() {
+                    let i = key as u32;
                     for (a, v) in points[i as usize].iter().enumerate() {
                         g.p[a][l] = *v;
                     }
@@ -240,7 +286,7 @@ impl PointTree {
             }
             boxes = boxes.par_chunks(WIDTH).map(|c| c.iter().fold(Aabb::EMPTY, |b, x| b.union(*x))).collect();
         }
-        Self { leaves, levels, len: n }
+        Self { leaves, levels, cells, len: n }
     }
 
     /// Number of points.
@@ -256,30 +302,27 @@ impl PointTree {
     /// The point with the smallest `(d², index)` from `q`: `(index, d²)`; `None` for an empty
     /// tree.
     pub fn nearest(&self, q: [f32; 3]) -> Option<(u32, f32)> {
-        self.search(q, None).map(|s| {
-            let g = &self.leaves[s / WIDTH];
-            let l = s % WIDTH;
-            (g.id[l], distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q))
+        let best = self.search_from(q, Found::NONE);
+        (best.id != u32::MAX).then_some((best.id, best.d2))
+    }
+
+    /// Improves `best` with the points in the Morton cells around `q`; true when `best` is then
+    /// certainly what [`Self::search_from`] would give (see [`crate::point_grid`]).
+    pub fn search_near(&self, q: [f32; 3], best: &mut Found) -> bool {
+        self.cells.as_ref().is_some_and(|cells| {
+            cells.search(q, best, |s| {
+                let (g, l) = (&self.leaves[s / WIDTH], s % WIDTH);
+                ([g.p[0][l], g.p[1][l], g.p[2][l]], g.id[l])
+            })
         })
     }
 
-    /// Caller index of the point in `slot` (position in Morton order).
-    #[inline]
-    fn id(&self, slot: usize) -> u32 {
-        self.leaves[slot / WIDTH].id[slot % WIDTH]
-    }
-
-    /// Like [`Self::nearest`], returning the answer's slot (position in Morton order);
-    /// `start` is any slot, whose distance bounds the search from the outset (the answer of a
-    /// nearby query makes a tight bound). The answer does not depend on `start`.
-    fn search(&self, q: [f32; 3], start: Option<usize>) -> Option<usize> {
-        let top = self.levels.len().checked_sub(1)?;
-        // (d², caller index, slot) of the best so far.
-        let mut best = (f32::INFINITY, u32::MAX, usize::MAX);
-        if let Some(s) = start.filter(|&s| s < self.len) {
-            let (g, l) = (&self.leaves[s / WIDTH], s % WIDTH);
-            best = (distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q), g.id[l], s);
-        }
+    /// The point with the smallest `(d², index)` from `q`, or `best` when none beats it:
+    /// `best` is any labelled point (or [`Found::NONE`]), whose distance bounds the search from
+    /// the outset (the answer of a nearby query makes a tight bound); the answer is the same
+    /// whichever labelled point `best` is.
+    pub fn search_from(&self, q: [f32; 3], mut best: Found) -> Found {
+        let Some(top) = self.levels.len().checked_sub(1) else { return best };
         // (box d², level, node), nearest on top; a fixed array (no allocation per query).
         let mut stack = [(0f32, 0u32, 0u32); STACK];
         let mut len = 0usize;
@@ -304,11 +347,11 @@ impl PointTree {
                 }
             }
         };
-        push_children(&mut stack, &mut len, &self.levels[top][0], top as u32, 0, best.0);
+        push_children(&mut stack, &mut len, &self.levels[top][0], top as u32, 0, best.d2);
         while len > 0 {
             len -= 1;
             let (bd, level, j) = stack[len];
-            if bd > best.0 {
+            if bd > best.d2 {
                 continue;
             }
             if level == 0 {
@@ -319,12 +362,12 @@ impl PointTree {
                 }
                 // Most leaves improve nothing: one packed minimum decides (NaN lanes lose).
                 let nearest = d.iter().fold(f32::INFINITY, |m, &x| if x < m { x } else { m });
-                if nearest > best.0 {
+                if nearest > best.d2 {
                     continue;
                 }
                 for (l, (&dl, &id)) in d.iter().zip(&g.id).enumerate() {
-                    if dl < best.0 || (dl == best.0 && id < best.1) {
-                        best = (dl, id, j as usize * WIDTH + l);
+                    if dl < best.d2 || (dl == best.d2 && id < best.id) {
+                        best = Found { d2: dl, id, point: [g.p[0][l], g.p[1][l], g.p[2][l]] };
                     }
                 }
                 continue;
@@ -335,10 +378,10 @@ impl PointTree {
                 &self.levels[level as usize - 1][j as usize],
                 level - 1,
                 j * WIDTH as u32,
-                best.0,
+                best.d2,
             );
         }
-        (best.2 != usize::MAX).then_some(best.2)
+        best
     }
 }
 
@@ -416,15 +459,23 @@ impl Labeller {
         let finite: Vec<[f32; 3]> = points.iter().filter(|p| p.is_finite()).map(|p| p.to_array()).collect();
         let index: Vec<u32> = (0..points.len() as u32).filter(|&i| points[i as usize].is_finite()).collect();
         let bounds = bounds_of(&finite);
-        let order = morton_order(&finite, &index, bounds.lo, bounds.hi);
+        let order: Vec<u32> =
+            morton_order(&finite, &index, bounds.lo, bounds.hi).into_iter().map(|k| k as u32).collect();
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
-                let mut previous = None;
+                let mut previous = Found::NONE;
                 chunk.iter().map(move |&i| {
-                    let slot = self.tree.search(points[i as usize].to_array(), previous);
-                    previous = slot;
-                    (i, slot.map_or(u32::MAX, |s| self.tree.id(s)))
+                    let q = points[i as usize].to_array();
+                    // The previous answer bounds the search; the grid answers most queries,
+                    // the tree the rest, from the best the grid found.
+                    let mut best =
+                        if previous.id == u32::MAX { previous } else { Found::at(q, previous.id, previous.point) };
+                    if !self.tree.search_near(q, &mut best) {
+                        best = self.tree.search_from(q, best);
+                    }
+                    previous = best;
+                    (i, best.id)
                 })
             })
             .collect();
@@ -494,15 +545,74 @@ mod tests {
             let q = if k % 2 == 0 { random_points(1, -0.5, 0.5, &mut rng)[0].to_array() } else { pts[k % pts.len()] };
             let want = linear_nearest(q, &pts);
             assert_eq!(tree.nearest(q), Some(want), "query {q:?}");
-            for start in [Some(0), Some(k % pts.len()), Some(usize::MAX)] {
-                let s = tree.search(q, start).unwrap();
-                assert_eq!(tree.id(s), want.0, "query {q:?} from {start:?}");
+            for start in [Some(0), Some(k % pts.len()), None] {
+                let from = start.map_or(Found::NONE, |s| Found::at(q, s as u32, pts[s]));
+                let found = tree.search_from(q, from);
+                assert_eq!((found.id, found.d2), want, "query {q:?} from {start:?}");
+                assert_eq!(found.point, pts[want.0 as usize]);
             }
             let nn = kd.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
             assert_eq!(distance2(pts[nn.item as usize], q), want.1);
         }
         assert_eq!(PointTree::new(&[]).nearest([0.0; 3]), None);
         assert_eq!(PointTree::new(&[[1.0, 2.0, 3.0]]).nearest([0.0; 3]), Some((0, 14.0)));
+    }
+
+    #[test]
+    fn near_cell_search_certifies_only_the_true_answer() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // Strand-like runs of points in a shell, duplicates (ties) and a far outlier.
+        let mut pts: Vec<[f32; 3]> = (0..20_000)
+            .map(|i| {
+                let t = (i % 100) as f32 * 0.001;
+                let (u, v) = ((i / 100) as f32 * 0.37, (i / 100) as f32 * 0.11);
+                [0.1 * u.cos() + t, 0.1 * u.sin(), 0.05 * v.sin() + t * 0.5]
+            })
+            .collect();
+        pts.extend_from_within(500..600);
+        pts.push([0.9, -0.7, 0.4]);
+        let tree = PointTree::new(&pts);
+        let queries: Vec<[f32; 3]> = (0..3000)
+            .map(|k| {
+                let p = pts[rng.random_range(0..pts.len())];
+                let s = [0.0005, 0.003, 0.02, 0.3][k % 4];
+                std::array::from_fn(|a| p[a] + rng.random_range(-s..s))
+            })
+            .chain((0..200).map(|k| pts[k * 7]))
+            .collect();
+        let mut certified = 0;
+        for (k, q) in queries.iter().enumerate() {
+            let want = linear_nearest(*q, &pts);
+            // From nothing, from a far point and from the answer itself.
+            for start in [None, Some(k % pts.len()), Some(want.0 as usize)] {
+                let mut best = start.map_or(Found::NONE, |s| Found::at(*q, s as u32, pts[s]));
+                if tree.search_near(*q, &mut best) {
+                    assert_eq!((best.id, best.d2), want, "query {q:?} from {start:?}");
+                    assert_eq!(best.point, pts[want.0 as usize]);
+                    certified += 1;
+                } else if best.id != u32::MAX {
+                    // Whatever it found is a real point at its distance.
+                    assert_eq!(best.d2, distance2(pts[best.id as usize], *q));
+                }
+                assert_eq!(tree.search_from(*q, best).id, want.0);
+            }
+        }
+        // The near queries are answered by the cells alone.
+        assert!(certified > queries.len(), "{certified} of {} certified", 3 * queries.len());
+        // A single point, and a flat set: queries on both sides and beyond the border.
+        let one = PointTree::new(&[[1.0, 2.0, 3.0]]);
+        let mut best = Found::NONE;
+        assert!(one.search_near([1.0, 2.0, 3.0], &mut best));
+        assert_eq!((best.id, best.d2), (0, 0.0));
+        let flat: Vec<[f32; 3]> = (0..900).map(|i| [(i % 30) as f32 * 0.01, (i / 30) as f32 * 0.01, 0.5]).collect();
+        let tree = PointTree::new(&flat);
+        for i in 0..400 {
+            let q = [(i % 20) as f32 * 0.017 - 0.02, (i / 20) as f32 * 0.016 - 0.01, 0.5 + (i % 3) as f32 * 1e-3];
+            let mut best = Found::NONE;
+            if tree.search_near(q, &mut best) {
+                assert_eq!((best.id, best.d2), linear_nearest(q, &flat));
+            }
+        }
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod inputs;
 pub mod kmeans;
 pub mod labels;
 pub mod pipeline;
+pub mod point_grid;
 pub mod queries;
 pub mod run;
 pub mod salient;

@@ -21,7 +21,7 @@
 //! Morton coordinate and may sit a few ulps outside its geometric cell), so a skipped cell or
 //! an unvisited point can never hold the answer or a tie.
 
-use hairtool_geometry::spatial::morton3;
+use hairtool_geometry::spatial::spread21;
 
 use crate::labels::{distance2, Found};
 
@@ -158,19 +158,22 @@ impl MortonCells {
             if far(gx2, best) {
                 continue;
             }
+            let mx = spread21(x as u64);
             for y in y0..=y1 {
                 let gy = self.gap(q[1], 1, y);
                 let gxy = gx2 + gy * gy;
                 if far(gxy, best) {
                     continue;
                 }
+                // The Morton code of (x, y, z), its x and y bits spread once per row.
+                let mxy = mx | spread21(y as u64) << 1;
                 let on_shell = (x - c[0]).abs() == r || (y - c[1]).abs() == r;
                 let mut visit = |z: i64| {
                     let gz = self.gap(q[2], 2, z);
                     if far(gxy + gz * gz, best) {
                         return;
                     }
-                    let m = morton3([x as u64, y as u64, z as u64]) as usize;
+                    let m = (mxy | spread21(z as u64) << 2) as usize;
                     for s in self.start[m] as usize..self.start[m + 1] as usize {
                         let (p, id) = point(s);
                         let d = distance2(p, q);

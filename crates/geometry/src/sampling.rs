@@ -101,7 +101,53 @@ const INSIDE_CHUNK: usize = 8192;
 /// `q` holds no surface) and needs no query; the others get a query bounded by
 /// `|d(q)| + |p − q|`. Deep inside a round solid, where a nearest-triangle search has to look
 /// at most of the mesh, that turns most queries into none.
-fn inside_flags(sdf: &MeshSdf, points: &[Vec3], lo: Vec3, extent: Vec3) -> Vec<bool> {
+/// Cells per axis of [`CellSides`].
+const SIDE_CELLS: usize = 32;
+
+/// Which side of the surface whole cells of a box lie on: a coarse grid over the box whose
+/// cells are certainly inside (`-1`) or outside (`1`) when the signed distance of their centre
+/// exceeds their half-diagonal (with a margin); `0` near the surface.
+struct CellSides {
+    lo: Vec3,
+    inv_cell: Vec3,
+    side: Vec<i8>,
+}
+
+impl CellSides {
+    fn new(sdf: &MeshSdf, lo: Vec3, extent: Vec3) -> Self {
+        let n = SIDE_CELLS;
+        let cell = extent / n as f32;
+        // The margin covers the rounding of a point's cell index (a point may sit a
+        // thousandth of a cell outside its cell) and of the distance.
+        let reach = (cell * 0.5).length() * (1.0 + 4e-3) + 1e-6;
+        let side = (0..n * n * n)
+            .into_par_iter()
+            .map(|k| {
+                let c =
+                    lo + cell * Vec3::new((k / (n * n)) as f32 + 0.5, ((k / n) % n) as f32 + 0.5, (k % n) as f32 + 0.5);
+                match sdf.signed_distance(c) {
+                    d if d < -reach => -1,
+                    d if d > reach => 1,
+                    _ => 0,
+                }
+            })
+            .collect();
+        Self { lo, inv_cell: Vec3::splat(n as f32) / extent.max(Vec3::splat(1e-30)), side }
+    }
+
+    /// The side of the cell of `p` (0: unknown).
+    #[inline]
+    fn of(&self, p: Vec3) -> i8 {
+        let g = ((p - self.lo) * self.inv_cell).floor();
+        let n = SIDE_CELLS as f32;
+        if !(g.cmpge(Vec3::ZERO).all() && g.cmplt(Vec3::splat(n)).all()) {
+            return 0;
+        }
+        self.side[(g.x as usize * SIDE_CELLS + g.y as usize) * SIDE_CELLS + g.z as usize]
+    }
+}
+
+fn inside_flags(sdf: &MeshSdf, sides: Option<&CellSides>, points: &[Vec3], lo: Vec3, extent: Vec3) -> Vec<bool> {
     let scale = Vec3::splat(1023.0) / extent.max(Vec3::splat(1e-30));
     let mut order: Vec<(u32, u32)> = points
         .iter()
@@ -116,6 +162,13 @@ fn inside_flags(sdf: &MeshSdf, points: &[Vec3], lo: Vec3, extent: Vec3) -> Vec<b
     let mut last: Option<(Vec3, f32)> = None;
     for &(_, i) in &order {
         let p = points[i as usize];
+        match sides.map_or(0, |s| s.of(p)) {
+            0 => {}
+            side => {
+                inside[i as usize] = side < 0;
+                continue;
+            }
+        }
         let d = match last {
             Some((q, dq)) => {
                 let gap = (p - q).length();
@@ -154,12 +207,14 @@ pub fn sample_inside(mesh: &Mesh, sdf: &MeshSdf, n: usize, rng: &mut impl Rng) -
     if n == 0 || !extent.is_finite() || extent.min_element() <= 0.0 || mesh.faces.is_empty() {
         return Vec::new();
     }
+    // Whole cells far from the surface decide their candidates at once.
+    let sides = CellSides::new(sdf, lo, extent);
     let chunk = |c: u64| -> Vec<Vec3> {
         let mut r = ChaCha8Rng::seed_from_u64(seed);
         r.set_stream(c);
         let candidates: Vec<Vec3> =
             (0..INSIDE_CHUNK).map(|_| lo + extent * Vec3::new(r.random(), r.random(), r.random())).collect();
-        let inside = inside_flags(sdf, &candidates, lo, extent);
+        let inside = inside_flags(sdf, Some(&sides), &candidates, lo, extent);
         candidates.into_iter().zip(inside).filter_map(|(p, ok)| ok.then_some(p)).collect()
     };
     let mut out: Vec<Vec3> = Vec::with_capacity(n);
@@ -273,13 +328,19 @@ mod tests {
                 (0..n).map(|_| lo + (hi - lo) * Vec3::new(r.random(), r.random(), r.random())).collect();
             (pts, lo, hi - lo)
         };
-        // On a clean mesh the shortcuts give exactly `contains`.
+        // On a clean mesh the shortcuts (the previous point's distance, the cells far from the
+        // surface) give exactly `contains`.
         for m in [voxel_ball(20.0, 0.005), cube()] {
             let sdf = MeshSdf::new(&m).unwrap();
             let (pts, lo, ext) = random(&m, 20_000);
-            let flags = inside_flags(&sdf, &pts, lo, ext);
-            assert!(pts.iter().zip(&flags).all(|(p, f)| sdf.contains(*p) == *f));
-            assert!(flags.iter().any(|f| *f) && flags.iter().any(|f| !*f));
+            let sides = CellSides::new(&sdf, lo, ext);
+            let decided = pts.iter().filter(|p| sides.of(**p) != 0).count();
+            assert!(decided > pts.len() / 2, "{decided} of {} decided by their cell", pts.len());
+            for cells in [None, Some(&sides)] {
+                let flags = inside_flags(&sdf, cells, &pts, lo, ext);
+                assert!(pts.iter().zip(&flags).all(|(p, f)| sdf.contains(*p) == *f));
+                assert!(flags.iter().any(|f| *f) && flags.iter().any(|f| !*f));
+            }
         }
         // A marching-cubes sphere of an SDF has sliver triangles where the surface passes
         // through grid nodes, and `contains` can be wrong next to them; the flags must still be
@@ -287,7 +348,7 @@ mod tests {
         let m = sphere(0.1);
         let sdf = MeshSdf::new(&m).unwrap();
         let (pts, lo, ext) = random(&m, 20_000);
-        let flags = inside_flags(&sdf, &pts, lo, ext);
+        let flags = inside_flags(&sdf, Some(&CellSides::new(&sdf, lo, ext)), &pts, lo, ext);
         for (p, f) in pts.iter().zip(&flags) {
             if (p.length() - 0.1).abs() > 0.001 {
                 assert_eq!(*f, p.length() < 0.1, "at {p}");

@@ -22,8 +22,8 @@
 //! `min` on the packed `d² bits << 32 | index` (a total order: nearest first, lower index on
 //! ties, so the result does not depend on the thread count or schedule).
 //!
-//! Work and memory go slab by slab: the dense points are bucketed (counting sort) by the
-//! 8-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
+//! Work and memory go slab by slab: the dense points are bucketed (in parallel chunks, each
+//! keeping index order) by the 8-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
 //! dense array over its own y/z bounding box only (≈ 5 MB at the defaults; never an array over
 //! the whole 49 M-cell box) and keeps the reached cells, so no atomics are needed. Output rows
 //! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
@@ -33,7 +33,8 @@
 //! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
 //! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells, 2 shared cores):
 //! scatter 0.3–0.4 s, the same 3 196 319 rows as the kiddo version (5.2 s: 6 M candidate
-//! queries) and as the peer within 0.01 % (its densify differs slightly); peak memory of the
+//! queries) and as the peer within 0.01 % (its densify differs slightly); session 7: 0.28–0.33 →
+//! 0.21–0.24 s (the z offsets once per point, each cell row one slice, parallel bucketing); peak memory of the
 //! scatter is the output (90 MB) plus ~80 MB of temporaries.
 
 use glam::{DVec3, Vec3};
@@ -44,6 +45,8 @@ use crate::densify::DensePoints;
 
 /// Cells along x of the slabs the scatter works on, one slab per task.
 const SLAB: usize = 8;
+/// Dense points per parallel bucketing task of the scatter.
+const BUCKET_CHUNK: usize = 1 << 16;
 /// Marks a cell no dense point reached.
 const EMPTY: u64 = u64::MAX;
 /// Tolerance (in cells) of the dims' `ceil`, so that a box a whole number of cells wide in
@@ -187,43 +190,34 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
     let keep2 = keep_m * keep_m;
     let slabs = grid.dims[0].div_ceil(SLAB);
 
-    // Bucket the points by slab (a point reaches one or two slabs): counting sort.
-    let reach_x: Vec<(u32, u32)> = dense
-        .par_iter()
-        .map(|p| match p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
-            Some([a, b]) => ((a / SLAB) as u32, (b / SLAB) as u32),
-            None => (1, 0),
+    // Bucket the points by slab (a point reaches one or two slabs), chunk by chunk in
+    // parallel; a slab's points are its lists of every chunk in turn, ascending index.
+    let parts: Vec<Vec<Vec<u32>>> = dense
+        .par_chunks(BUCKET_CHUNK)
+        .enumerate()
+        .map(|(c, chunk)| {
+            let mut per = vec![Vec::new(); slabs];
+            for (j, p) in chunk.iter().enumerate() {
+                if let Some([a, b]) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
+                    for list in &mut per[a / SLAB..=b / SLAB] {
+                        list.push((c * BUCKET_CHUNK + j) as u32);
+                    }
+                }
+            }
+            per
         })
         .collect();
-    let mut start = vec![0usize; slabs + 1];
-    for &(a, b) in &reach_x {
-        for s in a..=b {
-            start[s as usize + 1] += 1;
-        }
-    }
-    for s in 0..slabs {
-        start[s + 1] += start[s];
-    }
-    let mut members = vec![0u32; start[slabs]];
-    let mut fill = start.clone();
-    for (i, &(a, b)) in reach_x.iter().enumerate() {
-        for s in a..=b {
-            members[fill[s as usize]] = i as u32;
-            fill[s as usize] += 1;
-        }
-    }
-    drop(reach_x);
 
     (0..slabs)
         .into_par_iter()
-        .filter(|&s| start[s + 1] > start[s])
+        .filter(|&s| parts.iter().any(|per| !per[s].is_empty()))
         .map(|s| {
-            let pts = &members[start[s]..start[s + 1]];
+            let members = || parts.iter().flat_map(move |per| per[s].iter().copied());
             let x0 = s * SLAB;
             let nx = SLAB.min(grid.dims[0] - x0);
             // The slab's y/z box: the reach of its points' bounding box.
             let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
-            for &i in pts {
+            for i in members() {
                 lo = lo.min(dense[i as usize]);
                 hi = hi.max(dense[i as usize]);
             }
@@ -235,7 +229,8 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             let (ry, rz) = (range(1), range(2));
             let (ny, nz) = (ry[1] - ry[0] + 1, rz[1] - rz[0] + 1);
             let mut cells = vec![EMPTY; nx * ny * nz];
-            for &i in pts {
+            let mut ez: Vec<f32> = Vec::with_capacity(8);
+            for i in members() {
                 let p = dense[i as usize];
                 let Some(r) = grid.reach_of(p, keep_cells) else { continue };
                 // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
@@ -243,6 +238,10 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                     let d = grid.centres[a][c] - p[a];
                     d * d
                 };
+                // The z offsets once per point; each (x, y) row of cells is one slice.
+                let (z0, z1) = (r[2][0], r[2][1]);
+                ez.clear();
+                ez.extend((z0..=z1).map(|ck| sq(2, ck)));
                 for ci in r[0][0].max(x0)..=r[0][1].min(x0 + nx - 1) {
                     let ex = sq(0, ci);
                     for cj in r[1][0]..=r[1][1] {
@@ -250,12 +249,11 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                         if exy >= keep2 {
                             continue;
                         }
-                        let base = ((ci - x0) * ny + (cj - ry[0])) * nz;
-                        for ck in r[2][0]..=r[2][1] {
-                            let d2 = exy + sq(2, ck);
+                        let base = ((ci - x0) * ny + (cj - ry[0])) * nz + z0 - rz[0];
+                        for (slot, &e) in cells[base..base + ez.len()].iter_mut().zip(&ez) {
+                            let d2 = exy + e;
                             // Branch-free: about half the cells fail the test, at random.
                             let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-                            let slot = &mut cells[base + ck - rz[0]];
                             *slot = (*slot).min(packed);
                         }
                     }

@@ -50,31 +50,63 @@ impl PseudoNormals {
                 (b - a).cross(c - a).try_normalize().unwrap_or(Vec3::ZERO)
             })
             .collect();
+        // The corner angles in parallel; the sums in face order, as before.
+        let angles: Vec<[f32; 3]> = faces
+            .par_iter()
+            .zip(unit.par_iter())
+            .map(|(f, n)| {
+                if *n == Vec3::ZERO {
+                    return [0.0; 3];
+                }
+                let (a, b, c) = (corner(f, 0), corner(f, 1), corner(f, 2));
+                [(b - a).angle_between(c - a), (a - b).angle_between(c - b), (b - c).angle_between(a - c)]
+            })
+            .collect();
         let mut vertex = vec![Vec3::ZERO; vertices.len()];
-        for (f, n) in faces.iter().zip(&unit) {
+        for ((f, n), angle) in faces.iter().zip(&unit).zip(&angles) {
             if *n == Vec3::ZERO {
                 continue;
             }
-            let (a, b, c) = (corner(f, 0), corner(f, 1), corner(f, 2));
-            let angles = [(b - a).angle_between(c - a), (a - b).angle_between(c - b), (b - c).angle_between(a - c)];
-            for (k, angle) in angles.into_iter().enumerate() {
+            for k in 0..3 {
                 if let Some(v) = vertex.get_mut(f[k] as usize) {
-                    *v += *n * angle;
+                    *v += *n * angle[k];
                 }
             }
         }
-        // Half-edges keyed by their undirected edge, sorted so that the faces of an edge meet.
-        let mut half: Vec<(u64, u32)> = faces
-            .par_iter()
-            .enumerate()
-            .flat_map_iter(|(i, f)| {
-                (0..3).map(move |k| {
-                    let (a, b) = (f[k], f[(k + 1) % 3]);
-                    ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), (i * 3 + k) as u32)
-                })
-            })
-            .collect();
-        half.par_sort_unstable();
+        drop(angles);
+        // The half-edges of each undirected edge meet in the bucket of its lower vertex
+        // (a counting sort); each bucket is sorted by the upper vertex, then the half-edge, so
+        // the faces of an edge are summed in half-edge order.
+        let buckets = faces.iter().flatten().map(|&v| v as usize + 1).max().unwrap_or(0);
+        let mut start = vec![0u32; buckets + 1];
+        for f in faces {
+            for k in 0..3 {
+                start[f[k].min(f[(k + 1) % 3]) as usize + 1] += 1;
+            }
+        }
+        for v in 0..buckets {
+            start[v + 1] += start[v];
+        }
+        let mut fill = start.clone();
+        let mut half = vec![(0u64, 0u32); faces.len() * 3];
+        for (i, f) in faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                let slot = &mut fill[a.min(b) as usize];
+                half[*slot as usize] = ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), (i * 3 + k) as u32);
+                *slot += 1;
+            }
+        }
+        drop(fill);
+        let mut groups: Vec<&mut [(u64, u32)]> = Vec::with_capacity(buckets);
+        let mut rest = half.as_mut_slice();
+        for v in 0..buckets {
+            let (head, tail) = rest.split_at_mut((start[v + 1] - start[v]) as usize);
+            groups.push(head);
+            rest = tail;
+        }
+        groups.par_iter_mut().for_each(|g| g.sort_unstable());
+        drop(groups);
         let mut edges = vec![[Vec3::ZERO; 3]; faces.len()];
         for group in half.chunk_by(|x, y| x.0 == y.0) {
             let sum: Vec3 = group.iter().map(|&(_, h)| unit[h as usize / 3]).sum();

@@ -29,7 +29,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::spatial::{box_distance2, morton3};
+use crate::spatial::{box_distance2, morton3, sort_keyed};
 
 /// Most triangles per leaf.
 pub const LEAF: usize = 2;
@@ -238,7 +238,7 @@ impl TriangleBvh {
                 (morton3([g.x as u64, g.y as u64, g.z as u64]), k as u32)
             })
             .collect();
-        keyed.par_sort_unstable();
+        sort_keyed(&mut keyed, 63);
         let (tris, face_of): (Vec<Tri>, Vec<u32>) = keyed
             .par_iter()
             .map(|&(_, k)| {

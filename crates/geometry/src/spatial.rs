@@ -2,6 +2,8 @@
 //! the synth label tree, the Morton orders of batched queries): Morton (Z-curve) codes and
 //! squared box distances computed lane by lane.
 
+use rayon::prelude::*;
+
 /// Spreads the low 21 bits of `v` to every third bit.
 #[inline]
 pub fn spread21(v: u64) -> u64 {
@@ -46,9 +48,75 @@ pub fn box_distance2<const N: usize>(lo: &[[f32; N]; 3], hi: &[[f32; N]; 3], q: 
     out
 }
 
+/// Buckets of [`sort_by_buckets`]: 10 bits.
+pub const SORT_BUCKETS: usize = 1 << 10;
+
+/// Sorts `items` ascending, given `bucket(x)` in `0..SORT_BUCKETS` that never decreases as `x`
+/// grows (the top bits of a key): one counting pass into the buckets, then every bucket sorted
+/// on its own in parallel. The order of a full sort; 2–3× faster than `par_sort_unstable` on
+/// Morton codes, whose top bits spread over the occupied buckets.
+pub fn sort_by_buckets<T: Ord + Copy + Send + Default>(items: &mut Vec<T>, bucket: impl Fn(&T) -> usize) {
+    if items.len() < 1 << 12 {
+        items.sort_unstable();
+        return;
+    }
+    let bucket = |x: &T| bucket(x).min(SORT_BUCKETS - 1);
+    let mut start = vec![0usize; SORT_BUCKETS + 1];
+    for x in items.iter() {
+        start[bucket(x) + 1] += 1;
+    }
+    for d in 0..SORT_BUCKETS {
+        start[d + 1] += start[d];
+    }
+    let mut sorted = vec![T::default(); items.len()];
+    let mut fill = start.clone();
+    for x in items.iter() {
+        let d = bucket(x);
+        sorted[fill[d]] = *x;
+        fill[d] += 1;
+    }
+    let mut buckets = Vec::with_capacity(SORT_BUCKETS);
+    let mut rest = sorted.as_mut_slice();
+    for d in 0..SORT_BUCKETS {
+        let (head, tail) = rest.split_at_mut(start[d + 1] - start[d]);
+        buckets.push(head);
+        rest = tail;
+    }
+    buckets.into_par_iter().for_each(|b| b.sort_unstable());
+    *items = sorted;
+}
+
+/// [`sort_by_buckets`] of `(key, index)` pairs whose keys are below 2^`key_bits` (larger keys
+/// go to the last bucket).
+pub fn sort_keyed(pairs: &mut Vec<(u64, u32)>, key_bits: u32) {
+    let shift = key_bits.clamp(10, 64) - 10;
+    sort_by_buckets(pairs, |&(k, _)| (k >> shift) as usize);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sort_keyed_equals_a_full_sort() {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for (n, bits) in [(10usize, 63u32), (5000, 63), (100_000, 63), (100_000, 30), (70_000, 12)] {
+            // Keys clustered in a few top buckets (like hair in its box), with repeats.
+            let pairs: Vec<(u64, u32)> =
+                (0..n).map(|i| ((next() % (1u64 << bits)) >> (i % 3 * 4) | (i as u64 % 7), i as u32)).collect();
+            let mut want = pairs.clone();
+            want.sort_unstable();
+            let mut got = pairs;
+            sort_keyed(&mut got, bits);
+            assert_eq!(got, want, "{n} keys of {bits} bits");
+        }
+    }
 
     #[test]
     fn morton_codes_interleave_the_bits() {

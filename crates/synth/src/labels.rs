@@ -41,7 +41,7 @@
 //! thread count.
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, morton3};
+use hairtool_geometry::spatial::{box_distance2, morton3, sort_by_buckets};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -125,42 +125,17 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
 fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u64> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
     let scale = morton_scale(lo, hi);
-    let keys: Vec<u64> = points
+    let mut keys: Vec<u64> = points
         .par_iter()
         .zip(ids.par_iter())
         .map(|(p, &i)| {
             (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
         })
         .collect();
-    // Most significant digit first (one serial counting pass), then every bucket sorted on
-    // its own in parallel; keys are unique (the index is in the low bits), so the order is
-    // fully determined.
-    const DIGIT: u32 = MORTON_BITS;
-    let shift = 32 + 2 * DIGIT;
-    let mut start = vec![0usize; (1 << DIGIT) + 1];
-    for k in &keys {
-        start[(k >> shift) as usize + 1] += 1;
-    }
-    for d in 0..1 << DIGIT {
-        start[d + 1] += start[d];
-    }
-    let mut sorted = vec![0u64; keys.len()];
-    let mut fill = start.clone();
-    for &k in &keys {
-        let d = (k >> shift) as usize;
-        sorted[fill[d]] = k;
-        fill[d] += 1;
-    }
-    drop(keys);
-    let mut buckets = Vec::with_capacity(1 << DIGIT);
-    let mut rest = sorted.as_mut_slice();
-    for d in 0..1 << DIGIT {
-        let (head, tail) = rest.split_at_mut(start[d + 1] - start[d]);
-        buckets.push(head);
-        rest = tail;
-    }
-    buckets.into_par_iter().for_each(|b| b.sort_unstable());
-    sorted
+    // Keys are unique (the index is in the low bits), so the order is fully determined.
+    let shift = 32 + 3 * MORTON_BITS - 10;
+    sort_by_buckets(&mut keys, |k| (k >> shift) as usize);
+    keys
 }
 
 /// Bounding box of points.

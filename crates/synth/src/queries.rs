@@ -18,7 +18,7 @@
 use glam::Vec3;
 use hairtool_geometry::sampling::SurfaceSampler;
 use hairtool_geometry::sdf::MeshSdf;
-use hairtool_geometry::spatial::morton3;
+use hairtool_geometry::spatial::{morton3, sort_keyed};
 use hairtool_geometry::Mesh;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -164,7 +164,8 @@ pub fn signed_distances(sdf: &MeshSdf, points: &[Vec3]) -> Vec<f32> {
             (key, i as u32)
         })
         .collect();
-    order.par_sort_unstable();
+    // Non-finite points (key u64::MAX) sort last.
+    sort_keyed(&mut order, 63);
     let mut sorted = vec![f32::NAN; points.len()];
     sorted.par_chunks_mut(SDF_CHUNK).zip(order.par_chunks(SDF_CHUNK)).for_each(|(out, idx)| {
         // The previous point's closest surface point.

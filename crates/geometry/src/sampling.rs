@@ -138,7 +138,8 @@ impl CellSides {
     /// The side of the cell of `p` (0: unknown).
     #[inline]
     fn of(&self, p: Vec3) -> i8 {
-        let g = ((p - self.lo) * self.inv_cell).floor();
+        // Truncation is the floor here: only non-negative values get through.
+        let g = (p - self.lo) * self.inv_cell;
         let n = SIDE_CELLS as f32;
         if !(g.cmpge(Vec3::ZERO).all() && g.cmplt(Vec3::splat(n)).all()) {
             return 0;

@@ -80,8 +80,10 @@ pub fn point_occupancy(dense: &[Vec3], voxel_m: f32, pad_voxels: usize) -> Resul
         .map(|chunk| {
             let mut g = VoxelGrid::new(origin, voxel_m, dims);
             for p in chunk {
-                let v = ((*p - lo) / voxel_m).floor();
-                // Clamped: rounding can put a point a hair outside the padded range.
+                let v = (*p - lo) / voxel_m;
+                // `as usize` truncates: the floor of a non-negative value (no libm `floorf`
+                // call per coordinate on baseline x86-64). Clamped: rounding can put a point a
+                // hair outside the padded range.
                 let at = |c: f32, a: usize| (c.max(0.0) as usize).min(dims[a] - 1);
                 g.set(at(v.x, 0), at(v.y, 1), at(v.z, 2), true);
             }

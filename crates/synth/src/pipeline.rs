@@ -17,7 +17,7 @@ use crate::hair_mesh::hair_surface;
 use crate::labels::{bins, Labeller};
 use crate::queries::{away_points, near_surface_points, signed_distances};
 use crate::salient::{salient_points, salient_strands};
-use crate::uniform::uniform_hair_points;
+use crate::uniform::uniform_cloud;
 use crate::union::hair_bust_union;
 
 /// Why one hairstyle could not be synthesised.
@@ -262,19 +262,14 @@ pub fn synthesize_prepared(
                 (ids, points)
             });
             let (uniform, hair_uniform) = times.time("uniform", || {
-                let mut uni = uniform_hair_points(
+                uniform_cloud(
                     &dense,
                     Vec3::from(cfg.box_min_m),
                     Vec3::from(cfg.box_max_m),
                     cfg.uniform_cell_mm / 1000.0,
                     cfg.keep_dist_mm / 1000.0,
-                );
-                let hair_uniform = uni.len();
-                // Exactly: a doubling growth would copy the 90 MB hair cloud into a buffer
-                // twice its size.
-                uni.reserve_exact(shared.bust_points.len());
-                uni.extend(shared.bust_points.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
-                (uni, hair_uniform)
+                    &shared.bust_points,
+                )
             });
             let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
             let labels = times.time("away_labels", || labeller.label(&away_queries));

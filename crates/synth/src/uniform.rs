@@ -266,9 +266,15 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
 }
 
 /// Fills one output element per kept cell, in C order, slabs in parallel.
-fn emit_all<T: Send + Copy + Default>(slabs: &[Slab], make: impl Fn([usize; 3], u32, f32) -> T + Sync) -> Vec<T> {
+/// `extra` more rows of room are reserved at once (growing the ~90 MB cloud later would copy it).
+fn emit_all<T: Send + Copy + Default>(
+    slabs: &[Slab],
+    extra: usize,
+    make: impl Fn([usize; 3], u32, f32) -> T + Sync,
+) -> Vec<T> {
     let total: usize = slabs.iter().map(|s| s.kept.len()).sum();
-    let mut out = vec![T::default(); total];
+    let mut out = Vec::with_capacity(total + extra);
+    out.resize(total, T::default());
     let mut parts = Vec::with_capacity(slabs.len());
     let mut rest = out.as_mut_slice();
     for s in slabs {
@@ -289,7 +295,7 @@ fn emit_all<T: Send + Copy + Default>(slabs: &[Slab], make: impl Fn([usize; 3], 
 /// ignored. This is the scatter of the module docs.
 pub fn nearest_within(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<([usize; 3], u32, f32)> {
     let slabs = scatter(dense, grid, keep_m);
-    emit_all(&slabs, |c, i, d2| (c, i, d2))
+    emit_all(&slabs, 0, |c, i, d2| (c, i, d2))
 }
 
 /// Row `[x, y, z, tx, ty, tz, 1.0]` of a kept cell.
@@ -315,7 +321,30 @@ pub fn uniform_hair_points(
     // Positions without a tangent (a malformed `DensePoints`) are left out.
     let n = dense.positions.len().min(dense.tangents.len());
     let slabs = scatter(&dense.positions[..n], &grid, keep_m);
-    emit_all(&slabs, |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+    emit_all(&slabs, 0, |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+}
+
+/// The whole uniform cloud of a tuple: [`uniform_hair_points`], then the `bust` samples as rows
+/// `[x, y, z, 0, 0, 0, 0]`, in one allocation; also the number of hair rows.
+pub fn uniform_cloud(
+    dense: &DensePoints,
+    box_min: Vec3,
+    box_max: Vec3,
+    cell_m: f32,
+    keep_m: f32,
+    bust: &[Vec3],
+) -> (Vec<[f32; 7]>, usize) {
+    let n = dense.positions.len().min(dense.tangents.len());
+    let mut rows = match UniformGrid::new(box_min, box_max, cell_m) {
+        Some(grid) => {
+            let slabs = scatter(&dense.positions[..n], &grid, keep_m);
+            emit_all(&slabs, bust.len(), |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+        }
+        None => Vec::with_capacity(bust.len()),
+    };
+    let hair = rows.len();
+    rows.extend(bust.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
+    (rows, hair)
 }
 
 /// The candidate cells of the peer: cells holding a dense point (clipped into the grid),
@@ -445,6 +474,20 @@ mod tests {
             let (_, d) = linear_nearest(q, &dense.positions);
             assert!((centre_distance2(q, dense.positions[nn.item as usize]) - d).abs() <= 1e-6 * d.max(1e-12), "{q}");
         }
+    }
+
+    #[test]
+    fn the_cloud_is_the_hair_rows_then_the_bust_rows() {
+        let (lo, hi) = (Vec3::new(-0.05, 1.0, -0.05), Vec3::new(0.05, 1.1, 0.06));
+        let dense = random_dense(5_000, lo + 0.01, hi - 0.01, 5);
+        let bust = [Vec3::new(0.0, 1.05, 0.0), Vec3::new(0.01, 1.02, -0.01)];
+        let hair = uniform_hair_points(&dense, lo, hi, 0.002, 0.002);
+        let (rows, n) = uniform_cloud(&dense, lo, hi, 0.002, 0.002, &bust);
+        assert_eq!(n, hair.len());
+        assert_eq!(rows[..n], hair[..]);
+        assert_eq!(rows[n..], [[0.0, 1.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.01, 1.02, -0.01, 0.0, 0.0, 0.0, 0.0]]);
+        // An unusable grid keeps the bust rows.
+        assert_eq!(uniform_cloud(&dense, lo, hi, 0.0, 0.002, &bust).0.len(), 2);
     }
 
     #[test]

@@ -317,11 +317,7 @@ pub fn uniform_hair_points(
     cell_m: f32,
     keep_m: f32,
 ) -> Vec<[f32; 7]> {
-    let Some(grid) = UniformGrid::new(box_min, box_max, cell_m) else { return Vec::new() };
-    // Positions without a tangent (a malformed `DensePoints`) are left out.
-    let n = dense.positions.len().min(dense.tangents.len());
-    let slabs = scatter(&dense.positions[..n], &grid, keep_m);
-    emit_all(&slabs, 0, |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+    uniform_cloud(dense, box_min, box_max, cell_m, keep_m, &[]).0
 }
 
 /// The whole uniform cloud of a tuple: [`uniform_hair_points`], then the `bust` samples as rows
@@ -334,6 +330,7 @@ pub fn uniform_cloud(
     keep_m: f32,
     bust: &[Vec3],
 ) -> (Vec<[f32; 7]>, usize) {
+    // Positions without a tangent (a malformed `DensePoints`) are left out.
     let n = dense.positions.len().min(dense.tangents.len());
     let mut rows = match UniformGrid::new(box_min, box_max, cell_m) {
         Some(grid) => {

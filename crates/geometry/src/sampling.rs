@@ -91,16 +91,6 @@ pub fn sample_surface(mesh: &Mesh, n: usize, rng: &mut impl Rng) -> Vec<Vec3> {
 /// Candidates per chunk of [`sample_inside`]; each chunk has its own generator stream.
 const INSIDE_CHUNK: usize = 8192;
 
-/// Whether each point is inside the closed mesh of `sdf`: the sign of
-/// [`MeshSdf::signed_distance`], as [`MeshSdf::contains`] gives it, computed fast (the two
-/// agree exactly on a clean mesh; next to sliver triangles, where the pseudo-normal sign
-/// itself can be wrong, a point inside a ball certified by a farther query gets the right
-/// answer where `contains` might not). The points are
-/// visited in Morton order within `lo .. lo + extent`; a point closer to the last queried
-/// point `q` than `|d(q)|` lies on the same side as `q` (the ball of radius `|d(q)|` around
-/// `q` holds no surface) and needs no query; the others get a query bounded by
-/// `|d(q)| + |p − q|`. Deep inside a round solid, where a nearest-triangle search has to look
-/// at most of the mesh, that turns most queries into none.
 /// Cells per axis of [`CellSides`].
 const SIDE_CELLS: usize = 32;
 
@@ -148,28 +138,34 @@ impl CellSides {
     }
 }
 
+/// Whether each point is inside the closed mesh of `sdf`: the sign of
+/// [`MeshSdf::signed_distance`], as [`MeshSdf::contains`] gives it, computed fast (the two
+/// agree exactly on a clean mesh; next to sliver triangles, where the pseudo-normal sign
+/// itself can be wrong, a point inside a ball certified by a farther query gets the right
+/// answer where `contains` might not). Points in a cell of `sides` whose side is certain
+/// need no query. The others are visited in Morton order within `lo .. lo + extent`; a point
+/// closer to the last queried point `q` than `|d(q)|` lies on the same side as `q` (the ball
+/// of radius `|d(q)|` around `q` holds no surface) and needs no query; the rest get a query
+/// bounded by `|d(q)| + |p − q|`. Deep inside a round solid, where a nearest-triangle search
+/// has to look at most of the mesh, that turns most queries into none.
 fn inside_flags(sdf: &MeshSdf, sides: Option<&CellSides>, points: &[Vec3], lo: Vec3, extent: Vec3) -> Vec<bool> {
     let scale = Vec3::splat(1023.0) / extent.max(Vec3::splat(1e-30));
-    let mut order: Vec<(u32, u32)> = points
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let g = ((*p - lo) * scale).clamp(Vec3::ZERO, Vec3::splat(1023.0));
-            (morton3([g.x as u64, g.y as u64, g.z as u64]) as u32, i as u32)
-        })
-        .collect();
-    order.sort_unstable();
     let mut inside = vec![false; points.len()];
+    // Points in a decided cell are settled at once; only the others are ordered and queried.
+    let mut order: Vec<(u32, u32)> = Vec::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        match sides.map_or(0, |s| s.of(*p)) {
+            0 => {
+                let g = ((*p - lo) * scale).clamp(Vec3::ZERO, Vec3::splat(1023.0));
+                order.push((morton3([g.x as u64, g.y as u64, g.z as u64]) as u32, i as u32));
+            }
+            side => inside[i] = side < 0,
+        }
+    }
+    order.sort_unstable();
     let mut last: Option<(Vec3, f32)> = None;
     for &(_, i) in &order {
         let p = points[i as usize];
-        match sides.map_or(0, |s| s.of(p)) {
-            0 => {}
-            side => {
-                inside[i as usize] = side < 0;
-                continue;
-            }
-        }
         let d = match last {
             Some((q, dq)) => {
                 let gap = (p - q).length();

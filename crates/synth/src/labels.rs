@@ -81,6 +81,25 @@ impl Found {
     pub fn at(q: [f32; 3], id: u32, point: [f32; 3]) -> Self {
         Self { d2: distance2(point, q), id, point }
     }
+
+    /// The same point as a starting bound for another query `q` ([`Found::NONE`] stays none).
+    #[inline]
+    pub fn for_query(self, q: [f32; 3]) -> Self {
+        if self.id == u32::MAX {
+            self
+        } else {
+            Self::at(q, self.id, self.point)
+        }
+    }
+
+    /// Takes labelled point `id` at `point`, `d2` from the query, if it beats the best so far:
+    /// the smallest `(d², index)`, the one rule of every search here.
+    #[inline]
+    pub fn offer(&mut self, d2: f32, id: u32, point: [f32; 3]) {
+        if d2 < self.d2 || (d2 == self.d2 && id < self.id) {
+            *self = Self { d2, id, point };
+        }
+    }
 }
 
 /// An axis-aligned box.
@@ -119,12 +138,11 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
     std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20))
 }
 
-/// `ids` sorted along the Morton curve of their `points` over the box `[lo, hi]` (equal codes
-/// in input order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then
+/// `ids` sorted along the Morton curve of their `points`, Morton coordinates `(p − lo) ·
+/// scale` ([`morton_scale`]; equal codes in input order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then
 /// parallel sorts).
-fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], hi: [f32; 3]) -> Vec<u64> {
+fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
-    let scale = morton_scale(lo, hi);
     let mut keys: Vec<u64> = points
         .par_iter()
         .zip(ids.par_iter())
@@ -214,15 +232,10 @@ impl PointTree {
         }
         let bounds = bounds_of(points);
         let ids: Vec<u32> = (0..n as u32).collect();
-        let order = morton_order(points, &ids, bounds.lo, bounds.hi);
+        let scale = morton_scale(bounds.lo, bounds.hi);
+        let order = morton_order(points, &ids, bounds.lo, scale);
         drop(ids);
-        let cells = MortonCells::new(
-            order.iter().map(|k| k >> 32),
-            n,
-            MORTON_BITS,
-            bounds.lo,
-            morton_scale(bounds.lo, bounds.hi),
-        );
+        let cells = MortonCells::new(order.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
         let leaves: Vec<PointGroup> = order
             .par_chunks(WIDTH)
             .map(|c| {
@@ -341,9 +354,7 @@ impl PointTree {
                     continue;
                 }
                 for (l, (&dl, &id)) in d.iter().zip(&g.id).enumerate() {
-                    if dl < best.d2 || (dl == best.d2 && id < best.id) {
-                        best = Found { d2: dl, id, point: [g.p[0][l], g.p[1][l], g.p[2][l]] };
-                    }
+                    best.offer(dl, id, [g.p[0][l], g.p[1][l], g.p[2][l]]);
                 }
                 continue;
             }
@@ -434,8 +445,8 @@ impl Labeller {
         let finite: Vec<[f32; 3]> = points.iter().filter(|p| p.is_finite()).map(|p| p.to_array()).collect();
         let index: Vec<u32> = (0..points.len() as u32).filter(|&i| points[i as usize].is_finite()).collect();
         let bounds = bounds_of(&finite);
-        let order: Vec<u32> =
-            morton_order(&finite, &index, bounds.lo, bounds.hi).into_iter().map(|k| k as u32).collect();
+        let scale = morton_scale(bounds.lo, bounds.hi);
+        let order: Vec<u32> = morton_order(&finite, &index, bounds.lo, scale).into_iter().map(|k| k as u32).collect();
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
@@ -444,8 +455,7 @@ impl Labeller {
                     let q = points[i as usize].to_array();
                     // The previous answer bounds the search; the grid answers most queries,
                     // the tree the rest, from the best the grid found.
-                    let mut best =
-                        if previous.id == u32::MAX { previous } else { Found::at(q, previous.id, previous.point) };
+                    let mut best = previous.for_query(q);
                     if !self.tree.search_near(q, &mut best) {
                         best = self.tree.search_from(q, best);
                     }

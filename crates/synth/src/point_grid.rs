@@ -62,12 +62,12 @@ impl MortonCells {
     /// sorted points, whose fine coordinates are `(p − lo) · scale` clamped to
     /// `[0, 2^fine_bits − 1]`. `None` without points.
     pub fn new(
-        codes: impl Iterator<Item = u64> + Clone,
-        n: usize,
+        codes: impl ExactSizeIterator<Item = u64>,
         fine_bits: u32,
         lo: [f32; 3],
         scale: [f32; 3],
     ) -> Option<Self> {
+        let n = codes.len();
         if n == 0 || n >= u32::MAX as usize || !lo.iter().chain(&scale).all(|v| v.is_finite()) {
             return None;
         }
@@ -89,6 +89,12 @@ impl MortonCells {
         }
         let width = std::array::from_fn(|a| (1u32 << shift) as f32 / scale[a]);
         Some(Self { bits, shift, lo, scale, width, start })
+    }
+
+    /// The last cell coordinate on every axis.
+    #[inline]
+    fn last(&self) -> i64 {
+        (1i64 << self.bits) - 1
     }
 
     /// The cell coordinates of `q`, `None` outside the grid.
@@ -125,7 +131,7 @@ impl MortonCells {
     /// lies outside the grid, or no point is near enough).
     pub fn search(&self, q: [f32; 3], best: &mut Found, point: impl Fn(usize) -> ([f32; 3], u32)) -> bool {
         let Some(c) = self.cell_of(q) else { return false };
-        let last = (1i64 << self.bits) - 1;
+        let last = self.last();
         for r in 0..=MAX_RING {
             self.scan_ring(q, c, r, best, &point);
             // Points not looked at lie outside the block c ± r: at least this far.
@@ -148,7 +154,7 @@ impl MortonCells {
     /// Offers every point of the cells at Chebyshev distance `r` from cell `c` that may beat
     /// `best` (cells farther than `best` are skipped).
     fn scan_ring(&self, q: [f32; 3], c: [i64; 3], r: i64, best: &mut Found, point: &impl Fn(usize) -> ([f32; 3], u32)) {
-        let last = (1i64 << self.bits) - 1;
+        let last = self.last();
         let clip = |a: usize| ((c[a] - r).max(0), (c[a] + r).min(last));
         let ((x0, x1), (y0, y1), (z0, z1)) = (clip(0), clip(1), clip(2));
         let far = |g2: f32, best: &Found| g2 * (1.0 - D2_SLACK) > best.d2;
@@ -176,10 +182,7 @@ impl MortonCells {
                     let m = (mxy | spread21(z as u64) << 2) as usize;
                     for s in self.start[m] as usize..self.start[m + 1] as usize {
                         let (p, id) = point(s);
-                        let d = distance2(p, q);
-                        if d < best.d2 || (d == best.d2 && id < best.id) {
-                            *best = Found { d2: d, id, point: p };
-                        }
+                        best.offer(distance2(p, q), id, p);
                     }
                 };
                 if on_shell {
@@ -187,11 +190,12 @@ impl MortonCells {
                         visit(z);
                     }
                 } else {
-                    // Inside the shell in x and y: only the two z ends are at distance r.
+                    // Inside the shell in x and y (so r > 0): only the two z ends are at
+                    // distance r.
                     if c[2] - r >= 0 {
                         visit(c[2] - r);
                     }
-                    if r > 0 && c[2] + r <= last {
+                    if c[2] + r <= last {
                         visit(c[2] + r);
                     }
                 }

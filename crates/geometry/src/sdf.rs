@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use crate::closest::{Feature, TriangleBvh};
 use crate::grid::{GridSpec, ScalarGrid};
+use crate::spatial::sorted_by_buckets;
 use crate::Mesh;
 
 /// Why a mesh cannot be queried for signed distance.
@@ -74,39 +75,14 @@ impl PseudoNormals {
             }
         }
         drop(angles);
-        // The half-edges of each undirected edge meet in the bucket of its lower vertex
-        // (a counting sort); each bucket is sorted by the upper vertex, then the half-edge, so
-        // the faces of an edge are summed in half-edge order.
-        let buckets = faces.iter().flatten().map(|&v| v as usize + 1).max().unwrap_or(0);
-        let mut start = vec![0u32; buckets + 1];
-        for f in faces {
-            for k in 0..3 {
-                start[f[k].min(f[(k + 1) % 3]) as usize + 1] += 1;
-            }
-        }
-        for v in 0..buckets {
-            start[v + 1] += start[v];
-        }
-        let mut fill = start.clone();
-        let mut half = vec![(0u64, 0u32); faces.len() * 3];
-        for (i, f) in faces.iter().enumerate() {
-            for k in 0..3 {
-                let (a, b) = (f[k], f[(k + 1) % 3]);
-                let slot = &mut fill[a.min(b) as usize];
-                half[*slot as usize] = ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), (i * 3 + k) as u32);
-                *slot += 1;
-            }
-        }
-        drop(fill);
-        let mut groups: Vec<&mut [(u64, u32)]> = Vec::with_capacity(buckets);
-        let mut rest = half.as_mut_slice();
-        for v in 0..buckets {
-            let (head, tail) = rest.split_at_mut((start[v + 1] - start[v]) as usize);
-            groups.push(head);
-            rest = tail;
-        }
-        groups.par_iter_mut().for_each(|g| g.sort_unstable());
-        drop(groups);
+        // Half-edges keyed by their undirected edge, sorted (bucketed by the lower vertex) so
+        // that the faces of an edge meet, in half-edge order.
+        let half_edge = |h: usize| {
+            let (f, k) = (&faces[h / 3], h % 3);
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), h as u32)
+        };
+        let half = sorted_by_buckets(faces.len() * 3, half_edge, vertices.len(), |&(k, _)| (k >> 32) as usize);
         let mut edges = vec![[Vec3::ZERO; 3]; faces.len()];
         for group in half.chunk_by(|x, y| x.0 == y.0) {
             let sum: Vec3 = group.iter().map(|&(_, h)| unit[h as usize / 3]).sum();

@@ -48,49 +48,70 @@ pub fn box_distance2<const N: usize>(lo: &[[f32; N]; 3], hi: &[[f32; N]; 3], q: 
     out
 }
 
-/// Buckets of [`sort_by_buckets`]: 10 bits.
+/// Buckets of [`sort_keyed`]: the top 10 key bits.
 pub const SORT_BUCKETS: usize = 1 << 10;
 
-/// Sorts `items` ascending, given `bucket(x)` in `0..SORT_BUCKETS` that never decreases as `x`
-/// grows (the top bits of a key): one counting pass into the buckets, then every bucket sorted
-/// on its own in parallel. The order of a full sort; 2–3× faster than `par_sort_unstable` on
-/// Morton codes, whose top bits spread over the occupied buckets.
-pub fn sort_by_buckets<T: Ord + Copy + Send + Default>(items: &mut Vec<T>, bucket: impl Fn(&T) -> usize) {
-    if items.len() < 1 << 12 {
-        items.sort_unstable();
-        return;
+/// Sorts `items` ascending, given `bucket(x)` that never decreases as `x` grows (the top bits
+/// of a key, a mesh edge's lower vertex; values from `buckets − 1` up share the last bucket):
+/// [`sorted_by_buckets`] of the items.
+pub fn sort_by_buckets<T: Ord + Copy + Send + Sync + Default>(
+    items: &mut Vec<T>,
+    buckets: usize,
+    bucket: impl Fn(&T) -> usize,
+) {
+    let v = &*items;
+    *items = sorted_by_buckets(v.len(), |i| v[i], buckets, bucket);
+}
+
+/// The items `item(0..len)` sorted ascending, with `bucket` as in [`sort_by_buckets`]: one
+/// counting pass into the buckets, a pass that places each item in its bucket, then every
+/// bucket sorted on its own in parallel. The order of a full sort; 2–3× faster than
+/// `par_sort_unstable` on Morton codes, whose top bits spread over the occupied buckets. The
+/// items are made twice, never stored unsorted.
+pub fn sorted_by_buckets<T: Ord + Copy + Send + Default>(
+    len: usize,
+    item: impl Fn(usize) -> T,
+    buckets: usize,
+    bucket: impl Fn(&T) -> usize,
+) -> Vec<T> {
+    if len < 1 << 12 || buckets < 2 {
+        let mut v: Vec<T> = (0..len).map(item).collect();
+        v.sort_unstable();
+        return v;
     }
-    let bucket = |x: &T| bucket(x).min(SORT_BUCKETS - 1);
-    let mut start = vec![0usize; SORT_BUCKETS + 1];
-    for x in items.iter() {
-        start[bucket(x) + 1] += 1;
+    let bucket = |x: &T| bucket(x).min(buckets - 1);
+    let mut start = vec![0usize; buckets + 1];
+    for i in 0..len {
+        start[bucket(&item(i)) + 1] += 1;
     }
-    for d in 0..SORT_BUCKETS {
+    for d in 0..buckets {
         start[d + 1] += start[d];
     }
-    let mut sorted = vec![T::default(); items.len()];
+    let mut sorted = vec![T::default(); len];
     let mut fill = start.clone();
-    for x in items.iter() {
-        let d = bucket(x);
-        sorted[fill[d]] = *x;
+    for i in 0..len {
+        let x = item(i);
+        let d = bucket(&x);
+        sorted[fill[d]] = x;
         fill[d] += 1;
     }
-    let mut buckets = Vec::with_capacity(SORT_BUCKETS);
+    drop(fill);
+    let mut groups = Vec::with_capacity(buckets);
     let mut rest = sorted.as_mut_slice();
-    for d in 0..SORT_BUCKETS {
+    for d in 0..buckets {
         let (head, tail) = rest.split_at_mut(start[d + 1] - start[d]);
-        buckets.push(head);
+        groups.push(head);
         rest = tail;
     }
-    buckets.into_par_iter().for_each(|b| b.sort_unstable());
-    *items = sorted;
+    groups.into_par_iter().for_each(|b| b.sort_unstable());
+    sorted
 }
 
 /// [`sort_by_buckets`] of `(key, index)` pairs whose keys are below 2^`key_bits` (larger keys
 /// go to the last bucket).
 pub fn sort_keyed(pairs: &mut Vec<(u64, u32)>, key_bits: u32) {
     let shift = key_bits.clamp(10, 64) - 10;
-    sort_by_buckets(pairs, |&(k, _)| (k >> shift) as usize);
+    sort_by_buckets(pairs, SORT_BUCKETS, |&(k, _)| (k >> shift) as usize);
 }
 
 #[cfg(test)]
@@ -116,6 +137,13 @@ mod tests {
             sort_keyed(&mut got, bits);
             assert_eq!(got, want, "{n} keys of {bits} bits");
         }
+        // Many buckets keyed by the high half (the half-edges of a mesh by lower vertex), some
+        // keys beyond the last bucket.
+        let pairs: Vec<(u64, u32)> = (0..50_000u32).map(|i| ((next() % 3500) << 32 | next() % 9, i)).collect();
+        let mut want = pairs.clone();
+        want.sort_unstable();
+        let got = sorted_by_buckets(pairs.len(), |i| pairs[i], 3000, |&(k, _)| (k >> 32) as usize);
+        assert_eq!(got, want);
     }
 
     #[test]

@@ -41,7 +41,7 @@
 //! thread count.
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, morton3, sort_by_buckets};
+use hairtool_geometry::spatial::{box_distance2, morton3, sort_by_buckets, SORT_BUCKETS};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -152,7 +152,7 @@ fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], scale: [f32; 3])
         .collect();
     // Keys are unique (the index is in the low bits), so the order is fully determined.
     let shift = 32 + 3 * MORTON_BITS - 10;
-    sort_by_buckets(&mut keys, |k| (k >> shift) as usize);
+    sort_by_buckets(&mut keys, SORT_BUCKETS, |k| (k >> shift) as usize);
     keys
 }
 

@@ -23,9 +23,10 @@
 //! ties, so the result does not depend on the thread count or schedule).
 //!
 //! Work and memory go slab by slab: the dense points are bucketed (in parallel chunks, each
-//! keeping index order) by the 8-cell-thick x slabs they reach; each slab, one rayon task, takes its minima in a
-//! dense array over its own y/z bounding box only (≈ 5 MB at the defaults; never an array over
-//! the whole 49 M-cell box) and keeps the reached cells, so no atomics are needed. Output rows
+//! keeping index order) by the 8-cell-thick x slabs they reach; each slab, one rayon task,
+//! takes its minima in a dense array over its own y/z bounding box only (≈ 5 MB at the
+//! defaults; never an array over the whole 49 M-cell box) and keeps the reached cells, so no
+//! atomics are needed. Output rows
 //! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
 //! without a sort.
 //!
@@ -33,9 +34,9 @@
 //! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
 //! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells, 2 shared cores):
 //! scatter 0.3–0.4 s, the same 3 196 319 rows as the kiddo version (5.2 s: 6 M candidate
-//! queries) and as the peer within 0.01 % (its densify differs slightly); session 7: 0.28–0.33 →
-//! 0.21–0.24 s (the z offsets once per point, each cell row one slice, parallel bucketing); peak memory of the
-//! scatter is the output (90 MB) plus ~80 MB of temporaries.
+//! queries) and as the peer within 0.01 % (its densify differs slightly); since session 7
+//! 0.21–0.24 s (the z offsets once per point, each cell row one slice, parallel bucketing).
+//! Peak memory of the scatter is the output (90 MB) plus ~80 MB of temporaries.
 
 use glam::{DVec3, Vec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};

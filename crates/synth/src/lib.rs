@@ -8,6 +8,7 @@
 //! orientation, class and [`fibonacci`] orientation bin). [`pipeline`] runs them for one
 //! hairstyle, [`run`] for a collection ([`inputs`] finds it).
 
+pub mod cap;
 pub mod config;
 pub mod densify;
 pub mod fibonacci;

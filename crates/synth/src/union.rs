@@ -9,9 +9,11 @@
 //! block), **outside** or **inside** the bust. Then
 //!
 //! 1. the hair faces of the near blocks, closed off with **caps** on the faces between near and
-//!    other blocks (the part of each such grid square inside the solid, cut by the same face
+//!    other blocks (the part of each such block face inside the solid, cut by the same face
 //!    rule as [`hairtool_geometry::marching_cubes`], so the caps meet the marching-cubes
-//!    segments exactly), form a closed solid `C`;
+//!    segments exactly, and triangulated face by face with as few triangles as its boundary
+//!    allows, [`crate::cap`]: 4.6 k cap faces on `wavy_10k` instead of 60 k square by square,
+//!    and the union 0.50 → 0.34 s), form a closed solid `C`;
 //! 2. manifold3d computes `C ∪ M_bust`; the caps towards inside blocks lie inside the bust and
 //!    vanish, the caps towards outside blocks lie at least the margin away from it and come
 //!    back unchanged;
@@ -39,6 +41,7 @@ use hairtool_geometry::topology::is_closed_manifold_outward;
 use hairtool_geometry::Mesh;
 use rayon::prelude::*;
 
+use crate::cap::{self, Lat};
 use crate::hair_mesh::HairSurface;
 
 /// Marching-cubes cubes per block side.
@@ -217,60 +220,51 @@ impl CutSolid<'_> {
         self.hair_at.get(&key(p)).copied().ok_or_else(|| format!("a cap vertex at {p} has no hair vertex"))
     }
 
-    /// Caps the grid square at `plane` along `axis` whose lowest corner is `ij` on the other
-    /// two axes: the part inside the solid, cut like marching cubes cuts a cube face, facing
-    /// `normal`. `outside`: the square faces an outside block (its caps come back).
-    fn cap_square(
+    /// The vertex of a lattice point of the cap face at `plane` along `axis` whose lowest grid
+    /// node is `origin` (on the other two axes): a cap corner at a node, the hair vertex at a
+    /// side midpoint.
+    fn lattice_vertex(&mut self, axis: usize, plane: usize, origin: [usize; 2], p: Lat) -> Result<u32, String> {
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        let node = |a: i64, b: i64| on_plane(axis, plane, origin[0] + a as usize / 2, origin[1] + b as usize / 2);
+        match (p[0] % 2 == 1, p[1] % 2 == 1) {
+            (false, false) => Ok(self.corner(node(p[0], p[1]))),
+            (true, false) => self.side_point(node(p[0] - 1, p[1]), node(p[0] + 1, p[1]), u),
+            (false, true) => self.side_point(node(p[0], p[1] - 1), node(p[0], p[1] + 1), v),
+            (true, true) => Err(format!("lattice point {p:?} is no cap vertex")),
+        }
+    }
+
+    /// Caps the block face at `plane` along `axis` over grid squares `ru × rv` of the other two
+    /// axes: the part inside the solid, cut like marching cubes cuts a cube face, in few
+    /// triangles ([`crate::cap`]), facing `normal`. `outside`: the face looks at an outside
+    /// block (its caps come back).
+    fn cap_face(
         &mut self,
         axis: usize,
         plane: usize,
-        ij: [usize; 2],
+        ru: std::ops::Range<usize>,
+        rv: std::ops::Range<usize>,
         normal: Vec3,
         outside: bool,
     ) -> Result<(), String> {
-        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
-        let node = |di: usize, dj: usize| on_plane(axis, plane, ij[0] + di, ij[1] + dj);
-        // Corners in cyclic order, and the axis of each side (corner k → k + 1).
-        let corners = [node(0, 0), node(1, 0), node(1, 1), node(0, 1)];
-        let side_axis = [u, v, u, v];
-        let inside = corners.map(|c| self.value(c) < 0.0);
-        if !inside.iter().any(|&x| x) {
+        let inside = |i: usize, j: usize| self.value(on_plane(axis, plane, ru.start + i, rv.start + j)) < 0.0;
+        let loops = cap::face_loops(ru.len(), rv.len(), inside)?;
+        if loops.is_empty() {
             return Ok(());
         }
-        let crossing = |k: usize| inside[k] != inside[(k + 1) % 4];
-        let side = |cut: &Self, k: usize| cut.side_point(corners[k], corners[(k + 1) % 4], side_axis[k]);
-        let mut polygons: Vec<Vec<u32>> = Vec::new();
-        if (0..4).filter(|&k| crossing(k)).count() == 4 {
-            // Inside corners on one diagonal: one triangle around each.
-            for k in (0..4).filter(|&k| inside[k]) {
-                polygons.push(vec![side(self, (k + 3) % 4)?, self.corner(corners[k]), side(self, k)?]);
+        for t in cap::triangulate(&loops)? {
+            let mut f = [0u32; 3];
+            for (slot, p) in f.iter_mut().zip(t) {
+                *slot = self.lattice_vertex(axis, plane, [ru.start, rv.start], p)?;
             }
-        } else {
-            let mut poly = Vec::new();
-            for k in 0..4 {
-                if inside[k] {
-                    poly.push(self.corner(corners[k]));
-                }
-                if crossing(k) {
-                    poly.push(side(self, k)?);
-                }
-            }
-            polygons.push(poly);
-        }
-        for poly in polygons {
-            let mut tris: Vec<[u32; 3]> = (1..poly.len() - 1).map(|t| [poly[0], poly[t], poly[t + 1]]).collect();
-            let [a, b, c] = tris[0].map(|x| self.vertices[x as usize]);
+            let [a, b, c] = f.map(|x| self.vertices[x as usize]);
             if (b - a).cross(c - a).dot(normal) < 0.0 {
-                for t in &mut tris {
-                    t.swap(1, 2);
-                }
+                f.swap(1, 2);
             }
-            for t in tris {
-                if outside {
-                    self.out_caps.insert(tri_key(t.map(|x| self.vertices[x as usize])));
-                }
-                self.faces.push(t);
+            if outside {
+                self.out_caps.insert(tri_key(f.map(|x| self.vertices[x as usize])));
             }
+            self.faces.push(f);
         }
         Ok(())
     }
@@ -402,11 +396,7 @@ fn split_union(hair: &HairSurface, bust: &Mesh, bust_sdf: &MeshSdf) -> Result<(M
             let range = |a: usize| b[a] * BLOCK..((b[a] + 1) * BLOCK).min(cubes[a]);
             let mut normal = Vec3::ZERO;
             normal[axis] = if up { 1.0 } else { -1.0 };
-            for i in range((axis + 1) % 3) {
-                for j in range((axis + 2) % 3) {
-                    cut.cap_square(axis, plane, [i, j], normal, kind == OUT)?;
-                }
-            }
+            cut.cap_face(axis, plane, range((axis + 1) % 3), range((axis + 2) % 3), normal, kind == OUT)?;
         }
     }
     let CutSolid { vertices: c_vertices, faces: c_faces, out_caps, .. } = cut;

@@ -132,8 +132,8 @@ fn square_polygons(o: Lat, inside: [bool; 4]) -> ([([Lat; 6], usize); 2], usize)
         return (out, 0);
     }
     let (poly, len) = &mut out[0];
-    for k in 0..4 {
-        if inside[k] {
+    for (k, &corner_inside) in inside.iter().enumerate() {
+        if corner_inside {
             poly[*len] = corner(k);
             *len += 1;
         }

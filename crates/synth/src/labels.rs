@@ -40,6 +40,8 @@
 //! answer, and the answer does not depend on the starting bound, the query order or the
 //! thread count.
 
+use std::borrow::Cow;
+
 use glam::Vec3;
 use hairtool_geometry::spatial::{box_distance2, morton3, sort_by_buckets, SORT_BUCKETS};
 use rayon::prelude::*;
@@ -138,15 +140,16 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
     std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20))
 }
 
-/// `ids` sorted along the Morton curve of their `points`, Morton coordinates `(p − lo) ·
-/// scale` ([`morton_scale`]; equal codes in input order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then
-/// parallel sorts).
-fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
+/// The items `item(0..len)` — a point and its id, ids ascending — sorted along the Morton
+/// curve of their points, Morton coordinates `(p − lo) · scale` ([`morton_scale`]; equal codes
+/// in id order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then parallel
+/// sorts).
+fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
-    let mut keys: Vec<u64> = points
-        .par_iter()
-        .zip(ids.par_iter())
-        .map(|(p, &i)| {
+    let mut keys: Vec<u64> = (0..len)
+        .into_par_iter()
+        .map(|k| {
+            let (p, i) = item(k);
             (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
         })
         .collect();
@@ -156,9 +159,18 @@ fn morton_order(points: &[[f32; 3]], ids: &[u32], lo: [f32; 3], scale: [f32; 3])
     keys
 }
 
-/// Bounding box of points.
-fn bounds_of(points: &[[f32; 3]]) -> Aabb {
-    points.par_iter().fold(|| Aabb::EMPTY, |b, p| b.union(Aabb { lo: *p, hi: *p })).reduce(|| Aabb::EMPTY, Aabb::union)
+/// Bounding box of the points `point(0..len)`.
+fn bounds_of(len: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Aabb {
+    (0..len)
+        .into_par_iter()
+        .fold(
+            || Aabb::EMPTY,
+            |b, k| {
+                let p = point(k);
+                b.union(Aabb { lo: p, hi: p })
+            },
+        )
+        .reduce(|| Aabb::EMPTY, Aabb::union)
 }
 
 /// Fan-out of [`PointTree`] nodes and points per leaf.
@@ -226,15 +238,18 @@ impl PointTree {
     /// Builds the tree; `points` must be finite and fewer than `u32::MAX`. Point `i` is
     /// reported as index `i`.
     pub fn new(points: &[[f32; 3]]) -> Self {
-        let n = points.len();
+        Self::over(points.len(), |i| points[i])
+    }
+
+    /// [`Self::new`] over the points `point(0..len)`, read where they are (no copy).
+    pub fn over(len: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Self {
+        let n = len;
         if n == 0 {
             return Self { leaves: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
         }
-        let bounds = bounds_of(points);
-        let ids: Vec<u32> = (0..n as u32).collect();
+        let bounds = bounds_of(n, &point);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order = morton_order(points, &ids, bounds.lo, scale);
-        drop(ids);
+        let order = morton_order(n, |i| (point(i), i as u32), bounds.lo, scale);
         let cells = MortonCells::new(order.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
         let leaves: Vec<PointGroup> = order
             .par_chunks(WIDTH)
@@ -242,7 +257,7 @@ impl PointTree {
                 let mut g = PointGroup { p: [[f32::NAN; WIDTH]; 3], id: [u32::MAX; WIDTH] };
                 for (l, &key) in c.iter().enumerate() {
                     let i = key as u32;
-                    for (a, v) in points[i as usize].iter().enumerate() {
+                    for (a, v) in point(i as usize).iter().enumerate() {
                         g.p[a][l] = *v;
                     }
                     g.id[l] = i;
@@ -371,51 +386,50 @@ impl PointTree {
     }
 }
 
-/// Nearest-labelled-point lookup over the dense hair points and the bust samples.
+/// Nearest-labelled-point lookup over the dense hair points and the bust samples. It reads the
+/// dense tangents where they are (the usual case: every dense point finite) instead of copying
+/// 4 M of them.
 #[derive(Debug, Clone)]
-pub struct Labeller {
+pub struct Labeller<'a> {
     tree: PointTree,
-    /// Orientation of labelled point `i` (finite dense points first, then finite bust samples).
-    orientation: Vec<[f32; 3]>,
-    /// Class of labelled point `i`.
-    class: Vec<u8>,
+    /// Tangent of labelled hair point `i < hair` (finite dense points, in order).
+    tangents: Cow<'a, [Vec3]>,
+    /// Labelled points `0..hair` are hair (class 1), the rest bust samples (orientation 0,
+    /// class 0).
+    hair: usize,
 }
 
-impl Labeller {
+impl<'a> Labeller<'a> {
     /// Builds the search tree from `dense` (tangent, class 1) and `bust` (orientation 0,
     /// class 0); non-finite points are left out, and points past index `u32::MAX − 1`. With no
     /// point at all every query gets orientation 0 and class 0.
-    pub fn new(dense: &DensePoints, bust: &[Vec3]) -> Self {
+    pub fn new(dense: &'a DensePoints, bust: &[Vec3]) -> Self {
         let cap = (u32::MAX - 1) as usize;
         let finite = |p: &Vec3| p.is_finite();
         // Positions without a tangent (a malformed `DensePoints`) are left out too.
-        let n = dense.positions.len().min(dense.tangents.len());
+        let n = dense.positions.len().min(dense.tangents.len()).min(cap);
         let (positions, tangents) = (&dense.positions[..n], &dense.tangents[..n]);
-        let (mut points, mut orientation): (Vec<[f32; 3]>, Vec<[f32; 3]>) = if positions.par_iter().all(finite) {
-            // The usual case: indexed parallel copies, with room for the bust (growing the 50 MB
-            // buffers later would copy them into ones twice their size).
-            let mut points = Vec::with_capacity(n + bust.len());
-            let mut orientation = Vec::with_capacity(n + bust.len());
-            points.par_extend(positions.par_iter().map(|p| p.to_array()));
-            orientation.par_extend(tangents.par_iter().map(|t| t.to_array()));
-            (points, orientation)
+        let (positions, tangents): (Cow<'a, [Vec3]>, Cow<'a, [Vec3]>) = if positions.par_iter().all(finite) {
+            (Cow::Borrowed(positions), Cow::Borrowed(tangents))
         } else {
-            positions.iter().zip(tangents).filter(|(p, _)| finite(p)).map(|(p, t)| (p.to_array(), t.to_array())).unzip()
+            let (p, t) = positions.iter().zip(tangents).filter(|(p, _)| finite(p)).unzip();
+            (Cow::Owned(p), Cow::Owned(t))
         };
-        let hair_points = points.len();
-        points.extend(bust.iter().filter(|p| finite(p)).map(|p| p.to_array()));
-        orientation.resize(points.len(), [0.0; 3]);
-        let mut class = vec![CLASS_HAIR; hair_points];
-        class.resize(points.len(), CLASS_BUST);
-        points.truncate(cap);
-        orientation.truncate(cap);
-        class.truncate(cap);
-        Self { tree: PointTree::new(&points), orientation, class }
+        let hair = positions.len();
+        let bust: Vec<Vec3> = bust.iter().copied().filter(finite).take(cap - hair).collect();
+        let tree = PointTree::over(hair + bust.len(), |i| {
+            if i < hair {
+                positions[i].to_array()
+            } else {
+                bust[i - hair].to_array()
+            }
+        });
+        Self { tree, tangents, hair }
     }
 
     /// Number of labelled points.
     pub fn len(&self) -> usize {
-        self.class.len()
+        self.tree.len()
     }
 
     /// True when there is no labelled point.
@@ -442,11 +456,12 @@ impl Labeller {
         if self.tree.is_empty() {
             return (orientation, class);
         }
-        let finite: Vec<[f32; 3]> = points.iter().filter(|p| p.is_finite()).map(|p| p.to_array()).collect();
         let index: Vec<u32> = (0..points.len() as u32).filter(|&i| points[i as usize].is_finite()).collect();
-        let bounds = bounds_of(&finite);
+        let at = |k: usize| points[index[k] as usize].to_array();
+        let bounds = bounds_of(index.len(), at);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order: Vec<u32> = morton_order(&finite, &index, bounds.lo, scale).into_iter().map(|k| k as u32).collect();
+        let order: Vec<u32> =
+            morton_order(index.len(), |k| (at(k), index[k]), bounds.lo, scale).into_iter().map(|k| k as u32).collect();
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
@@ -465,9 +480,9 @@ impl Labeller {
             })
             .collect();
         for (i, j) in nearest {
-            if j != u32::MAX {
-                orientation[i as usize] = self.orientation[j as usize];
-                class[i as usize] = self.class[j as usize];
+            if (j as usize) < self.hair {
+                orientation[i as usize] = self.tangents[j as usize].to_array();
+                class[i as usize] = CLASS_HAIR;
             }
         }
         (orientation, class)
@@ -625,9 +640,26 @@ mod tests {
         // Same answer on one thread.
         let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         assert_eq!(one.install(|| lab.label(&queries)), (o, c));
-        let empty = Labeller::new(&DensePoints::default(), &[Vec3::NAN]);
+        let none = DensePoints::default();
+        let empty = Labeller::new(&none, &[Vec3::NAN]);
         assert!(empty.is_empty());
         assert_eq!(empty.label(&queries[..3]), (vec![[0.0; 3]; 3], vec![0; 3]));
+        // Non-finite dense points are left out (a copy of the rest): the same labels as the
+        // labeller of the finite points alone, and one NaN bust sample changes nothing.
+        let mut holed = dense.clone();
+        for k in [0, 17, 3999] {
+            holed.positions[k] = Vec3::NAN;
+        }
+        let kept: Vec<usize> = (0..4000).filter(|k| ![0, 17, 3999].contains(k)).collect();
+        let finite = DensePoints {
+            positions: kept.iter().map(|&k| dense.positions[k]).collect(),
+            tangents: kept.iter().map(|&k| dense.tangents[k]).collect(),
+        };
+        let mut bust_nan = bust.clone();
+        bust_nan.push(Vec3::NAN);
+        let (a, b) = (Labeller::new(&holed, &bust_nan), Labeller::new(&finite, &bust));
+        assert_eq!(a.len(), 3997 + 1000);
+        assert_eq!(a.label(&queries), b.label(&queries));
     }
 
     #[test]

@@ -124,7 +124,7 @@ const DIRECT_ALIGN: usize = 4096;
 
 /// [`write_raw`] without positioned or direct I/O: one piece after the other.
 #[cfg(not(unix))]
-fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
+fn write_raw(path: &Path, raw: &[Raw<'_>], _parallel: bool) -> Result<(), DatasetError> {
     use std::io::{Seek, SeekFrom, Write};
     let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
     let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
@@ -147,8 +147,10 @@ struct Block([u8; DIRECT_ALIGN]);
 /// keeps a long run's output from filling the page cache. Unaligned tails, and everything when
 /// the file system refuses direct I/O, go through the page cache. The datasets are
 /// native-typed, so their file bytes are their memory bytes.
+/// `parallel`: the pieces go out on rayon's threads (else one after the other, for a caller
+/// that is a thread of its own beside busy rayon threads).
 #[cfg(unix)]
-fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
+fn write_raw(path: &Path, raw: &[Raw<'_>], parallel: bool) -> Result<(), DatasetError> {
     use rayon::prelude::*;
     use std::os::unix::fs::FileExt;
     #[cfg(target_os = "linux")]
@@ -167,29 +169,31 @@ fn write_raw(path: &Path, raw: &[Raw<'_>]) -> Result<(), DatasetError> {
         .iter()
         .flat_map(|r| r.bytes.chunks(PIECE).enumerate().map(move |(k, c)| (r.offset + (k * PIECE) as u64, c)))
         .collect();
-    pieces
-        .par_iter()
-        .try_for_each_init(
-            || vec![Block([0; DIRECT_ALIGN]); PIECE / DIRECT_ALIGN],
-            |bounce, &(at, bytes)| {
-                let aligned = if at % DIRECT_ALIGN as u64 == 0 { bytes.len() / DIRECT_ALIGN * DIRECT_ALIGN } else { 0 };
-                let mut done = 0;
-                if let (Some(d), true) = (&direct, aligned > 0) {
-                    // SAFETY: `Block` is `repr(C)` around a byte array, so the blocks are
-                    // `bounce.len() · DIRECT_ALIGN` initialised, contiguous bytes.
-                    let buf: &mut [u8] = unsafe {
-                        std::slice::from_raw_parts_mut(bounce.as_mut_ptr().cast::<u8>(), bounce.len() * DIRECT_ALIGN)
-                    };
-                    buf[..aligned].copy_from_slice(&bytes[..aligned]);
-                    // A refusal (e.g. stricter alignment) falls back to the page cache.
-                    if d.write_all_at(&buf[..aligned], at).is_ok() {
-                        done = aligned;
-                    }
-                }
-                file.write_all_at(&bytes[done..], at + done as u64)
-            },
-        )
-        .map_err(io("writing the arrays"))
+    let write = |bounce: &mut Vec<Block>, &(at, bytes): &(u64, &[u8])| {
+        let aligned = if at % DIRECT_ALIGN as u64 == 0 { bytes.len() / DIRECT_ALIGN * DIRECT_ALIGN } else { 0 };
+        let mut done = 0;
+        if let (Some(d), true) = (&direct, aligned > 0) {
+            // SAFETY: `Block` is `repr(C)` around a byte array, so the blocks are
+            // `bounce.len() · DIRECT_ALIGN` initialised, contiguous bytes.
+            let buf: &mut [u8] = unsafe {
+                std::slice::from_raw_parts_mut(bounce.as_mut_ptr().cast::<u8>(), bounce.len() * DIRECT_ALIGN)
+            };
+            buf[..aligned].copy_from_slice(&bytes[..aligned]);
+            // A refusal (e.g. stricter alignment) falls back to the page cache.
+            if d.write_all_at(&buf[..aligned], at).is_ok() {
+                done = aligned;
+            }
+        }
+        file.write_all_at(&bytes[done..], at + done as u64)
+    };
+    let bounce = || vec![Block([0; DIRECT_ALIGN]); PIECE / DIRECT_ALIGN];
+    if parallel {
+        pieces.par_iter().try_for_each_init(bounce, write)
+    } else {
+        let mut buf = bounce();
+        pieces.iter().try_for_each(|piece| write(&mut buf, piece))
+    }
+    .map_err(io("writing the arrays"))
 }
 
 fn write_str_attr(loc: &hdf5::Location, name: &str, value: &str, path: &Path) -> Result<(), DatasetError> {
@@ -210,6 +214,18 @@ fn read_str_attr(loc: &hdf5::Location, name: &str, path: &Path) -> Result<String
     Ok(v.as_str().to_string())
 }
 
+/// Creates the folder `path` goes into.
+fn create_parent(path: &Path) -> Result<(), DatasetError> {
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+            action: "creating the output folder",
+            source,
+            path: dir.to_path_buf(),
+        }),
+        None => Ok(()),
+    }
+}
+
 /// The temporary name a tuple is written under before the rename.
 pub fn temp_path(path: &Path) -> PathBuf {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -221,13 +237,7 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
 /// looks finished. `compression` is the gzip level of the large arrays (0 = none).
 pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), DatasetError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
-            action: "creating the output folder",
-            source,
-            path: dir.to_path_buf(),
-        })?;
-    }
+    create_parent(path)?;
     let tmp = temp_path(path);
     let result = write_file(&tmp, tuple, compression).and_then(|()| {
         std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
@@ -242,17 +252,35 @@ pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), Da
     result
 }
 
-fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
+/// Creates a tuple file with the options every tuple is written with.
+fn create_file(path: &Path) -> Result<hdf5::File, DatasetError> {
     // No object timestamps: the same tuple gives the same bytes.
-    let file = hdf5::File::with_options()
+    hdf5::File::with_options()
         .with_fcpl(|p| p.obj_track_times(false))
         .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
         .create(path)
-        .map_err(h5err("creating the file", path))?;
-    let root: &hdf5::Group = &file;
+        .map_err(h5err("creating the file", path))
+}
+
+fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
+    let file = create_file(path)?;
     let mut raw = Vec::new();
-    write_2d(root, "uniform", &t.uniform, compression, &mut raw, path)?;
-    write_2d(root, "salient", &t.salient, compression, &mut raw, path)?;
+    write_2d(&file, "uniform", &t.uniform, compression, &mut raw, path)?;
+    write_rest(file, t, compression, &mut raw, path)?;
+    write_raw(path, &raw, true)
+}
+
+/// Everything of a tuple file after `/uniform`, then the file closed; the large arrays are
+/// left in `raw`.
+fn write_rest<'a>(
+    file: hdf5::File,
+    t: &'a Tuple,
+    compression: u8,
+    raw: &mut Vec<Raw<'a>>,
+    path: &Path,
+) -> Result<(), DatasetError> {
+    let root: &hdf5::Group = &file;
+    write_2d(root, "salient", &t.salient, compression, raw, path)?;
     let q =
         root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
     let n = t.queries.len();
@@ -263,14 +291,14 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
             path: path.to_path_buf(),
         });
     }
-    write_2d(&q, "points", &t.queries.points, compression, &mut raw, path)?;
-    write_1d(&q, "sdf", &t.queries.sdf, compression, &mut raw, path)?;
-    write_2d(&q, "orientation", &t.queries.orientation, compression, &mut raw, path)?;
-    write_1d(&q, "class", &t.queries.class, compression, &mut raw, path)?;
-    write_1d(&q, "bin", &t.queries.bin, compression, &mut raw, path)?;
+    write_2d(&q, "points", &t.queries.points, compression, raw, path)?;
+    write_1d(&q, "sdf", &t.queries.sdf, compression, raw, path)?;
+    write_2d(&q, "orientation", &t.queries.orientation, compression, raw, path)?;
+    write_1d(&q, "class", &t.queries.class, compression, raw, path)?;
+    write_1d(&q, "bin", &t.queries.bin, compression, raw, path)?;
     let m = root.create_group_builder().obj_track_times(false).create("mesh").map_err(h5err("creating /mesh", path))?;
-    write_2d(&m, "vertices", &t.mesh_vertices, compression, &mut raw, path)?;
-    write_2d(&m, "faces", &t.mesh_faces, compression, &mut raw, path)?;
+    write_2d(&m, "vertices", &t.mesh_vertices, compression, raw, path)?;
+    write_2d(&m, "faces", &t.mesh_faces, compression, raw, path)?;
     let i = &t.info;
     write_str_attr(&file, "hairtool_version", &i.hairtool_version, path)?;
     write_str_attr(&file, "name", &i.name, path)?;
@@ -285,8 +313,94 @@ fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetErro
     write_str_attr(&file, "tags", &i.tags.to_string(), path)?;
     write_str_attr(&file, "counts", &i.counts.to_string(), path)?;
     file.flush().map_err(h5err("flushing", path))?;
-    file.close().map_err(h5err("closing", path))?;
-    write_raw(path, &raw)
+    file.close().map_err(h5err("closing", path))
+}
+
+/// A tuple file whose `/uniform` (four fifths of its bytes) goes to disk first, on a thread of
+/// its own, while the caller computes the rest: `hairtool synth` starts it as soon as the
+/// uniform cloud exists, so the write overlaps the signed distances instead of following them.
+/// [`TupleWriter::finish`] writes everything else and renames the file into place; the bytes are
+/// those of [`write_tuple`] (uncompressed). Dropped unfinished, it removes its temporary file.
+pub struct TupleWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<hdf5::File>,
+    rows: usize,
+    /// The thread writing the uniform bytes (it holds the rows until done).
+    pending: Option<std::thread::JoinHandle<Result<(), DatasetError>>>,
+    done: bool,
+}
+
+impl TupleWriter {
+    /// Creates the temporary file of `path` with its `/uniform` dataset and starts writing
+    /// `uniform` into it (uncompressed).
+    pub fn start(path: &Path, uniform: std::sync::Arc<Vec<[f32; 7]>>) -> Result<Self, DatasetError> {
+        create_parent(path)?;
+        let tmp = temp_path(path);
+        let mut w = Self { path: path.to_path_buf(), tmp, file: None, rows: uniform.len(), pending: None, done: false };
+        let file = create_file(&w.tmp)?;
+        let mut raw = Vec::new();
+        write_2d(&file, "uniform", &uniform, 0, &mut raw, &w.tmp)?;
+        let offset = raw.first().map(|r| r.offset);
+        drop(raw);
+        w.file = Some(file);
+        if let Some(offset) = offset {
+            let tmp = w.tmp.clone();
+            w.pending = Some(std::thread::spawn(move || {
+                let bytes: &[u8] = bytemuck::cast_slice(uniform.as_flattened());
+                write_raw(&tmp, &[Raw { offset, bytes }], false)
+            }));
+        }
+        Ok(w)
+    }
+
+    /// Waits until the uniform bytes are written (the thread lets go of the rows then).
+    pub fn wait(&mut self) -> Result<(), DatasetError> {
+        match self.pending.take().map(|h| h.join()) {
+            None => Ok(()),
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(DatasetError::Invalid {
+                what: "the thread writing /uniform panicked".into(),
+                path: self.tmp.clone(),
+            }),
+        }
+    }
+
+    /// Writes the rest of `t` (whose `uniform` must be the rows given to [`Self::start`]) and
+    /// renames the file into place.
+    pub fn finish(mut self, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
+        self.wait()?;
+        if t.uniform.len() != self.rows {
+            return Err(DatasetError::Invalid {
+                what: format!("the tuple has {} uniform rows, {} were written", t.uniform.len(), self.rows),
+                path: self.path.clone(),
+            });
+        }
+        let file = self.file.take().ok_or_else(|| DatasetError::Invalid {
+            what: "the tuple file is closed already".into(),
+            path: self.tmp.clone(),
+        })?;
+        let mut raw = Vec::new();
+        write_rest(file, t, compression, &mut raw, &self.tmp)?;
+        write_raw(&self.tmp, &raw, true)?;
+        std::fs::rename(&self.tmp, &self.path).map_err(|source| DatasetError::Io {
+            action: "renaming the finished tuple",
+            source,
+            path: self.path.clone(),
+        })?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for TupleWriter {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = self.wait();
+            drop(self.file.take());
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
 }
 
 /// A decoded orientation field, as `hairtool infer` writes it (`field.h5`).
@@ -334,7 +448,7 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
         }
         file.flush().map_err(h5err("flushing", &tmp))?;
         file.close().map_err(h5err("closing", &tmp))?;
-        write_raw(&tmp, &raw)?;
+        write_raw(&tmp, &raw, true)?;
         std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
             action: "renaming the finished field",
             source,
@@ -513,6 +627,34 @@ mod tests {
             assert_eq!(read_tuple(&a, Parts::ALL).unwrap(), t);
             assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
         }
+    }
+
+    #[test]
+    fn a_tuple_writer_writes_the_bytes_of_write_tuple() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = sample();
+        let n = 60_000; // /uniform goes through the writer's thread (1.7 MB)
+        t.uniform = (0..n).map(|i| [i as f32, 0.5, -(i as f32), 1.0, 0.0, 0.0, (i % 2) as f32]).collect();
+        let (a, b) = (dir.path().join("a.h5"), dir.path().join("sub/b.h5"));
+        write_tuple(&a, &t, 0).unwrap();
+        let w = TupleWriter::start(&b, std::sync::Arc::new(t.uniform.clone())).unwrap();
+        assert!(!b.exists() && temp_path(&b).exists());
+        w.finish(&t, 0).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert!(!temp_path(&b).exists());
+        // Small clouds (through HDF5 at once) too.
+        let small = sample();
+        let c = dir.path().join("c.h5");
+        TupleWriter::start(&c, std::sync::Arc::new(small.uniform.clone())).unwrap().finish(&small, 0).unwrap();
+        assert_eq!(read_tuple(&c, Parts::ALL).unwrap(), small);
+        // Left unfinished, or finished with another cloud: no tuple, no temporary file.
+        let d = dir.path().join("d.h5");
+        drop(TupleWriter::start(&d, std::sync::Arc::new(t.uniform.clone())).unwrap());
+        assert!(!d.exists() && !temp_path(&d).exists());
+        let w = TupleWriter::start(&d, std::sync::Arc::new(t.uniform[..10].to_vec())).unwrap();
+        let e = w.finish(&t, 0).unwrap_err().to_string();
+        assert!(e.contains("uniform rows") && e.contains("d.h5"), "{e}");
+        assert!(!d.exists() && !temp_path(&d).exists());
     }
 
     #[test]

@@ -26,6 +26,6 @@ pub mod h5;
 pub mod manifest;
 pub mod tuple;
 
-pub use h5::{read_field, read_tuple, write_field, write_tuple, DatasetError, FieldFile, Parts};
+pub use h5::{read_field, read_tuple, write_field, write_tuple, DatasetError, FieldFile, Parts, TupleWriter};
 pub use manifest::{Manifest, ManifestEntry, Split};
 pub use tuple::{Queries, Tuple, TupleInfo};

@@ -1,5 +1,6 @@
 //! One hairstyle through every synthesis step, in the order of SPEC section 2.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
@@ -97,7 +98,7 @@ struct Away {
     salient: Vec<[f32; 7]>,
     salient_ids: Vec<usize>,
     /// The hair cells, then the bust samples.
-    uniform: Vec<[f32; 7]>,
+    uniform: Arc<Vec<[f32; 7]>>,
     hair_uniform: usize,
     tags: serde_json::Value,
     /// Labels of the queries away from the surface.
@@ -208,6 +209,29 @@ pub fn synthesize_prepared(
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
 ) -> Result<Tuple, SynthError> {
+    synthesize_with(prepared, name, source, shared, cfg, on_stage, None)
+}
+
+/// Takes parts of a tuple as soon as they are computed, while synthesis goes on (`hairtool
+/// synth` writes the uniform cloud into the tuple file meanwhile).
+pub trait EarlyParts: Sync {
+    /// The uniform cloud (hair rows, then bust rows), final. A clone of the `Arc` may be kept
+    /// until [`EarlyParts::settle`].
+    fn uniform(&self, rows: &Arc<Vec<[f32; 7]>>);
+    /// Called when every stage is done, before the tuple is assembled: drop the clones.
+    fn settle(&self);
+}
+
+/// [`synthesize_prepared`], handing parts to `early` as they are done.
+pub fn synthesize_with(
+    prepared: Prepared,
+    name: &str,
+    source: &str,
+    shared: &Shared,
+    cfg: &SynthConfig,
+    on_stage: &(dyn Fn(&str) + Sync),
+    early: Option<&dyn EarlyParts>,
+) -> Result<Tuple, SynthError> {
     let Prepared { hair, cleaning, dense, started, mut times } = prepared;
     let seed = hairstyle_seed(cfg.seed, name);
     let mut t = Instant::now();
@@ -271,6 +295,10 @@ pub fn synthesize_prepared(
                     &shared.bust_points,
                 )
             });
+            let uniform = Arc::new(uniform);
+            if let Some(early) = early {
+                early.uniform(&uniform);
+            }
             let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
             let labels = times.time("away_labels", || labeller.label(&away_queries));
             Away { salient, salient_ids, uniform, hair_uniform, tags, labels, times }
@@ -285,6 +313,11 @@ pub fn synthesize_prepared(
         times: near_times,
     } = near?;
     let Away { salient, salient_ids, uniform, hair_uniform, tags, labels: away_labels, times: away_times } = away;
+    if let Some(early) = early {
+        early.settle();
+    }
+    // Only a copy when an `EarlyParts` kept its clone (it should not).
+    let uniform = Arc::try_unwrap(uniform).unwrap_or_else(|shared| shared.as_ref().clone());
     times.0.extend(near_times.0);
     times.0.extend(away_times.0);
     t = times.record("union_parallel", t);

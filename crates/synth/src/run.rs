@@ -13,12 +13,12 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
-use hairtool_dataset::{read_tuple, write_tuple, Parts};
+use hairtool_dataset::{read_tuple, write_tuple, DatasetError, Parts, TupleWriter};
 use hairtool_geometry::Mesh;
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 use hairtool_strands::frames::{FramePreset, FrameSpec};
@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::SynthConfig;
 use crate::inputs::Input;
-use crate::pipeline::{prepare, synthesize_prepared, Prepared, Shared};
+use crate::pipeline::{prepare, synthesize_with, EarlyParts, Prepared, Shared};
 
 /// How a collection run behaves.
 #[derive(Debug, Clone)]
@@ -191,13 +191,48 @@ fn finish(
     on_stage: &(dyn Fn(&str) + Sync),
 ) -> Result<(), String> {
     let source = input.path.to_string_lossy();
-    let tuple = synthesize_prepared(prepared, &input.name, &source, shared, cfg, on_stage)
+    let path = tuple_path(out, &input.name);
+    // Uncompressed, the uniform cloud (four fifths of the file) is written while the signed
+    // distances are computed.
+    let early = EarlyTuple { path: &path, writer: Mutex::new(None) };
+    let early_parts: Option<&dyn EarlyParts> = (cfg.compression == 0).then_some(&early);
+    let tuple = synthesize_with(prepared, &input.name, &source, shared, cfg, on_stage, early_parts)
         .map_err(|e| format!("{e}, in {source}"))?;
     on_stage("write");
     let timings = out.join("timings").join(format!("{}.json", input.name));
     hairtool_strands::atomic::write_atomic(&timings, tuple.info.seconds.to_string().as_bytes())
         .map_err(|e| format!("writing {}: {e}", timings.display()))?;
-    write_tuple(&tuple_path(out, &input.name), &tuple, cfg.compression).map_err(|e| e.to_string())
+    match early.writer.into_inner().ok().flatten() {
+        Some(Ok(writer)) => writer.finish(&tuple, cfg.compression),
+        Some(Err(e)) => Err(e),
+        None => write_tuple(&path, &tuple, cfg.compression),
+    }
+    .map_err(|e| e.to_string())
+}
+
+/// The tuple file of one hairstyle, started with its uniform cloud (see [`EarlyParts`]).
+struct EarlyTuple<'a> {
+    path: &'a Path,
+    /// The writer once the cloud came (or why it could not start).
+    writer: Mutex<Option<Result<TupleWriter, DatasetError>>>,
+}
+
+impl EarlyParts for EarlyTuple<'_> {
+    fn uniform(&self, rows: &Arc<Vec<[f32; 7]>>) {
+        if let Ok(mut w) = self.writer.lock() {
+            *w = Some(TupleWriter::start(self.path, Arc::clone(rows)));
+        }
+    }
+
+    fn settle(&self) {
+        if let Ok(mut w) = self.writer.lock() {
+            if let Some(Ok(writer)) = w.as_mut() {
+                if let Err(e) = writer.wait() {
+                    *w = Some(Err(e));
+                }
+            }
+        }
+    }
 }
 
 /// The manifest of the inputs whose tuples exist, from the tuples' own attributes.

@@ -191,12 +191,22 @@ pub fn marching_cubes(field: &ScalarGrid, iso: f32) -> Mesh {
     }
     let table = case_table();
     let inside = |v: f32| v < iso;
-    // Vertex ids per grid edge, one array per axis (u32::MAX = none yet).
-    let mut edge_vertex: [Vec<u32>; 3] = std::array::from_fn(|_| vec![u32::MAX; spec.len()]);
+    // Vertex ids per grid edge (u32::MAX = none yet), only for the two node layers of the
+    // current row of cubes: the x and y edges of layers k and k + 1 (slot `layer % 2`) and
+    // the z edges from layer k. (Whole-grid arrays were 65 MB of memset and page faults for a
+    // hairstyle's grid.)
+    let plane = nx * ny;
+    let mut in_layer: [Vec<u32>; 2] = std::array::from_fn(|_| vec![u32::MAX; 2 * plane]);
+    let mut up = vec![u32::MAX; plane];
     let mut vertices: Vec<Vec3> = Vec::new();
     let mut faces: Vec<[u32; 3]> = Vec::new();
     let values = &field.values;
     for k in 0..nz - 1 {
+        // Layer k + 1 takes the slot layer k − 1 had; z edges start afresh.
+        for t in &mut in_layer {
+            t[((k + 1) % 2) * plane..][..plane].fill(u32::MAX);
+        }
+        up.fill(u32::MAX);
         for j in 0..ny - 1 {
             for i in 0..nx - 1 {
                 let mut mask = 0usize;
@@ -222,8 +232,8 @@ pub fn marching_cubes(field: &ScalarGrid, iso: f32) -> Mesh {
                         let [c0, c1] = EDGES[e];
                         let [ax, ay, az] = corner(c0);
                         let axis = e / 4;
-                        let node = spec.index(i + ax, j + ay, k + az);
-                        let id = &mut edge_vertex[axis][node];
+                        let at = (i + ax) + nx * (j + ay);
+                        let id = if axis == 2 { &mut up[at] } else { &mut in_layer[axis][((k + az) % 2) * plane + at] };
                         if *id == u32::MAX {
                             *id = vertices.len() as u32;
                             vertices.push(edge_point(&spec, [i + ax, j + ay, k + az], axis, vals[c0], vals[c1], iso));

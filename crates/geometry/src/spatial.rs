@@ -139,7 +139,7 @@ mod tests {
         }
         // Many buckets keyed by the high half (the half-edges of a mesh by lower vertex), some
         // keys beyond the last bucket.
-        let pairs: Vec<(u64, u32)> = (0..50_000u32).map(|i| ((next() % 3500) << 32 | next() % 9, i)).collect();
+        let pairs: Vec<(u64, u32)> = (0..50_000u32).map(|i| (((next() % 3500) << 32) | (next() % 9), i)).collect();
         let mut want = pairs.clone();
         want.sort_unstable();
         let got = sorted_by_buckets(pairs.len(), |i| pairs[i], 3000, |&(k, _)| (k >> 32) as usize);

@@ -323,7 +323,7 @@ fn displace(
     let phase = clump_rng.random_range(0.0..std::f32::consts::TAU) + rng.random_range(-0.3..0.3);
     let size_jitter = clump_rng.random_range(0.8..1.2);
     let mut out = Vec::with_capacity(n);
-    for i in 0..n {
+    for (i, &at) in base.iter().enumerate() {
         let t = tangent(i);
         // Parallel transport of the normal from the previous tangent.
         let axis = prev_t.cross(t);
@@ -346,7 +346,7 @@ fn displace(
             let th = std::f32::consts::TAU * s / (period * size_jitter) + phase;
             off += (normal * th.cos() + binormal * th.sin()) * r;
         }
-        out.push(base[i] + off);
+        out.push(at + off);
     }
     out
 }

@@ -197,19 +197,7 @@ pub fn synthesize(
     cfg: &SynthConfig,
     on_stage: &(dyn Fn(&str) + Sync),
 ) -> Result<Tuple, SynthError> {
-    synthesize_prepared(prepare(hair, cfg, on_stage)?, name, source, shared, cfg, on_stage)
-}
-
-/// [`synthesize`] from a [`prepare`]d hairstyle.
-pub fn synthesize_prepared(
-    prepared: Prepared,
-    name: &str,
-    source: &str,
-    shared: &Shared,
-    cfg: &SynthConfig,
-    on_stage: &(dyn Fn(&str) + Sync),
-) -> Result<Tuple, SynthError> {
-    synthesize_with(prepared, name, source, shared, cfg, on_stage, None)
+    synthesize_with(prepare(hair, cfg, on_stage)?, name, source, shared, cfg, on_stage, None)
 }
 
 /// Takes parts of a tuple as soon as they are computed, while synthesis goes on (`hairtool
@@ -222,7 +210,8 @@ pub trait EarlyParts: Sync {
     fn settle(&self);
 }
 
-/// [`synthesize_prepared`], handing parts to `early` as they are done.
+/// [`synthesize`] from a [`prepare`]d hairstyle, handing parts to `early` (if any) as they are
+/// done.
 pub fn synthesize_with(
     prepared: Prepared,
     name: &str,

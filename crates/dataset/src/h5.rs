@@ -237,19 +237,7 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
 /// looks finished. `compression` is the gzip level of the large arrays (0 = none).
 pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), DatasetError> {
-    create_parent(path)?;
-    let tmp = temp_path(path);
-    let result = write_file(&tmp, tuple, compression).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
-            action: "renaming the finished tuple",
-            source,
-            path: path.to_path_buf(),
-        })
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    TupleWriter::create(path)?.finish(tuple, compression)
 }
 
 /// Creates a tuple file with the options every tuple is written with.
@@ -260,14 +248,6 @@ fn create_file(path: &Path) -> Result<hdf5::File, DatasetError> {
         .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
         .create(path)
         .map_err(h5err("creating the file", path))
-}
-
-fn write_file(path: &Path, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
-    let file = create_file(path)?;
-    let mut raw = Vec::new();
-    write_2d(&file, "uniform", &t.uniform, compression, &mut raw, path)?;
-    write_rest(file, t, compression, &mut raw, path)?;
-    write_raw(path, &raw, true)
 }
 
 /// Everything of a tuple file after `/uniform`, then the file closed; the large arrays are
@@ -325,25 +305,33 @@ pub struct TupleWriter {
     path: PathBuf,
     tmp: PathBuf,
     file: Option<hdf5::File>,
-    rows: usize,
+    /// Rows of `/uniform` written already ([`Self::start`]); `None`: [`Self::finish`] writes it.
+    rows: Option<usize>,
     /// The thread writing the uniform bytes (it holds the rows until done).
     pending: Option<std::thread::JoinHandle<Result<(), DatasetError>>>,
     done: bool,
 }
 
 impl TupleWriter {
-    /// Creates the temporary file of `path` with its `/uniform` dataset and starts writing
-    /// `uniform` into it (uncompressed).
-    pub fn start(path: &Path, uniform: std::sync::Arc<Vec<[f32; 7]>>) -> Result<Self, DatasetError> {
+    /// Creates the temporary file of `path`, to be filled by [`Self::finish`] ([`write_tuple`]
+    /// is this, at once).
+    pub fn create(path: &Path) -> Result<Self, DatasetError> {
         create_parent(path)?;
-        let tmp = temp_path(path);
-        let mut w = Self { path: path.to_path_buf(), tmp, file: None, rows: uniform.len(), pending: None, done: false };
-        let file = create_file(&w.tmp)?;
+        let mut w =
+            Self { path: path.to_path_buf(), tmp: temp_path(path), file: None, rows: None, pending: None, done: false };
+        w.file = Some(create_file(&w.tmp)?);
+        Ok(w)
+    }
+
+    /// Creates the temporary file of `path` with its `/uniform` dataset and starts writing
+    /// `uniform` into it (uncompressed) on a thread of its own.
+    pub fn start(path: &Path, uniform: std::sync::Arc<Vec<[f32; 7]>>) -> Result<Self, DatasetError> {
+        let mut w = Self::create(path)?;
         let mut raw = Vec::new();
-        write_2d(&file, "uniform", &uniform, 0, &mut raw, &w.tmp)?;
+        write_2d(w.open_file()?, "uniform", &uniform, 0, &mut raw, &w.tmp)?;
         let offset = raw.first().map(|r| r.offset);
         drop(raw);
-        w.file = Some(file);
+        w.rows = Some(uniform.len());
         if let Some(offset) = offset {
             let tmp = w.tmp.clone();
             w.pending = Some(std::thread::spawn(move || {
@@ -352,6 +340,14 @@ impl TupleWriter {
             }));
         }
         Ok(w)
+    }
+
+    fn open_file(&self) -> Result<&hdf5::File, DatasetError> {
+        self.file.as_ref().ok_or_else(|| self.closed())
+    }
+
+    fn closed(&self) -> DatasetError {
+        DatasetError::Invalid { what: "the tuple file is closed already".into(), path: self.tmp.clone() }
     }
 
     /// Waits until the uniform bytes are written (the thread lets go of the rows then).
@@ -366,21 +362,22 @@ impl TupleWriter {
         }
     }
 
-    /// Writes the rest of `t` (whose `uniform` must be the rows given to [`Self::start`]) and
-    /// renames the file into place.
+    /// Writes `t` — but for `/uniform` when [`Self::start`] wrote it (then `t.uniform` must be
+    /// those rows) — and renames the file into place.
     pub fn finish(mut self, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
         self.wait()?;
-        if t.uniform.len() != self.rows {
-            return Err(DatasetError::Invalid {
-                what: format!("the tuple has {} uniform rows, {} were written", t.uniform.len(), self.rows),
-                path: self.path.clone(),
-            });
-        }
-        let file = self.file.take().ok_or_else(|| DatasetError::Invalid {
-            what: "the tuple file is closed already".into(),
-            path: self.tmp.clone(),
-        })?;
         let mut raw = Vec::new();
+        match self.rows {
+            Some(rows) if rows != t.uniform.len() => {
+                return Err(DatasetError::Invalid {
+                    what: format!("the tuple has {} uniform rows, {rows} were written", t.uniform.len()),
+                    path: self.path.clone(),
+                })
+            }
+            Some(_) => {}
+            None => write_2d(self.open_file()?, "uniform", &t.uniform, compression, &mut raw, &self.tmp)?,
+        }
+        let file = self.file.take().ok_or_else(|| self.closed())?;
         write_rest(file, t, compression, &mut raw, &self.tmp)?;
         write_raw(&self.tmp, &raw, true)?;
         std::fs::rename(&self.tmp, &self.path).map_err(|source| DatasetError::Io {

@@ -140,7 +140,7 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
     std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20))
 }
 
-/// The items `item(0..len)` — a point and its id, ids ascending — sorted along the Morton
+/// The items `item(0..len)` — a point and its id — sorted along the Morton
 /// curve of their points, Morton coordinates `(p − lo) · scale` ([`morton_scale`]; equal codes
 /// in id order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then parallel
 /// sorts).
@@ -241,9 +241,8 @@ impl PointTree {
         Self::over(points.len(), |i| points[i])
     }
 
-    /// [`Self::new`] over the points `point(0..len)`, read where they are (no copy).
-    pub fn over(len: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Self {
-        let n = len;
+    /// [`Self::new`] over the points `point(0..n)`, read where they are (no copy).
+    pub fn over(n: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Self {
         if n == 0 {
             return Self { leaves: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
         }

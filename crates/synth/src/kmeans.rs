@@ -1,32 +1,38 @@
-//! k-means (Lloyd iterations) with k-means++ seeding, accelerated by Elkan's bounds.
+//! k-means (Lloyd iterations) with k-means++ seeding, accelerated by Yinyang bounds.
 //!
-//! Used by [`crate::salient`] on flattened strands (n ≈ 10 000, dim = 96, k = 256).
+//! Used by [`crate::salient`] on flattened strands (n ≈ 10 000–100 000, dim = 96, k = 256).
 //!
 //! - **Seeding**: k-means++ (Arthur & Vassilvitskii 2007, one candidate per round) drawn
-//!   from a `ChaCha8Rng` seeded with `seed`. Seeding computes the distance of every point to
-//!   every seed anyway; those distances are kept as the exact first assignment and as the
-//!   first bounds (no extra pass).
-//! - **Iterations**: Elkan (2003) bounds: per point an upper bound to its centre and a lower
-//!   bound to every centre, plus half the centre–centre distances, skip nearly every distance
-//!   once the centres settle. (Hamerly's single lower bound, tried first, still rescanned
-//!   20–90 % of the strands per iteration at k = 256, dim = 96: the centres are too close to
-//!   one another.) When a bounded pass changes nothing, a certifying pass confirms
-//!   convergence (exact distance to the own centre, every other centre excluded with a
-//!   safety margin far above the rounding of the bounds, or compared exactly), so f32
-//!   rounding inside the bounds can never stop it early: the returned labels are always the
-//!   nearest centres of the returned centres under [`squared_distance`], the first index
-//!   winning ties.
+//!   from a `ChaCha8Rng` seeded with `seed`. Each round updates every point's nearest seed;
+//!   a point whose nearest seed is closer than half the distance between that seed and the
+//!   new one (with a safety margin) cannot move and is not measured (the triangle
+//!   inequality), so the distances and picks are those of measuring every point. The nearest
+//!   seeds are the exact first assignment.
+//! - **Iterations**: Yinyang bounds (Ding et al. 2015): the centres are split once into
+//!   `⌈k/10⌉` groups (a few Lloyd steps on the initial centres); per point an upper bound to
+//!   its centre and a lower bound to each group (its centres other than the point's own).
+//!   After a centre update the upper bound grows by the own centre's drift and each group
+//!   bound shrinks by the group's largest drift; a point is measured only against the groups
+//!   whose bound does not exceed its distance. (Elkan's bounds, one per centre, were exact
+//!   enough but cost `n · k` floats, 100 MB for a DiffLocks-size hairstyle, read and written on
+//!   every iteration.)
+//! - **Exact**: every skip needs its bound to clear the distance by a relative margin
+//!   ([`MARGIN`]) far above the f32 rounding the bounds accumulate, and every candidate is
+//!   compared by its squared distance ([`squared_distance`]), the first index winning ties. So
+//!   every assignment is the exact one: the iterations are those of plain Lloyd with full
+//!   assignments (tested against that oracle), labels always the nearest centres of the
+//!   returned centres.
 //! - **Empty clusters** are re-seeded from the farthest point: after an assignment, each
 //!   empty cluster (ascending index) takes the point farthest from its own centre (ties: the
 //!   lower index) among clusters with at least two members, and its centre becomes that
 //!   point. This strictly lowers the objective. A cluster stays empty only when every point
 //!   sits exactly on its centre (fewer distinct points than `k`).
 //! - **Incremental updates**: only clusters whose membership changed get a new mean (summed
-//!   afresh, so the value is the one a full update gives), and only moved centres refresh
-//!   their bounds and centre–centre gaps.
-//! - **Determinism**: per-point work runs in parallel (rayon) but every result is a pure
-//!   function of the point; centre sums and per-cluster objectives are f64 in point order,
-//!   the objective their sum in cluster order. Results are the same for any thread count.
+//!   afresh over their members, so the value is the one a full update gives).
+//! - **Determinism**: per-point and per-cluster work runs in parallel (rayon) but every result
+//!   is a pure function of its point or cluster; centre sums and per-cluster objectives are
+//!   f64 in point order, the objective their sum in cluster order. Results are the same for
+//!   any thread count.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -82,40 +88,47 @@ struct PointState {
     upper: f32,
 }
 
-/// The bounds of the Elkan iterations: per point, its state and a row of `k` lower bounds of
-/// the distances to every centre.
-struct Bounds {
-    k: usize,
-    states: Vec<PointState>,
-    lower: Vec<f32>,
-}
+/// Relative safety margin of every skip: far above the f32 rounding of the distances
+/// (≈ 6·10⁻⁶ for 96 squared terms) and of the bound updates (≈ 10⁻⁷ per iteration).
+const MARGIN: f32 = 1e-4;
+
+/// Centres per group of the Yinyang bounds (the paper's k/10).
+const CENTRES_PER_GROUP: usize = 10;
+
+/// Lloyd steps that form the groups from the initial centres.
+const GROUP_STEPS: usize = 5;
 
 #[inline]
 fn row(data: &[f32], dim: usize, i: usize) -> &[f32] {
     &data[i * dim..(i + 1) * dim]
 }
 
+/// The index of the nearest row of `rows` to `x` (first index on ties).
+fn nearest_row(x: &[f32], rows: &[f32], dim: usize) -> usize {
+    let mut best = (0, f32::INFINITY);
+    for (j, c) in rows.chunks_exact(dim).enumerate() {
+        let d = squared_distance(x, c);
+        if d < best.1 {
+            best = (j, d);
+        }
+    }
+    best.0
+}
+
 /// k-means++ seeding: the indices of the (at most `k`) points chosen as initial centres, and
-/// the exact bounds of the assignment of every point to its nearest seed.
-fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>, Bounds) {
+/// the exact assignment of every point to its nearest seed (first seed on ties).
+fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>, Vec<PointState>) {
     let n = data.len() / dim;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let first = rng.random_range(0..n as u64) as usize;
     let mut chosen = vec![first];
     let mut is_chosen = vec![false; n];
     is_chosen[first] = true;
-    let mut lower = vec![0f32; n * k];
     // (label, best d²) per point.
     let c0 = row(data, dim, first);
-    let mut near: Vec<(u32, f32)> = data
-        .par_chunks_exact(dim)
-        .zip(lower.par_chunks_mut(k))
-        .map(|(x, lo)| {
-            let d = squared_distance(x, c0);
-            lo[0] = d.sqrt();
-            (0u32, d)
-        })
-        .collect();
+    let mut near: Vec<(u32, f32)> = data.par_chunks_exact(dim).map(|x| (0u32, squared_distance(x, c0))).collect();
+    // Half the distance from every seed to the newest one.
+    let mut half = Vec::with_capacity(k);
     while chosen.len() < k {
         let total: f64 = near.iter().map(|t| t.1 as f64).sum();
         let pick = if total > 0.0 {
@@ -144,21 +157,21 @@ fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>,
         let label = chosen.len();
         chosen.push(pick);
         let c = row(data, dim, pick);
-        near.par_iter_mut().zip(data.par_chunks_exact(dim)).zip(lower.par_chunks_mut(k)).for_each(|((t, x), lo)| {
+        half.clear();
+        half.extend(chosen[..label].iter().map(|&s| 0.5 * squared_distance(row(data, dim, s), c).sqrt()));
+        near.par_iter_mut().zip(data.par_chunks_exact(dim)).for_each(|(t, x)| {
+            // d(x, c) ≥ d(s, c) − d(x, s) > d(x, s) when d(x, s) is clearly below half d(s, c).
+            if t.1.sqrt() < half[t.0 as usize] * (1.0 - MARGIN) {
+                return;
+            }
             let d = squared_distance(x, c);
-            lo[label] = d.sqrt();
             if d < t.1 {
                 *t = (label as u32, d);
             }
         });
     }
-    let used = chosen.len();
-    if used < k {
-        // Fewer distinct seeds than asked for: compact the rows.
-        lower = lower.chunks_exact(k).flat_map(|r| r[..used].iter().copied()).collect();
-    }
     let states = near.into_iter().map(|(label, d)| PointState { label, upper: d.sqrt() }).collect();
-    (chosen, Bounds { k: used, states, lower })
+    (chosen, states)
 }
 
 /// The k-means++ seed indices for `data` (see [`kmeans`]); distinct points whenever the data
@@ -171,167 +184,176 @@ pub fn kmeans_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> Vec<us
     seed_plus_plus(&data[..n * dim], dim, k.min(n), seed).0
 }
 
-/// Relative safety margin of [`certify`]: far above the f32 rounding that Elkan's bounds
-/// accumulate (≈ 2·10⁻⁷ per iteration, exact distances reset them).
-const CERTIFY_MARGIN: f32 = 1e-4;
-
-/// Confirms (or corrects) that every label is the nearest centre, first index on ties: the
-/// distance to the own centre is computed exactly, every other centre is either excluded by
-/// its lower bound or half centre gap with a margin of [`CERTIFY_MARGIN`], or compared
-/// exactly (squared distances, then index). Much cheaper than a full pass once the bounds are
-/// tight. Returns how many labels changed.
-fn certify(data: &[f32], dim: usize, centres: &[f32], gaps: &CentreGaps, b: &mut Bounds) -> usize {
-    let k = b.k;
-    b.states
-        .par_iter_mut()
-        .zip(b.lower.par_chunks_mut(k))
-        .zip(data.par_chunks_exact(dim))
-        .map(|((st, lo), x)| {
-            let a = st.label as usize;
-            let da = squared_distance(x, row(centres, dim, a));
-            let u = da.sqrt();
-            lo[a] = u;
-            let (mut best, mut best_d) = (a, da);
-            let ha = &gaps.half[a * k..(a + 1) * k];
-            for j in 0..k {
-                if j == a || lo[j].max(ha[j]) * (1.0 - CERTIFY_MARGIN) > u {
-                    continue;
-                }
-                let d = squared_distance(x, row(centres, dim, j));
-                lo[j] = d.sqrt();
-                if d < best_d || (d == best_d && j < best) {
-                    (best, best_d) = (j, d);
-                }
-            }
-            *st = PointState { label: best as u32, upper: best_d.sqrt() };
-            (best != a) as usize
-        })
-        .sum()
+/// The centre groups of the Yinyang bounds: `⌈k / 10⌉` groups from [`GROUP_STEPS`] Lloyd steps
+/// on the centres (the first centres, spread out by k-means++, as the initial group means);
+/// empty groups dropped.
+#[derive(Debug, Clone)]
+struct Groups {
+    /// The group of every centre.
+    of: Vec<u32>,
+    /// The centres of every group, ascending.
+    members: Vec<Vec<u32>>,
 }
 
-/// Full exact assignment (first index on ties) with exact bounds; returns how many labels
-/// changed. The oracle of [`certify`].
-#[cfg(test)]
-fn assign_full(data: &[f32], dim: usize, centres: &[f32], b: &mut Bounds) -> usize {
-    let k = b.k;
-    b.states
-        .par_iter_mut()
-        .zip(b.lower.par_chunks_mut(k))
-        .zip(data.par_chunks_exact(dim))
-        .map(|((s, lo), x)| {
-            let (mut best, mut best_d) = (0u32, f32::INFINITY);
-            for (j, c) in centres.chunks_exact(dim).enumerate() {
-                let d = squared_distance(x, c);
-                lo[j] = d.sqrt();
-                if d < best_d {
-                    best_d = d;
-                    best = j as u32;
-                }
-            }
-            let changed = best != s.label;
-            *s = PointState { label: best, upper: best_d.sqrt() };
-            changed as usize
-        })
-        .sum()
-}
-
-/// Elkan's assignment with the bounds and the centre gaps. Returns how many labels changed.
-fn assign_bounded(data: &[f32], dim: usize, centres: &[f32], gaps: &CentreGaps, b: &mut Bounds) -> usize {
-    let (k, half_cc, s) = (b.k, &gaps.half, &gaps.min);
-    b.states
-        .par_iter_mut()
-        .zip(b.lower.par_chunks_mut(k))
-        .zip(data.par_chunks_exact(dim))
-        .map(|((st, lo), x)| {
-            let old = st.label;
-            let (mut a, mut u) = (st.label as usize, st.upper);
-            if u <= s[a] {
-                return 0;
-            }
-            // Vectorised pre-check: does any centre other than `a` escape its bounds?
-            let ha = &half_cc[a * k..(a + 1) * k];
-            let open = lo.iter().zip(ha).filter(|(l, h)| u > l.max(**h)).count();
-            if open == 0 || (open == 1 && u > lo[a].max(ha[a])) {
-                return 0;
-            }
-            let mut tight = false;
-            for j in 0..k {
-                if j == a {
-                    continue;
-                }
-                let z = lo[j].max(half_cc[a * k + j]);
-                if u <= z {
-                    continue;
-                }
-                if !tight {
-                    u = squared_distance(x, row(centres, dim, a)).sqrt();
-                    lo[a] = u;
-                    tight = true;
-                    if u <= z {
-                        continue;
-                    }
-                }
-                let d = squared_distance(x, row(centres, dim, j)).sqrt();
-                lo[j] = d;
-                if d < u {
-                    (a, u) = (j, d);
-                }
-            }
-            *st = PointState { label: a as u32, upper: u };
-            (a as u32 != old) as usize
-        })
-        .sum()
-}
-
-/// Half the distances between all centres (`k × k`, Elkan's `½ d(c_a, c_j)`) and, per
-/// centre, the smallest one to another centre; rows and columns of moved centres only are
-/// recomputed.
-struct CentreGaps {
-    k: usize,
-    half: Vec<f32>,
-    min: Vec<f32>,
-}
-
-impl CentreGaps {
+impl Groups {
     fn new(centres: &[f32], dim: usize) -> Self {
         let k = centres.len() / dim;
-        let mut g = Self { k, half: vec![0.0; k * k], min: vec![0.0; k] };
-        g.update(centres, dim, &(0..k).collect::<Vec<_>>());
-        g
-    }
-
-    fn update(&mut self, centres: &[f32], dim: usize, moved: &[usize]) {
-        let k = self.k;
-        if moved.is_empty() {
-            return;
-        }
-        let rows: Vec<Vec<f32>> = moved
-            .par_iter()
-            .map(|&a| {
-                let ca = row(centres, dim, a);
-                (0..k).map(|j| 0.5 * squared_distance(ca, row(centres, dim, j)).sqrt()).collect()
-            })
-            .collect();
-        for (&a, r) in moved.iter().zip(&rows) {
-            self.half[a * k..(a + 1) * k].copy_from_slice(r);
-            for (j, &h) in r.iter().enumerate() {
-                self.half[j * k + a] = h;
+        let t = k.div_ceil(CENTRES_PER_GROUP).max(1);
+        let mut means = centres[..t * dim].to_vec();
+        let mut of = vec![0u32; k];
+        for step in 0..=GROUP_STEPS {
+            for (j, o) in of.iter_mut().enumerate() {
+                *o = nearest_row(row(centres, dim, j), &means, dim) as u32;
+            }
+            if step == GROUP_STEPS {
+                break;
+            }
+            let mut sums = vec![0f64; t * dim];
+            let mut count = vec![0usize; t];
+            for (j, &g) in of.iter().enumerate() {
+                count[g as usize] += 1;
+                for (s, v) in sums[g as usize * dim..(g as usize + 1) * dim].iter_mut().zip(row(centres, dim, j)) {
+                    *s += *v as f64;
+                }
+            }
+            for g in (0..t).filter(|&g| count[g] > 0) {
+                for (m, s) in means[g * dim..(g + 1) * dim].iter_mut().zip(&sums[g * dim..(g + 1) * dim]) {
+                    *m = (s / count[g] as f64) as f32;
+                }
             }
         }
-        self.min = self
-            .half
-            .chunks_exact(k)
-            .enumerate()
-            .map(|(a, r)| r.iter().enumerate().filter(|&(j, _)| j != a).map(|(_, h)| *h).fold(f32::INFINITY, f32::min))
-            .collect();
+        let mut members = vec![Vec::new(); t];
+        for (j, &g) in of.iter().enumerate() {
+            members[g as usize].push(j as u32);
+        }
+        // Renumber without the empty groups.
+        let mut renumber = vec![0u32; t];
+        members.retain(|m| !m.is_empty());
+        for (g, m) in members.iter().enumerate() {
+            renumber[of[m[0] as usize] as usize] = g as u32;
+        }
+        for o in &mut of {
+            *o = renumber[*o as usize];
+        }
+        Self { of, members }
     }
+
+    fn len(&self) -> usize {
+        self.members.len()
+    }
+}
+
+/// The bounds of the Yinyang iterations: per point, its state and a row of one lower bound
+/// per group (of the distances to the group's centres other than the point's own).
+struct Bounds {
+    t: usize,
+    states: Vec<PointState>,
+    lower: Vec<f32>,
+}
+
+/// The bounds of the seeding assignment `states` (each point's nearest seed and its distance
+/// `u`): by the triangle inequality a centre `j` is at least `d(c_a, c_j) − u` from a point of
+/// centre `a`, so the group bound is the nearest other centre of the group less `u`, with
+/// the margin on both terms (zero when negative).
+fn first_bounds(centres: &[f32], dim: usize, groups: &Groups, states: Vec<PointState>) -> Bounds {
+    let k = centres.len() / dim;
+    let t = groups.len();
+    // Per centre and group, the distance to the group's nearest other centre.
+    let near: Vec<f32> = (0..k)
+        .into_par_iter()
+        .flat_map_iter(|a| {
+            let ca = row(centres, dim, a);
+            groups.members.iter().map(move |m| {
+                m.iter()
+                    .filter(|&&j| j as usize != a)
+                    .map(|&j| squared_distance(ca, row(centres, dim, j as usize)))
+                    .fold(f32::INFINITY, f32::min)
+                    .sqrt()
+            })
+        })
+        .collect();
+    let mut lower = vec![0f32; states.len() * t];
+    lower.par_chunks_mut(t).zip(states.par_iter()).for_each(|(lo, s)| {
+        let gaps = &near[s.label as usize * t..(s.label as usize + 1) * t];
+        for (l, &g) in lo.iter_mut().zip(gaps) {
+            *l = (g * (1.0 - MARGIN) - s.upper * (1.0 + MARGIN)).max(0.0);
+        }
+    });
+    Bounds { t, states, lower }
+}
+
+/// The exact assignment (nearest centre, first index on ties) of every point, measuring only
+/// what the bounds cannot exclude (see the module docs), with the bounds refreshed. Returns
+/// how many labels changed.
+fn assign(data: &[f32], dim: usize, centres: &[f32], groups: &Groups, b: &mut Bounds) -> usize {
+    let t = b.t;
+    b.states
+        .par_iter_mut()
+        .zip(b.lower.par_chunks_mut(t))
+        .zip(data.par_chunks_exact(dim))
+        .map_init(
+            || vec![(0f32, 0u32, 0f32); t],
+            |scan, ((st, lo), x)| {
+                let global = lo.iter().fold(f32::INFINITY, |m, &l| m.min(l)) * (1.0 - MARGIN);
+                if st.upper < global {
+                    return 0;
+                }
+                let a = st.label as usize;
+                let da = squared_distance(x, row(centres, dim, a));
+                let mut u = da.sqrt();
+                st.upper = u;
+                if u < global {
+                    return 0;
+                }
+                let (mut best, mut best_d) = (a, da);
+                // Per group: (smallest d², its centre, second smallest d²); centre u32::MAX
+                // when skipped.
+                for (g, members) in groups.members.iter().enumerate() {
+                    if u < lo[g] * (1.0 - MARGIN) {
+                        scan[g].1 = u32::MAX;
+                        continue;
+                    }
+                    let (mut d1, mut j1, mut d2) = (f32::INFINITY, u32::MAX, f32::INFINITY);
+                    for &j in members {
+                        let d = if j as usize == a { da } else { squared_distance(x, row(centres, dim, j as usize)) };
+                        if d < d1 {
+                            (d2, d1, j1) = (d1, d, j);
+                        } else if d < d2 {
+                            d2 = d;
+                        }
+                        if d < best_d || (d == best_d && (j as usize) < best) {
+                            (best, best_d) = (j as usize, d);
+                            u = best_d.sqrt();
+                        }
+                    }
+                    scan[g] = (d1, j1, d2);
+                }
+                for (g, (l, &(d1, j1, d2))) in lo.iter_mut().zip(scan.iter()).enumerate() {
+                    if j1 == u32::MAX {
+                        // Skipped: its bound holds; the old centre joins it if the point left.
+                        if g == groups.of[a] as usize && best != a {
+                            *l = l.min(da.sqrt());
+                        }
+                    } else {
+                        // Measured: its nearest centre other than the new own one (`j1` is the
+                        // own one exactly when the own one is in the group: both are the first
+                        // index at the smallest d²).
+                        *l = if j1 as usize == best { d2 } else { d1 }.sqrt();
+                    }
+                }
+                *st = PointState { label: best as u32, upper: best_d.sqrt() };
+                (best != a) as usize
+            },
+        )
+        .sum()
 }
 
 /// Re-seeds empty clusters from the farthest points (see the module docs); returns how many.
 /// The centre itself moves in the following [`update_centres`] (the mean of its one member),
 /// so that its drift, and with it every lower bound, accounts for the jump.
 fn reseed_empty(data: &[f32], dim: usize, centres: &[f32], b: &mut Bounds) -> usize {
-    let k = b.k;
+    let k = centres.len() / dim;
+    let t = b.t;
     let mut members = vec![0usize; k];
     for s in &b.states {
         members[s.label as usize] += 1;
@@ -354,15 +376,34 @@ fn reseed_empty(data: &[f32], dim: usize, centres: &[f32], b: &mut Bounds) -> us
         members[b.states[i].label as usize] -= 1;
         members[j] = 1;
         b.states[i] = PointState { label: j as u32, upper: 0.0 };
-        b.lower[i * k..(i + 1) * k].fill(0.0);
+        b.lower[i * t..(i + 1) * t].fill(0.0);
         done += 1;
     }
     done
 }
 
+/// The points of every cluster, ascending (a counting sort of the labels).
+fn cluster_members(states: &[PointState], k: usize) -> (Vec<usize>, Vec<u32>) {
+    let mut start = vec![0usize; k + 1];
+    for s in states {
+        start[s.label as usize + 1] += 1;
+    }
+    for j in 0..k {
+        start[j + 1] += start[j];
+    }
+    let mut next = start.clone();
+    let mut points = vec![0u32; states.len()];
+    for (i, s) in states.iter().enumerate() {
+        let j = s.label as usize;
+        points[next[j]] = i as u32;
+        next[j] += 1;
+    }
+    (start, points)
+}
+
 /// Moves every `dirty` non-empty centre to the mean of its members (f64 sums in point order:
-/// the same value as a full recomputation) and refreshes the per-cluster objective `sse`.
-/// Returns how far each centre moved (0 for clean ones).
+/// the same value as a full recomputation) and refreshes the per-cluster objective `sse` of
+/// the dirty clusters. Returns how far each centre moved (0 for clean ones).
 fn update_centres(
     data: &[f32],
     dim: usize,
@@ -372,43 +413,50 @@ fn update_centres(
     sse: &mut [f64],
 ) -> Vec<f32> {
     let k = centres.len() / dim;
-    let mut sums = vec![0f64; k * dim];
-    let mut count = vec![0usize; k];
-    for (x, s) in data.chunks_exact(dim).zip(states) {
-        let j = s.label as usize;
-        if dirty[j] {
-            count[j] += 1;
-            for (acc, v) in sums[j * dim..(j + 1) * dim].iter_mut().zip(x) {
-                *acc += *v as f64;
-            }
-        }
-    }
-    let mut drift = vec![0f32; k];
-    for j in (0..k).filter(|&j| dirty[j] && count[j] > 0) {
-        let old = row(centres, dim, j).to_vec();
-        let inv = 1.0 / count[j] as f64;
-        for (c, s) in centres[j * dim..(j + 1) * dim].iter_mut().zip(&sums[j * dim..(j + 1) * dim]) {
-            *c = (s * inv) as f32;
-        }
-        drift[j] = squared_distance(&old, row(centres, dim, j)).sqrt();
-    }
-    // Per-cluster objective of the dirty clusters, in point order.
-    let fresh: Vec<f64> = (0..k)
-        .into_par_iter()
-        .map(|j| {
+    let (start, points) = cluster_members(states, k);
+    let moved: Vec<(f32, f64)> = centres
+        .par_chunks_exact_mut(dim)
+        .zip(sse.par_iter())
+        .enumerate()
+        .map(|(j, (c, &old_sse))| {
             if !dirty[j] {
-                return sse[j];
+                return (0.0, old_sse);
             }
-            let c = row(centres, dim, j);
-            data.chunks_exact(dim)
-                .zip(states)
-                .filter(|(_, s)| s.label as usize == j)
-                .map(|(x, _)| x.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>())
-                .sum()
+            let members = &points[start[j]..start[j + 1]];
+            if !members.is_empty() {
+                let mut sums = vec![0f64; dim];
+                for &i in members {
+                    for (acc, v) in sums.iter_mut().zip(row(data, dim, i as usize)) {
+                        *acc += *v as f64;
+                    }
+                }
+                let old = c.to_vec();
+                let inv = 1.0 / members.len() as f64;
+                for (c, s) in c.iter_mut().zip(&sums) {
+                    *c = (s * inv) as f32;
+                }
+                let drift = squared_distance(&old, c).sqrt();
+                let c = &*c;
+                let sse = members
+                    .iter()
+                    .map(|&i| {
+                        row(data, dim, i as usize)
+                            .iter()
+                            .zip(c)
+                            .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+                            .sum::<f64>()
+                    })
+                    .sum();
+                (drift, sse)
+            } else {
+                (0.0, 0.0)
+            }
         })
         .collect();
-    sse.copy_from_slice(&fresh);
-    drift
+    for (s, m) in sse.iter_mut().zip(&moved) {
+        *s = m.1;
+    }
+    moved.into_iter().map(|m| m.0).collect()
 }
 
 /// Marks the old and the new cluster of every point whose label changed.
@@ -426,7 +474,7 @@ fn mark_changed(before: &[u32], states: &[PointState], dirty: &mut [bool]) {
 /// assignment step changes no label. k-means++ seeding from `seed`; see the module docs for
 /// the acceleration, the empty-cluster rule and determinism. Data must be finite; trailing
 /// values that do not fill a row are ignored. `n == 0`, `k == 0` or `dim == 0` give an empty
-/// result. Memory: `n · k` f32 bounds (10 MB at n = 10 000, k = 256).
+/// result. Memory: `n · ⌈k/10⌉` f32 bounds (10 MB at n = 100 000, k = 256).
 pub fn kmeans(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u64) -> KMeans {
     let n = data.len().checked_div(dim).unwrap_or(0);
     let k = k.min(n);
@@ -434,18 +482,18 @@ pub fn kmeans(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u64) ->
         return KMeans { centres: Vec::new(), labels: vec![0; n], objective: Vec::new(), iterations: 0 };
     }
     let data = &data[..n * dim];
-    let (seeds, mut bounds) = seed_plus_plus(data, dim, k, seed);
-    let k = bounds.k;
+    let (seeds, states) = seed_plus_plus(data, dim, k, seed);
+    let k = seeds.len();
     let mut centres = Vec::with_capacity(k * dim);
     for &i in &seeds {
         centres.extend_from_slice(row(data, dim, i));
     }
+    let groups = Groups::new(&centres, dim);
+    let mut bounds = first_bounds(&centres, dim, &groups, states);
+    let t = bounds.t;
     let mut objectives = Vec::new();
-    let mut gaps = CentreGaps::new(&centres, dim);
     let mut sse = vec![0f64; k];
     let mut dirty = vec![true; k];
-    // The seeding assignment is exact.
-    let mut certified = true;
     for _ in 0..max_iter {
         let before: Vec<u32> = bounds.states.iter().map(|s| s.label).collect();
         reseed_empty(data, dim, &centres, &mut bounds);
@@ -453,28 +501,23 @@ pub fn kmeans(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u64) ->
         let drift = update_centres(data, dim, &mut centres, &bounds.states, &dirty, &mut sse);
         dirty.fill(false);
         objectives.push(sse.iter().sum());
-        let moved: Vec<usize> = (0..k).filter(|&j| drift[j] > 0.0).collect();
-        bounds.states.par_iter_mut().zip(bounds.lower.par_chunks_mut(k)).for_each(|(s, lo)| {
+        let mut group_drift = vec![0f32; t];
+        for (j, &d) in drift.iter().enumerate() {
+            let g = groups.of[j] as usize;
+            group_drift[g] = group_drift[g].max(d);
+        }
+        bounds.states.par_iter_mut().zip(bounds.lower.par_chunks_mut(t)).for_each(|(s, lo)| {
             s.upper += drift[s.label as usize];
-            for &j in &moved {
-                lo[j] = (lo[j] - drift[j]).max(0.0);
+            for (l, d) in lo.iter_mut().zip(&group_drift) {
+                *l = (*l - d).max(0.0);
             }
         });
-        gaps.update(&centres, dim, &moved);
         let before: Vec<u32> = bounds.states.iter().map(|s| s.label).collect();
-        let mut changed = assign_bounded(data, dim, &centres, &gaps, &mut bounds);
-        if changed == 0 {
-            changed = certify(data, dim, &centres, &gaps, &mut bounds);
-        }
+        let changed = assign(data, dim, &centres, &groups, &mut bounds);
         mark_changed(&before, &bounds.states, &mut dirty);
-        certified = changed == 0;
-        if certified {
+        if changed == 0 {
             break;
         }
-    }
-    if !certified {
-        // Stopped at max_iter after a bounded pass that moved labels: make them exact.
-        certify(data, dim, &centres, &gaps, &mut bounds);
     }
     let iterations = objectives.len();
     KMeans { centres, labels: bounds.states.iter().map(|s| s.label).collect(), objective: objectives, iterations }
@@ -543,27 +586,113 @@ mod tests {
         }
     }
 
-    #[test]
-    fn certify_agrees_with_a_full_pass() {
-        let data = random_data(3000, 24, 21);
-        let (_, mut b) = seed_plus_plus(&data, 24, 40, 1);
-        let mut centres: Vec<f32> = (0..40).flat_map(|j| data[j * 24..(j + 1) * 24].to_vec()).collect();
-        let mut full = Bounds { k: b.k, states: b.states.clone(), lower: b.lower.clone() };
-        // Move the centres a little, shrink the bounds accordingly, then compare.
-        let drift = update_centres(&data, 24, &mut centres, &b.states, &[true; 40], &mut [0.0; 40]);
-        for (s, lo) in b.states.iter_mut().zip(b.lower.chunks_mut(40)) {
-            s.upper += drift[s.label as usize];
-            for (l, d) in lo.iter_mut().zip(&drift) {
-                *l = (*l - d).max(0.0);
+    /// k-means++ measuring every point in every round.
+    fn plus_plus_oracle(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>, Vec<u32>) {
+        let n = data.len() / dim;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut chosen = vec![rng.random_range(0..n as u64) as usize];
+        let mut near: Vec<(u32, f32)> =
+            (0..n).map(|i| (0, squared_distance(row(data, dim, i), row(data, dim, chosen[0])))).collect();
+        while chosen.len() < k {
+            let total: f64 = near.iter().map(|t| t.1 as f64).sum();
+            let mut pick = None;
+            if total > 0.0 {
+                let r = rng.random::<f64>() * total;
+                let (mut acc, mut last) = (0.0f64, None);
+                for (i, t) in near.iter().enumerate().filter(|(_, t)| t.1 > 0.0) {
+                    acc += t.1 as f64;
+                    last = Some(i);
+                    if acc > r {
+                        pick = Some(i);
+                        break;
+                    }
+                }
+                pick = pick.or(last);
+            }
+            let Some(p) = pick.or_else(|| (0..n).find(|i| !chosen.contains(i))) else { break };
+            let label = chosen.len() as u32;
+            chosen.push(p);
+            for (i, t) in near.iter_mut().enumerate() {
+                let d = squared_distance(row(data, dim, i), row(data, dim, p));
+                if d < t.1 {
+                    *t = (label, d);
+                }
             }
         }
-        let gaps = CentreGaps::new(&centres, 24);
-        let changed = certify(&data, 24, &centres, &gaps, &mut b);
-        let changed_full = assign_full(&data, 24, &centres, &mut full);
-        assert_eq!(changed, changed_full);
-        assert!(changed > 0);
-        let labels = |b: &Bounds| b.states.iter().map(|s| s.label).collect::<Vec<_>>();
-        assert_eq!(labels(&b), labels(&full));
+        (chosen, near.iter().map(|t| t.0).collect())
+    }
+
+    /// Plain Lloyd: full assignments, every mean and objective recomputed, the same seeding and
+    /// empty-cluster rule.
+    fn lloyd_oracle(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u64) -> KMeans {
+        let n = data.len() / dim;
+        let (seeds, mut labels) = plus_plus_oracle(data, dim, k.min(n), seed);
+        let k = seeds.len();
+        let mut centres: Vec<f32> = seeds.iter().flat_map(|&i| row(data, dim, i).to_vec()).collect();
+        let mut objective = Vec::new();
+        let d64 = |x: &[f32], c: &[f32]| x.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>();
+        for _ in 0..max_iter {
+            // Empty clusters take the farthest points of clusters with two members or more.
+            let mut count = vec![0usize; k];
+            labels.iter().for_each(|&l| count[l as usize] += 1);
+            let dist: Vec<f32> =
+                (0..n).map(|i| squared_distance(row(data, dim, i), row(&centres, dim, labels[i] as usize))).collect();
+            let mut far: Vec<usize> = (0..n).filter(|&i| dist[i] > 0.0).collect();
+            far.sort_by(|&a, &b| dist[b].total_cmp(&dist[a]).then(a.cmp(&b)));
+            let mut far = far.into_iter();
+            for j in 0..k {
+                if count[j] == 0 {
+                    if let Some(i) = far.by_ref().find(|&i| count[labels[i] as usize] >= 2) {
+                        count[labels[i] as usize] -= 1;
+                        count[j] = 1;
+                        labels[i] = j as u32;
+                    }
+                }
+            }
+            let mut sse = 0f64;
+            for j in 0..k {
+                let members: Vec<usize> = (0..n).filter(|&i| labels[i] as usize == j).collect();
+                if !members.is_empty() {
+                    for d in 0..dim {
+                        let s: f64 = members.iter().fold(0.0, |s, &i| s + data[i * dim + d] as f64);
+                        centres[j * dim + d] = (s * (1.0 / members.len() as f64)) as f32;
+                    }
+                }
+                let c = row(&centres, dim, j);
+                sse += members.iter().map(|&i| d64(row(data, dim, i), c)).sum::<f64>();
+            }
+            objective.push(sse);
+            let new: Vec<u32> = (0..n).map(|i| nearest_row(row(data, dim, i), &centres, dim) as u32).collect();
+            let changed = new != labels;
+            labels = new;
+            if !changed {
+                break;
+            }
+        }
+        KMeans { centres, labels, iterations: objective.len(), objective }
+    }
+
+    #[test]
+    fn every_step_is_that_of_plain_lloyd() {
+        // Clustered and uniform data, k small and large against n, duplicates (empty clusters).
+        let (blobs, _) = planted(20, 40, 24, 8);
+        let dup: Vec<f32> = random_data(50, 6, 4).repeat(8);
+        let cases: Vec<(Vec<f32>, usize, usize, usize)> = vec![
+            (random_data(2000, 96, 1), 96, 64, 30),
+            (random_data(1500, 8, 2), 8, 120, 50),
+            (blobs, 24, 26, 50),
+            (random_data(400, 3, 3), 3, 200, 50),
+            (dup, 6, 70, 50),
+        ];
+        for (c, (data, dim, k, iters)) in cases.iter().enumerate() {
+            for seed in 0..2 {
+                let km = kmeans(data, *dim, *k, *iters, seed);
+                let oracle = lloyd_oracle(data, *dim, *k, *iters, seed);
+                assert!(km.iterations >= 1, "case {c}");
+                assert_eq!(km, oracle, "case {c}, seed {seed}");
+                assert_eq!(kmeans_plus_plus(data, *dim, *k, seed), plus_plus_oracle(data, *dim, *k, seed).0);
+            }
+        }
     }
 
     #[test]
@@ -645,7 +774,7 @@ mod tests {
         let data = vec![0.0f32, 0.1, 0.2, 10.0];
         let mut centres = vec![0.1f32, 0.1];
         let states: Vec<PointState> = (0..4).map(|_| PointState { label: 0, upper: 1.0 }).collect();
-        let mut b = Bounds { k: 2, states, lower: vec![1.0; 8] };
+        let mut b = Bounds { t: 2, states, lower: vec![1.0; 8] };
         assert_eq!(reseed_empty(&data, 1, &centres, &mut b), 1);
         assert_eq!(b.states[3].label, 1);
         assert_eq!(&b.lower[6..8], &[0.0, 0.0]);

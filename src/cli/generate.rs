@@ -11,6 +11,7 @@ use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
 use hairtool_procedural::{generate, AnalyticCollider, Collider, GenerateParams, GridCollider, Style};
 use hairtool_strands::formats::{write_strands, WriteOptions};
+use hairtool_strands::frames::{apply_transform, FramePreset};
 use hairtool_strands::Hairstyle;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -43,6 +44,11 @@ pub struct GenerateCommand {
     /// on the scalp region of the bust.
     #[arg(long)]
     pub roots: Option<PathBuf>,
+    /// Write the hairstyle in this dataset's frame (usc, difflocks, ct2hair, mm, cm): the
+    /// inverse of the preset that `convert --frame` and `synth`'s `frame` apply, so reading it
+    /// back with that preset gives the grown hairstyle (e.g. `--frame difflocks -o h.npz`).
+    #[arg(long, default_value = "usc")]
+    pub frame: FramePreset,
     /// Output strand file (format from the extension).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -72,7 +78,10 @@ impl GenerateCommand {
             seed: self.seed,
             length_scale: self.length_scale,
         };
-        let hair = generate(&params, &roots, collider.as_ref());
+        let mut hair = generate(&params, &roots, collider.as_ref());
+        if self.frame != FramePreset::Usc {
+            apply_transform(&mut hair, &self.frame.dataset_from_usc());
+        }
         write(&self.output, &hair)?;
         println!(
             "{}: {} {} strands, {} points",

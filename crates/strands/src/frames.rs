@@ -66,6 +66,12 @@ impl FramePreset {
             Self::Cm => Affine3A::from_scale(Vec3::splat(0.01)),
         }
     }
+
+    /// The transform from the USC frame into the dataset's frame: the inverse of
+    /// [`Self::usc_from_dataset`] (to write a hairstyle as the dataset stores it).
+    pub fn dataset_from_usc(self) -> Affine3A {
+        self.usc_from_dataset().inverse()
+    }
 }
 
 impl FromStr for FramePreset {
@@ -241,6 +247,17 @@ mod tests {
         let mut hair = Hairstyle::from_strands([vec![Vec3::new(1.0, 2.0, 3.0)]]);
         FrameSpec::preset("difflocks".parse().unwrap()).apply(&mut hair).unwrap();
         assert!(close(hair.strand(0)[0], Vec3::new(1.05, 2.1 + 1.437, 3.15 + 0.009)));
+    }
+
+    #[test]
+    fn dataset_from_usc_undoes_every_preset() {
+        let p = Vec3::new(0.031, 1.702, -0.044);
+        for preset in FramePreset::ALL {
+            let back = preset.usc_from_dataset().transform_point3(preset.dataset_from_usc().transform_point3(p));
+            assert!((back - p).abs().max_element() < 1e-6, "{}: {back} vs {p}", preset.name());
+        }
+        let d = FramePreset::Difflocks.dataset_from_usc().transform_point3(Vec3::new(0.0, 1.437, 0.009));
+        assert!(d.abs().max_element() < 1e-6, "{d}");
     }
 
     #[test]

@@ -94,6 +94,13 @@ impl SynthCommand {
             summary.seconds,
             summary.manifest.display()
         );
+        if !summary.removed_temporaries.is_empty() {
+            println!(
+                "synth: removed {} temporary files of killed runs from {}",
+                summary.removed_temporaries.len(),
+                self.out.join("tuples").display()
+            );
+        }
         for f in &summary.failed {
             println!("  failed {}: {}", f.name, f.reason);
         }
@@ -104,16 +111,26 @@ impl SynthCommand {
     }
 }
 
-/// Merge the shard manifests of synth output folders into one manifest.json (in the first).
+/// Merge the shard manifests of synth output folders into one manifest.json (in the first);
+/// with --check, check every tuple the manifest lists instead.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ManifestCommand {
     /// Output folders of `hairtool synth` (their manifests/ subfolders are merged).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
+    /// Check the dataset in each folder instead of merging: every tuple listed in its
+    /// manifest.json is opened and its header, shapes and layout checked (what `hairtool
+    /// train` checks before its first step); every bad file is listed with its reason, and the
+    /// exit status is 2 when there is one.
+    #[arg(long)]
+    pub check: bool,
 }
 
 impl ManifestCommand {
     pub fn run(&self) -> anyhow::Result<()> {
+        if self.check {
+            return self.check();
+        }
         let (path, m) = merge_manifests(&self.dirs)?;
         let count = |s| m.split(s).count();
         use hairtool_dataset::Split;
@@ -125,6 +142,28 @@ impl ManifestCommand {
             count(Split::Val),
             count(Split::Test)
         );
+        Ok(())
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        let mut bad_total = 0;
+        for dir in &self.dirs {
+            let bar = indicatif::ProgressBar::new(0);
+            let (good, bad) = hairtool_dataset::index_dataset(dir, None, &|done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .with_context(|| format!("checking the dataset in {}", dir.display()))?;
+            bar.finish_and_clear();
+            println!("{}: {} tuples, {} good, {} bad", dir.display(), good.len() + bad.len(), good.len(), bad.len());
+            for b in &bad {
+                println!("  bad {}: {}", b.name, b.reason);
+            }
+            bad_total += bad.len();
+        }
+        if bad_total > 0 {
+            std::process::exit(2);
+        }
         Ok(())
     }
 }

@@ -38,6 +38,11 @@ pub struct TrainCommand {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Train without the tuples that fail the check before the first step (a dataset with
+    /// bad tuples is refused otherwise). Tuples that fail to read later are always skipped
+    /// with a warning and counted.
+    #[arg(long)]
+    pub skip_bad: bool,
 }
 
 impl TrainCommand {
@@ -51,8 +56,16 @@ impl TrainCommand {
             backend: self.backend,
             devices: self.devices.0.clone(),
             progress: !self.quiet,
+            skip_bad: self.skip_bad,
         };
-        let report = run_train(&run).with_context(|| format!("training into {}", self.out.display()))?;
+        let report = run_train(&run).map_err(|e| match e {
+            hairtool_doae::DoaeError::BadTuples { .. } => anyhow::anyhow!(
+                "{e}\ncheck them with `hairtool manifest --check {}`; pass --skip-bad to train without them",
+                self.data.display()
+            ),
+            e => anyhow::Error::new(e),
+        });
+        let report = report.with_context(|| format!("training into {}", self.out.display()))?;
         if let Some(l) = report.last_train {
             println!(
                 "iteration {}: loss {:.4e} (sdf {:.3e}, orientation {:.3e}, class {:.3e}, kl {:.3e})",
@@ -65,6 +78,20 @@ impl TrainCommand {
         if let Some(c) = &report.checkpoint {
             println!("checkpoint: {}", c.display());
         }
+        if !report.left_out.is_empty() {
+            println!("left out before the first step: {} bad tuples (--skip-bad)", report.left_out.len());
+        }
+        if !report.skipped.is_empty() {
+            println!(
+                "skipped during the run: {} tuples that failed to read ({} draws went to other hairstyles):",
+                report.skipped.len(),
+                report.skipped_draws
+            );
+            for (name, reason) in &report.skipped {
+                println!("  {name}: {reason}");
+            }
+        }
+        println!("data wait: {:.2} s in all", report.data_wait_s);
         Ok(())
     }
 }

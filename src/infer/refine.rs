@@ -3,8 +3,8 @@
 //! no ground truth needed, then the encoder's latent mean.
 
 use anyhow::{Context, Result};
+use hairtool_dataset::TupleRows;
 use hairtool_doae::burn::tensor::{Device, Tensor};
-use hairtool_doae::sampling::PreparedTuple;
 use hairtool_doae::{encode_tuple, Doae, TrainConfig};
 use hairtool_strands::hairstyle::Hairstyle;
 use hairtool_synth::pipeline::{synthesize, Shared};
@@ -22,6 +22,6 @@ pub fn encode_strands(
 ) -> Result<Tensor<3>> {
     let tuple = synthesize(hair.clone(), name, name, shared, synth, &|_| {})
         .with_context(|| format!("synthesising the encoder input of {name}"))?;
-    let prepared = PreparedTuple::new(tuple, &train.sampling).context("preparing the encoder input")?;
-    Ok(encode_tuple(model, &prepared, &train.sampling, train.seed, 0, device))
+    let mut rows = TupleRows::new(&tuple).context("preparing the encoder input")?;
+    encode_tuple(model, &mut rows, &train.sampling, train.seed, 0, device).context("encoding the strands")
 }

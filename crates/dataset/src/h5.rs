@@ -16,6 +16,12 @@ pub enum DatasetError {
     Invalid { what: String, path: PathBuf },
     #[error("{action} failed: {source}, in {path}")]
     Io { action: &'static str, source: std::io::Error, path: PathBuf },
+    #[error(
+        "the tuple is in layout {found}, training reads layout {}: rerun `hairtool synth` with the same inputs \
+         and --out (it makes tuples of older layouts again), in {path}",
+        crate::layout::SCHEMA_VERSION
+    )]
+    OldLayout { found: u32, path: PathBuf },
 }
 
 /// Which arrays [`read_tuple`] loads (the mesh is large and the trainer does not need it).
@@ -53,6 +59,10 @@ struct Raw<'a> {
 /// Datasets at least this large (uncompressed) are written by [`write_raw`].
 const RAW_MIN_BYTES: usize = 1 << 20;
 
+/// Rows per chunk of compressed datasets: a training window reads and inflates whole chunks,
+/// so they are small (8 192 rows: 224 KiB of `/uniform`, 96 KiB of `/query/points`).
+pub const CHUNK_ROWS: usize = 8192;
+
 /// Creates `/name` with the data `values` of shape `shape`. Large uncompressed datasets get
 /// their file space at once (no fill) and are left in `raw` for [`write_raw`]; the rest is
 /// written through HDF5.
@@ -85,9 +95,9 @@ fn write_dataset<'a, T: hdf5::H5Type + bytemuck::Pod>(
         return ds.write_raw(values).map_err(h5err(format!("writing /{name}"), path));
     }
     let mut b = group.new_dataset_builder().obj_track_times(false);
-    if compression > 0 && rows > 1024 {
+    if compression > 0 && rows > CHUNK_ROWS {
         let mut chunk = shape.to_vec();
-        chunk[0] = if shape.len() == 1 { rows.min(262_144) } else { rows.min(65_536) };
+        chunk[0] = CHUNK_ROWS;
         b = b.chunk(chunk).deflate(compression);
     }
     let view = ndarray::ArrayView::from_shape(shape, values)
@@ -232,6 +242,58 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
 }
 
+/// The process id in a temporary name of [`temp_path`] (`.NAME.tmpPID`).
+fn temp_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix('.')?;
+    let at = rest.rfind(".tmp")?;
+    rest[at + 4..].parse().ok().filter(|_| at > 0)
+}
+
+/// Whether process `pid` is alive. A pid reused by another process keeps a stale file until
+/// that process ends: never a live writer's file removed.
+#[cfg(target_os = "linux")]
+fn writer_alive(pid: u32) -> bool {
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+#[cfg(not(target_os = "linux"))]
+fn writer_alive(_pid: u32) -> bool {
+    true
+}
+
+/// Removes the temporary files ([`temp_path`]) in `dir` whose writer is gone — a run killed
+/// with SIGKILL cannot remove its own — and returns them; files of live writers (this process
+/// or another, e.g. another shard writing into the same folder) are left alone.
+pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let io = |source| DatasetError::Io {
+        action: "listing the folder for stale temporary files",
+        source,
+        path: dir.to_path_buf(),
+    };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io(e)),
+    };
+    let mut removed = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(io)?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = temp_pid(&name) else { continue };
+        if pid == std::process::id() || writer_alive(pid) {
+            continue;
+        }
+        let path = entry.path();
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(DatasetError::Io { action: "removing a stale temporary file", source, path }),
+        }
+    }
+    removed.sort();
+    Ok(removed)
+}
+
 /// Writes `tuple` to `path` atomically (its `info.seconds` is not stored: timings would make
 /// the bytes differ between identical runs): to a temporary file in the same folder, flushed and
 /// closed, then renamed. A killed run leaves at most a `.NAME.tmpPID` file, never a `.h5` that
@@ -276,10 +338,19 @@ fn write_rest<'a>(
     write_2d(&q, "orientation", &t.queries.orientation, compression, raw, path)?;
     write_1d(&q, "class", &t.queries.class, compression, raw, path)?;
     write_1d(&q, "bin", &t.queries.bin, compression, raw, path)?;
+    if !t.queries.is_arranged() {
+        return Err(DatasetError::Invalid {
+            what: "the queries are not in the sampling layout (grouped by bin, with bin offsets: Tuple::arrange)"
+                .into(),
+            path: path.to_path_buf(),
+        });
+    }
+    write_1d(&q, "bin_offsets", &t.queries.bin_offsets, 0, raw, path)?;
     let m = root.create_group_builder().obj_track_times(false).create("mesh").map_err(h5err("creating /mesh", path))?;
     write_2d(&m, "vertices", &t.mesh_vertices, compression, raw, path)?;
     write_2d(&m, "faces", &t.mesh_faces, compression, raw, path)?;
     let i = &t.info;
+    write_str_attr(&file, "schema_version", &crate::layout::SCHEMA_VERSION.to_string(), path)?;
     write_str_attr(&file, "hairtool_version", &i.hairtool_version, path)?;
     write_str_attr(&file, "name", &i.name, path)?;
     write_str_attr(&file, "source", &i.source, path)?;
@@ -506,7 +577,14 @@ fn json_attr(file: &hdf5::File, name: &str, path: &Path) -> Result<serde_json::V
     })
 }
 
-/// Reads the parts of a tuple file that `parts` asks for (the info always).
+/// The layout version of the tuple file `path` (1 for files written before layout 2).
+pub fn tuple_schema_version(path: &Path) -> Result<u32, DatasetError> {
+    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    crate::window::schema_version(&file, path)
+}
+
+/// Reads the parts of a tuple file that `parts` asks for (the info always). Reads tuples of
+/// every layout (for inspection); training reads by the window ([`crate::window`]).
 pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
     if !path.is_file() {
         return Err(DatasetError::Io {
@@ -538,6 +616,11 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
             orientation: read_2d(&file, "query/orientation", path)?,
             class: read_1d(&file, "query/class", path)?,
             bin: read_1d(&file, "query/bin", path)?,
+            bin_offsets: if file.link_exists("query/bin_offsets") {
+                read_1d(&file, "query/bin_offsets", path)?
+            } else {
+                Vec::new()
+            },
         };
         let n = t.queries.points.len();
         let ok = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()]
@@ -562,7 +645,7 @@ mod tests {
     use super::*;
 
     fn sample() -> Tuple {
-        Tuple {
+        let mut t = Tuple {
             info: TupleInfo {
                 name: "a".into(),
                 source: "/x/a.data".into(),
@@ -581,10 +664,13 @@ mod tests {
                 orientation: vec![[0.0, 1.0, 0.0]; 3],
                 class: vec![1, 0, 1],
                 bin: vec![5, 64, 7],
+                bin_offsets: Vec::new(),
             },
             mesh_vertices: vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             mesh_faces: vec![[0, 1, 2]],
-        }
+        };
+        t.queries.arrange(64, 0).unwrap();
+        t
     }
 
     #[test]
@@ -614,8 +700,9 @@ mod tests {
         t.queries.points = (0..n).map(|i| [i as f32 * 1e-3, 1.0, 2.0]).collect();
         t.queries.sdf = (0..n).map(|i| (i as f32).sin()).collect();
         t.queries.orientation = vec![[0.0, 0.0, 1.0]; n];
-        t.queries.class = (0..n).map(|i| (i % 2) as u8).collect();
+        t.queries.class = (0..n).map(|i| u8::from(i % 65 != 64)).collect();
         t.queries.bin = (0..n).map(|i| (i % 65) as u16).collect();
+        t.queries.arrange(64, 1).unwrap();
         t.mesh_faces = (0..n as u32).map(|i| [i, i + 1, i + 2]).collect();
         for level in [0, 3] {
             let (a, b) = (dir.path().join(format!("a{level}.h5")), dir.path().join(format!("b{level}.h5")));
@@ -652,6 +739,38 @@ mod tests {
         let e = w.finish(&t, 0).unwrap_err().to_string();
         assert!(e.contains("uniform rows") && e.contains("d.h5"), "{e}");
         assert!(!d.exists() && !temp_path(&d).exists());
+    }
+
+    #[test]
+    fn stale_temporaries_are_removed_and_live_writers_files_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        // A finished child: its pid is free (or reused by another program).
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let stale = dir.path().join(format!(".a.h5.tmp{dead}"));
+        let live = temp_path(&dir.path().join("b.h5"));
+        let other = dir.path().join("c.h5");
+        let odd = dir.path().join(".d.h5.tmpxyz");
+        for p in [&stale, &live, &other, &odd] {
+            std::fs::write(p, b"x").unwrap();
+        }
+        let removed = remove_stale_temporaries(dir.path()).unwrap();
+        assert_eq!(removed, vec![stale.clone()]);
+        assert!(!stale.exists() && live.exists() && other.exists() && odd.exists());
+        assert_eq!(temp_pid(".x.h5.tmp42"), Some(42));
+        assert_eq!(temp_pid("x.h5.tmp42"), None);
+        assert!(remove_stale_temporaries(&dir.path().join("none")).unwrap().is_empty());
+    }
+
+    #[test]
+    fn unarranged_queries_are_not_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = sample();
+        t.queries.bin_offsets.clear();
+        let e = write_tuple(&dir.path().join("u.h5"), &t, 0).unwrap_err().to_string();
+        assert!(e.contains("layout") && e.contains("u.h5"), "{e}");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     }
 
     #[test]

@@ -10,6 +10,9 @@ pub struct Queries {
     pub orientation: Vec<[f32; 3]>,
     pub class: Vec<u8>,
     pub bin: Vec<u16>,
+    /// First row of every bin and the row count last, once [`Queries::arrange`]d (the
+    /// layout of [`crate::layout`]); empty before.
+    pub bin_offsets: Vec<u64>,
 }
 
 impl Queries {

@@ -4,7 +4,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::loss::Targets;
 use crate::model::Cloud;
-use crate::sampling::{Draw, PreparedTuple};
+use crate::sampling::Draw;
 
 /// A batch as flat row-major arrays (what the draws of several hairstyles give).
 #[derive(Debug, Clone, PartialEq)]
@@ -43,8 +43,8 @@ pub struct DeviceBatch {
 }
 
 impl HostBatch {
-    /// Assembles the draws (all of the same sizes) of the given tuples.
-    pub fn from_draws(tuples: &[&PreparedTuple], draws: &[Draw]) -> Self {
+    /// Assembles draws (all of the same sizes; at least one).
+    pub fn from_draws(draws: &[Draw]) -> Self {
         let first = &draws[0];
         let (tokens, n_uniform, n_salient, n_queries) =
             (first.uniform_tokens.len(), first.uniform.len(), first.salient.len(), first.queries.len());
@@ -64,19 +64,15 @@ impl HostBatch {
             orientation: Vec::with_capacity(batch * n_queries * 3),
             class: Vec::with_capacity(batch * n_queries),
         };
-        for (t, d) in tuples.iter().zip(draws) {
+        for d in draws {
             b.uniform.extend(d.uniform.iter().flatten());
             b.uniform_tokens.extend(d.uniform_tokens.iter().flat_map(|&i| d.uniform[i]));
             b.salient.extend(d.salient.iter().flatten());
             b.salient_tokens.extend(d.salient_tokens.iter().flat_map(|&i| d.salient[i]));
-            let q = &t.queries;
-            for &i in &d.queries {
-                let i = i as usize;
-                b.query_points.extend(q.points[i]);
-                b.sdf.push(q.sdf[i]);
-                b.orientation.extend(q.orientation[i]);
-                b.class.push(q.class[i]);
-            }
+            b.query_points.extend(d.queries.points.iter().flatten());
+            b.sdf.extend(&d.queries.sdf);
+            b.orientation.extend(d.queries.orientation.iter().flatten());
+            b.class.extend(&d.class);
         }
         b
     }

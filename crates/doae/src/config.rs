@@ -210,6 +210,9 @@ pub struct SamplingConfig {
     pub sdf_tau_m: f32,
     /// The floor of that weight, so far-field queries keep some share.
     pub importance_floor: f32,
+    /// The importance part is drawn from a uniform pool of this many times as many queries
+    /// (read as windows of every bin; see [`crate::sampling`]).
+    pub importance_pool: f32,
     /// Random start point of FPS in training (`false`: always the first drawn point).
     pub random_fps_start: bool,
 }
@@ -224,6 +227,7 @@ impl Default for SamplingConfig {
             even_fraction: 0.5,
             sdf_tau_m: 0.01,
             importance_floor: 0.05,
+            importance_pool: 2.0,
             random_fps_start: true,
         }
     }
@@ -245,6 +249,9 @@ impl SamplingConfig {
             || self.importance_floor < 0.0
         {
             return bad("`sampling.sdf_tau_m` must be positive and `importance_floor` non-negative".into());
+        }
+        if !(self.importance_pool.is_finite() && self.importance_pool >= 1.0) {
+            return bad(format!("`sampling.importance_pool` ({}) must be at least 1", self.importance_pool));
         }
         Ok(())
     }
@@ -321,9 +328,16 @@ pub struct TrainConfig {
     pub loss: LossWeights,
     #[serde(default)]
     pub sampling: SamplingConfig,
-    /// Tuples kept in memory by the HDF5 loader (0: all of them).
+    /// Unused: training reads tuples by the window and keeps none in memory (accepted so
+    /// that older configurations still load).
     #[serde(default)]
     pub cache_tuples: usize,
+    /// Reader threads that draw the batches ahead of the step.
+    #[serde(default = "two")]
+    pub loader_threads: usize,
+    /// Ready batches the readers keep queued ahead of the step.
+    #[serde(default = "four")]
+    pub prefetch_batches: usize,
     /// Hairstyles encoded at once for the mean latent code.
     #[serde(default = "four")]
     pub mean_latent_batch: usize,
@@ -331,6 +345,9 @@ pub struct TrainConfig {
 
 fn one() -> usize {
     1
+}
+fn two() -> usize {
+    2
 }
 fn four() -> usize {
     4
@@ -367,6 +384,8 @@ impl TrainConfig {
             loss: LossWeights::default(),
             sampling: SamplingConfig::default(),
             cache_tuples: 0,
+            loader_threads: 2,
+            prefetch_batches: 4,
             mean_latent_batch: 4,
         }
     }
@@ -387,9 +406,17 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<()> {
         self.model()?.validate()?;
         self.sampling.validate()?;
-        if self.batch_size == 0 || self.iterations == 0 || self.checkpoint_every == 0 || self.log_every == 0 {
+        if self.batch_size == 0
+            || self.iterations == 0
+            || self.checkpoint_every == 0
+            || self.log_every == 0
+            || self.loader_threads == 0
+            || self.prefetch_batches == 0
+        {
             return Err(DoaeError::Config {
-                what: "`batch_size`, `iterations`, `checkpoint_every` and `log_every` must be positive".into(),
+                what: "`batch_size`, `iterations`, `checkpoint_every`, `log_every`, `loader_threads` and \
+                       `prefetch_batches` must be positive"
+                    .into(),
             });
         }
         if self.optimizer.learning_rate.is_nan() || self.optimizer.learning_rate <= 0.0 {

@@ -18,6 +18,9 @@ pub enum DoaeError {
     /// A tuple file or the manifest could not be read.
     #[error(transparent)]
     Dataset(#[from] hairtool_dataset::DatasetError),
+    /// Tuples of the dataset cannot be read (listed with their reasons, one per line).
+    #[error("{count} tuples of the dataset cannot be read:{list}")]
+    BadTuples { list: String, count: usize },
     /// A checkpoint is missing, incomplete or was written by another model configuration.
     #[error("checkpoint {what}, in {path}")]
     Checkpoint { what: String, path: PathBuf },

@@ -6,7 +6,8 @@
 //!
 //! - **points**: the tuple's supervision queries of class 1 (hair), which the encoder never
 //!   sees (default), or the hair rows (c = 1) of `P_uniform` (`EvalPoints::UniformHair`); at
-//!   most `max_points` of them, a seeded subset;
+//!   most `max_points` of them, a seeded subset read as windows (every hair bin in proportion
+//!   to its size; a run of the shuffled uniform cloud);
 //! - **orientation MSE**: mean over points and components of `(ô − o)²`, with ô the raw
 //!   decoder output (the training loss's O term);
 //! - **angular error**: `acos(clamp(ô/|ô| · o, −1, 1))` in degrees (strand direction
@@ -26,7 +27,7 @@ use crate::config::TrainConfig;
 use crate::data::TupleSource;
 use crate::error::{DoaeError, Result};
 use crate::model::Doae;
-use crate::sampling::{curl_is_curly, draw, stream_rng, streams};
+use crate::sampling::{curl_is_curly, draw, hair_queries, stream_rng, streams, uniform_hair_rows};
 
 /// Which hair points are scored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -69,6 +70,10 @@ impl Predictor {
 /// Cell of the hair occupancy that picks the nearest training hairstyle, and of the hash grid
 /// that finds its nearest hair row.
 pub const NEAREST_CELL_M: f32 = 0.01;
+
+/// Hair rows of `P_uniform` the nearest-training baseline reads per hairstyle (a random subset
+/// of the shuffled cloud: occupancy at 1 cm needs far fewer than a tuple stores).
+pub const NEAREST_ROWS: usize = 262_144;
 
 /// How [`evaluate`] runs.
 #[derive(Debug, Clone)]
@@ -275,28 +280,24 @@ pub fn evaluate(
     sampling.queries_per_iter = 1;
     let mut rows = Vec::with_capacity(source.len());
     for i in 0..source.len() {
-        let t = source.get(i)?;
+        let mut src = source.open(i)?;
         let mut rng = stream_rng(options.seed, i as u64, streams::INFERENCE);
-        let d = draw(&t, &sampling, m.tokens, &mut rng);
+        let d = draw(src.as_mut(), &sampling, m.tokens, &mut rng)?;
         let uniform =
             crate::model::Cloud::from_rows_and_tokens(&[&d.uniform], std::slice::from_ref(&d.uniform_tokens), device);
         let salient =
             crate::model::Cloud::from_rows_and_tokens(&[&d.salient], std::slice::from_ref(&d.salient_tokens), device);
         let (mean, _) = model.encode(uniform, salient);
+        // Only the evaluated rows are read: a uniform sample of at most `max_points`.
         let (points, target): (Vec<[f32; 3]>, Vec<[f32; 3]>) = match options.points {
             EvalPoints::HairQueries => {
-                let q = &t.queries;
-                (0..q.len()).filter(|&k| q.class[k] == 1).map(|k| (q.points[k], q.orientation[k])).unzip()
+                let q = hair_queries(src.as_mut(), options.max_points, &mut rng)?;
+                (q.points, q.orientation)
             }
-            EvalPoints::UniformHair => {
-                t.uniform.iter().filter(|r| r[6] > 0.5).map(|r| ([r[0], r[1], r[2]], [r[3], r[4], r[5]])).unzip()
-            }
-        };
-        let (points, target) = if options.max_points > 0 && points.len() > options.max_points {
-            let pick = rand::seq::index::sample(&mut rng, points.len(), options.max_points).into_vec();
-            (pick.iter().map(|&k| points[k]).collect(), pick.iter().map(|&k| target[k]).collect())
-        } else {
-            (points, target)
+            EvalPoints::UniformHair => uniform_hair_rows(src.as_mut(), options.max_points, &mut rng)?
+                .iter()
+                .map(|r| ([r[0], r[1], r[2]], [r[3], r[4], r[5]]))
+                .unzip(),
         };
         let predicted = match options.predictor {
             Predictor::Model => model.decode_chunked(mean, &points, options.chunk).orientation,
@@ -305,15 +306,19 @@ pub fn evaluate(
                 None => Vec::new(),
             },
             Predictor::NearestTraining => match &nearest {
-                Some(index) => index.predict(&t.uniform, &points),
+                Some(index) => {
+                    let rows = uniform_hair_rows(src.as_mut(), NEAREST_ROWS, &mut rng)?;
+                    index.predict(&rows, &points)
+                }
                 None => Vec::new(),
             },
         };
+        let tags = source.tags(i);
         let (mse, mae, median) = orientation_errors(&predicted, &target);
-        let curl = t.tags.get("curl").and_then(|c| c.as_str()).unwrap_or("").to_string();
+        let curl = tags.get("curl").and_then(|c| c.as_str()).unwrap_or("").to_string();
         rows.push(HairstyleMetrics {
-            name: t.name.clone(),
-            curly: curl_is_curly(&t.tags),
+            name: source.name(i),
+            curly: curl_is_curly(&tags),
             curl,
             points: points.len(),
             mse,
@@ -387,12 +392,13 @@ impl NearestIndex {
         }
         let mut hairstyles = Vec::with_capacity(train.len());
         for i in 0..train.len() {
-            let t = train.get(i)?;
+            let mut rng = stream_rng(0, i as u64, streams::INFERENCE);
+            let rows = uniform_hair_rows(train.open(i)?.as_mut(), NEAREST_ROWS, &mut rng)?;
             let mut grid: HashMap<[i32; 3], Vec<[f32; 6]>> = HashMap::new();
-            for r in t.uniform.iter().filter(|r| r[6] > 0.5) {
+            for r in &rows {
                 grid.entry(cell_of([r[0], r[1], r[2]])).or_default().push([r[0], r[1], r[2], r[3], r[4], r[5]]);
             }
-            hairstyles.push((hair_cells(&t.uniform), grid));
+            hairstyles.push((hair_cells(&rows), grid));
         }
         Ok(Self { hairstyles })
     }

@@ -20,6 +20,12 @@ pub struct MetricsLine {
     pub loss: LossValues,
     /// Wall-clock seconds of the iteration (train) or of the validation (val).
     pub seconds: f64,
+    /// Train lines: seconds the step waited for its batch (0 when the readers kept ahead).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_wait_s: Option<f64>,
+    /// Draws skipped so far because their tuple could not be read (counted over the run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skipped_draws: Option<usize>,
 }
 
 /// An append-only metrics file.
@@ -260,6 +266,8 @@ mod tests {
             iteration: it,
             loss: LossValues { total, ..Default::default() },
             seconds: 0.0,
+            data_wait_s: None,
+            skipped_draws: None,
         }
     }
 

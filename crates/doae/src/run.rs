@@ -9,10 +9,11 @@ use hairtool_dataset::Split;
 use crate::backend::{self, BackendKind};
 use crate::checkpoint;
 use crate::config::TrainConfig;
-use crate::data::{Hdf5Source, TupleSource};
+use crate::data::{bad_list, Hdf5Source, TupleSource};
 use crate::error::{io_err, DoaeError, Result};
 use crate::eval::{evaluate, BaselineInputs, EvalOptions, EvalReport, Predictor};
 use crate::train::{train, TrainOptions, TrainReport};
+use hairtool_dataset::BadTuple;
 
 /// A `hairtool train` invocation.
 #[derive(Debug, Clone)]
@@ -29,6 +30,28 @@ pub struct TrainRun {
     /// Device indices (`--devices 0,1,2,3`); empty: device 0.
     pub devices: Vec<usize>,
     pub progress: bool,
+    /// Train without the tuples that fail the check before the first step (else such a
+    /// dataset is refused, every bad tuple listed).
+    pub skip_bad: bool,
+}
+
+/// The tuples of a split, each header checked first (with a progress bar): the bad ones refused
+/// unless `skip_bad`, then warned about and left out.
+fn open_split(dir: &Path, split: Split, skip_bad: bool, progress: bool) -> Result<(Hdf5Source, Vec<BadTuple>)> {
+    let bar = if progress { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
+    if let Ok(style) = indicatif::ProgressStyle::with_template("checking {msg} tuples [{bar:30}] {pos}/{len}") {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(split.name());
+    let (source, bad) = Hdf5Source::open(dir, split, &|done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    if !bad.is_empty() && !skip_bad {
+        return Err(DoaeError::BadTuples { list: bad_list(&bad), count: bad.len() });
+    }
+    Ok((source, bad))
 }
 
 /// Runs a training from the dataset's train split (validating on its val split).
@@ -45,13 +68,17 @@ pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
     };
     let config = TrainConfig::load(&config_path)?;
     let devices = backend::training_devices(run.backend, &run.devices)?;
-    let train_source = Hdf5Source::open(&run.data, Split::Train, &config.sampling, config.cache_tuples)?;
+    let (train_source, mut bad) = open_split(&run.data, Split::Train, run.skip_bad, run.progress)?;
+    let (val_source, bad_val) = open_split(&run.data, Split::Val, run.skip_bad, run.progress)?;
+    bad.extend(bad_val);
+    for b in &bad {
+        eprintln!("warning: leaving out {}: {}", b.name, b.reason);
+    }
     if train_source.is_empty() {
         return Err(DoaeError::Data {
             what: format!("the manifest lists no train hairstyles, in {}", run.data.join("manifest.json").display()),
         });
     }
-    let val_source = Hdf5Source::open(&run.data, Split::Val, &config.sampling, config.cache_tuples)?;
     let val: Option<&dyn TupleSource> = if val_source.is_empty() { None } else { Some(&val_source) };
     let options = TrainOptions {
         out: run.out.clone(),
@@ -61,7 +88,9 @@ pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
         stop_after: None,
         time_budget: run.minutes.map(|m| std::time::Duration::from_secs_f64(m * 60.0)),
     };
-    train(&config, &train_source, val, &options)
+    let mut report = train(&config, &train_source, val, &options)?;
+    report.left_out = bad;
+    Ok(report)
 }
 
 /// A `hairtool eval` invocation.
@@ -88,7 +117,7 @@ pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
     })?;
     let device = backend::devices(run.backend, &[run.device])?.remove(0);
     let loaded = checkpoint::load_checkpoint(&dir, &device)?;
-    let source = Hdf5Source::open(&run.data, run.split, &loaded.config.sampling, 1)?;
+    let source = Hdf5Source::open_all_good(&run.data, run.split)?;
     if source.is_empty() {
         return Err(DoaeError::Data {
             what: format!(
@@ -99,7 +128,7 @@ pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
         });
     }
     let train = match run.options.predictor {
-        Predictor::NearestTraining => Some(Hdf5Source::open(&run.data, Split::Train, &loaded.config.sampling, 0)?),
+        Predictor::NearestTraining => Some(Hdf5Source::open_all_good(&run.data, Split::Train)?),
         _ => None,
     };
     let baselines = BaselineInputs {

@@ -1,27 +1,36 @@
 //! What one iteration draws from one hairstyle: encoder points, FPS tokens and supervision
-//! queries with **even sampling** over the orientation bins.
+//! queries with **even sampling** over the orientation bins — read by the window from a tuple
+//! in the sampling layout ([`hairtool_dataset::layout`]), never the whole tuple.
 //!
 //! Per hairstyle and iteration:
 //!
 //! - **Encoder points**: `uniform_points` rows of `P_uniform` and `salient_points` rows of
-//!   `P_salient`, uniformly at random without replacement (with replacement when the cloud is
-//!   smaller). FPS then picks `tokens` of each drawn subset (FPS over the full 2 M-point cloud
-//!   would cost O(N·K) per iteration; 3DShape2VecSet and Dora do the same), starting from a
-//!   random drawn point (`random_fps_start`).
-//! - **Queries**, `queries_per_iter` of the tuple's stored queries, with replacement:
+//!   `P_salient`: one contiguous window of each at a random start (wrapping round the end).
+//!   The clouds are stored in random order, so a window is a uniform random sample without
+//!   replacement; a cloud smaller than the draw is taken whole plus random repeats. FPS then
+//!   picks `tokens` of each drawn subset (FPS over the full 2 M-point cloud would cost O(N·K)
+//!   per iteration; 3DShape2VecSet and Dora do the same), starting from a random drawn point
+//!   (`random_fps_start`).
+//! - **Queries**, `queries_per_iter` of them. The stored queries are grouped by orientation
+//!   bin (hair bins, then the bust's), in random order within a bin; each bin is read as one
+//!   window holding its even share and its share of the importance pool:
 //!   - *even part* (`even_fraction` of them, when `even_sampling` is on): spread evenly over
-//!     the non-empty hair orientation bins (queries of class 1; the bust's extra bin
-//!     `direction_bins` is not a hair bin), the same count from every bin (the remainder goes
-//!     to bins chosen at random), uniformly within a bin. Rare directions (curls, the
-//!     non-vertical parts of a strand) are then seen as often as the dominant downward one;
+//!     the non-empty hair orientation bins (the bust's extra bin `direction_bins` is not a
+//!     hair bin), the same count from every bin (the remainder goes to bins chosen at random),
+//!     uniformly within a bin (a window; with replacement when the bin is smaller). Rare
+//!     directions (curls, the non-vertical parts of a strand) are then seen as often as the
+//!     dominant downward one;
 //!   - *importance part* (the rest; all queries when `even_sampling` is off — the paper's
-//!     ablation): drawn with weight `exp(−|sdf|/sdf_tau_m) + importance_floor`, so queries
-//!     near the surface dominate and the far field keeps a share.
+//!     ablation): a uniform pool of `importance_pool` × as many queries (every bin, the bust's
+//!     included, in proportion to its size), from which the part is drawn with replacement with
+//!     weight `exp(−|sdf|/sdf_tau_m) + importance_floor` (sampling–importance–resampling), so
+//!     queries near the surface dominate and the far field keeps a share. The weights come
+//!     from the window itself, so `sdf_tau_m` and `importance_floor` stay training settings.
 //!
 //! Every draw is a deterministic function of its RNG, which the trainer seeds from
 //! `(seed, iteration, batch slot)`: a resumed run draws exactly what the uninterrupted one did.
 
-use hairtool_dataset::{Queries, Tuple};
+use hairtool_dataset::{QueryRows, RowSource};
 use rand::seq::index;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,154 +39,246 @@ use crate::config::SamplingConfig;
 use crate::error::{DoaeError, Result};
 use crate::fps::farthest_point_sampling_rows;
 
-/// One hairstyle ready to be drawn from: its clouds and queries, the query indices of every
-/// non-empty hair bin and the cumulative importance weights.
-#[derive(Debug, Clone)]
-pub struct PreparedTuple {
-    pub name: String,
-    /// Style tags (`curl`: straight / wavy / curly, ...).
-    pub tags: serde_json::Value,
-    pub uniform: Vec<[f32; 7]>,
-    pub salient: Vec<[f32; 7]>,
-    pub queries: Queries,
-    hair_bins: Vec<Vec<u32>>,
-    importance_cdf: Vec<f64>,
-}
-
-impl PreparedTuple {
-    /// Indexes a tuple for drawing with `sampling`'s importance weights.
-    pub fn new(tuple: Tuple, sampling: &SamplingConfig) -> Result<Self> {
-        let name = tuple.info.name.clone();
-        let q = &tuple.queries;
-        let bad = |what: &str| Err(DoaeError::Data { what: format!("hairstyle {name:?}: {what}") });
-        if tuple.uniform.is_empty() {
-            return bad("the uniform cloud is empty");
-        }
-        if tuple.salient.is_empty() {
-            return bad("the salient cloud is empty (a bald hairstyle cannot be trained on)");
-        }
-        if q.is_empty() {
-            return bad("the tuple has no supervision queries");
-        }
-        if q.sdf.len() != q.len()
-            || q.orientation.len() != q.len()
-            || q.class.len() != q.len()
-            || q.bin.len() != q.len()
-        {
-            return bad("the query arrays have different lengths");
-        }
-        let mut bins: std::collections::BTreeMap<u16, Vec<u32>> = Default::default();
-        for (i, (&c, &b)) in q.class.iter().zip(&q.bin).enumerate() {
-            if c == 1 {
-                bins.entry(b).or_default().push(i as u32);
-            }
-        }
-        let mut acc = 0.0f64;
-        let importance_cdf = q
-            .sdf
-            .iter()
-            .map(|&d| {
-                let w = if d.is_finite() {
-                    (-(d.abs() / sampling.sdf_tau_m)).exp() + sampling.importance_floor
-                } else {
-                    0.0
-                };
-                acc += w as f64;
-                acc
-            })
-            .collect();
-        if acc.is_nan() || acc <= 0.0 {
-            return bad("no query has a positive importance weight (non-finite sdf?)");
-        }
-        Ok(Self {
-            name,
-            tags: tuple.info.tags,
-            uniform: tuple.uniform,
-            salient: tuple.salient,
-            queries: tuple.queries,
-            hair_bins: bins.into_values().collect(),
-            importance_cdf,
-        })
-    }
-
-    /// Number of non-empty hair orientation bins.
-    pub fn hair_bin_count(&self) -> usize {
-        self.hair_bins.len()
-    }
-
-    /// `curl` tag is "curly" (wavy and straight count as straight, as in the paper's split).
-    pub fn is_curly(&self) -> bool {
-        curl_is_curly(&self.tags)
-    }
-}
-
 /// Whether style tags say curly (`tags.curl == "curly"`); "wavy" and "straight" are not.
 pub fn curl_is_curly(tags: &serde_json::Value) -> bool {
     tags.get("curl").and_then(|c| c.as_str()).is_some_and(|c| c.eq_ignore_ascii_case("curly"))
 }
 
 /// What one hairstyle contributes to one iteration.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Draw {
     pub uniform: Vec<[f32; 7]>,
     /// Indices into `uniform`.
     pub uniform_tokens: Vec<usize>,
     pub salient: Vec<[f32; 7]>,
     pub salient_tokens: Vec<usize>,
-    /// Indices into the tuple's queries.
-    pub queries: Vec<u32>,
+    /// The supervision queries: position, signed distance, orientation.
+    pub queries: QueryRows,
+    /// Their class (1 hair, 0 bust), from their bin.
+    pub class: Vec<u8>,
 }
 
-/// `k` indices of `0..n`: distinct when `k ≤ n`, else every index once plus random repeats.
-fn draw_indices(n: usize, k: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+/// The windows of `k` rows of a cloud of `n` rows at a random start, wrapping round: one or
+/// two `(start, len)` ranges (`k ≤ n`).
+fn wrapped_window(n: usize, k: usize, rng: &mut ChaCha8Rng) -> [(usize, usize); 2] {
+    let start = rng.random_range(0..n);
+    let first = k.min(n - start);
+    [(start, first), (0, k - first)]
+}
+
+/// `k` rows of a cloud of `n` rows read by `read(start, len, out)`: a wrapped window when
+/// `k ≤ n`, else every row once plus random repeats.
+fn read_cloud<F>(n: usize, k: usize, rng: &mut ChaCha8Rng, what: &str, mut read: F) -> Result<Vec<[f32; 7]>>
+where
+    F: FnMut(usize, usize, &mut Vec<[f32; 7]>) -> std::result::Result<(), hairtool_dataset::DatasetError>,
+{
+    if n == 0 {
+        return Err(DoaeError::Data { what: format!("the {what} cloud is empty") });
+    }
+    let mut rows = Vec::with_capacity(k);
     if k <= n {
-        index::sample(rng, n, k).into_vec()
+        for (start, len) in wrapped_window(n, k, rng) {
+            if len > 0 {
+                read(start, len, &mut rows)?;
+            }
+        }
     } else {
-        let mut v: Vec<usize> = (0..n).collect();
-        v.extend((n..k).map(|_| rng.random_range(0..n)));
-        v
-    }
-}
-
-/// The draw of one hairstyle for one iteration.
-pub fn draw(tuple: &PreparedTuple, sampling: &SamplingConfig, tokens: usize, rng: &mut ChaCha8Rng) -> Draw {
-    let pick = |cloud: &[[f32; 7]], k: usize, rng: &mut ChaCha8Rng| -> (Vec<[f32; 7]>, Vec<usize>) {
-        let rows: Vec<[f32; 7]> = draw_indices(cloud.len(), k, rng).into_iter().map(|i| cloud[i]).collect();
-        let start = if sampling.random_fps_start { rng.random_range(0..rows.len()) } else { 0 };
-        let toks = farthest_point_sampling_rows(&rows, tokens, start);
-        (rows, toks)
-    };
-    let (uniform, uniform_tokens) = pick(&tuple.uniform, sampling.uniform_points, rng);
-    let (salient, salient_tokens) = pick(&tuple.salient, sampling.salient_points, rng);
-    let queries = draw_queries(tuple, sampling, rng);
-    Draw { uniform, uniform_tokens, salient, salient_tokens, queries }
-}
-
-/// The supervision queries of one iteration (see the module docs).
-pub fn draw_queries(tuple: &PreparedTuple, sampling: &SamplingConfig, rng: &mut ChaCha8Rng) -> Vec<u32> {
-    let total = sampling.queries_per_iter;
-    let mut out = Vec::with_capacity(total);
-    let bins = &tuple.hair_bins;
-    if sampling.even_sampling && !bins.is_empty() {
-        let n_even = ((total as f64) * sampling.even_fraction as f64).round() as usize;
-        let per_bin = n_even / bins.len();
-        let extra = n_even % bins.len();
-        let mut counts = vec![per_bin; bins.len()];
-        for b in index::sample(rng, bins.len(), extra) {
-            counts[b] += 1;
-        }
-        for (bin, &count) in bins.iter().zip(&counts) {
-            out.extend((0..count).map(|_| bin[rng.random_range(0..bin.len())]));
+        read(0, n, &mut rows)?;
+        for _ in n..k {
+            let r = rows[rng.random_range(0..n)];
+            rows.push(r);
         }
     }
-    let cdf = &tuple.importance_cdf;
-    let sum = cdf.last().copied().unwrap_or(0.0);
-    while out.len() < total {
-        let u = rng.random::<f64>() * sum;
-        let i = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
-        out.push(i as u32);
+    Ok(rows)
+}
+
+/// `total` split over `sizes` in proportion (largest remainders, ties to the lower index);
+/// never more than a size.
+fn apportion(total: usize, sizes: &[usize]) -> Vec<usize> {
+    let sum: usize = sizes.iter().sum();
+    if sum == 0 {
+        return vec![0; sizes.len()];
+    }
+    let total = total.min(sum);
+    let exact: Vec<f64> = sizes.iter().map(|&s| total as f64 * s as f64 / sum as f64).collect();
+    let mut out: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
+    let mut left = total - out.iter().sum::<usize>();
+    let mut order: Vec<usize> = (0..sizes.len()).collect();
+    order.sort_by(|&a, &b| (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b)));
+    for &i in &order {
+        if left == 0 {
+            break;
+        }
+        if out[i] < sizes[i] {
+            out[i] += 1;
+            left -= 1;
+        }
     }
     out
+}
+
+/// The draw of one hairstyle for one iteration (see the module docs).
+pub fn draw(src: &mut dyn RowSource, sampling: &SamplingConfig, tokens: usize, rng: &mut ChaCha8Rng) -> Result<Draw> {
+    let fps = |rows: &[[f32; 7]], rng: &mut ChaCha8Rng| {
+        let start = if sampling.random_fps_start { rng.random_range(0..rows.len()) } else { 0 };
+        farthest_point_sampling_rows(rows, tokens, start)
+    };
+    let n = src.uniform_rows();
+    let uniform = read_cloud(n, sampling.uniform_points, rng, "uniform", |s, l, o| src.read_uniform(s, l, o))?;
+    let uniform_tokens = fps(&uniform, rng);
+    let n = src.salient_rows();
+    let salient = read_cloud(n, sampling.salient_points, rng, "salient", |s, l, o| src.read_salient(s, l, o))?;
+    let salient_tokens = fps(&salient, rng);
+    let (queries, class) = draw_queries(src, sampling, rng)?;
+    Ok(Draw { uniform, uniform_tokens, salient, salient_tokens, queries, class })
+}
+
+/// The supervision queries of one iteration and their classes (see the module docs).
+pub fn draw_queries(
+    src: &mut dyn RowSource,
+    sampling: &SamplingConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<(QueryRows, Vec<u8>)> {
+    let offsets = src.bin_offsets().to_vec();
+    if offsets.len() < 2 || offsets[offsets.len() - 1] == 0 {
+        return Err(DoaeError::Data { what: "the tuple has no supervision queries".into() });
+    }
+    let blocks = offsets.len() - 1; // hair bins, then the bust's
+    let bust = blocks - 1;
+    let size = |b: usize| (offsets[b + 1] - offsets[b]) as usize;
+    let total = sampling.queries_per_iter;
+    // Even shares over the non-empty hair bins.
+    let hair: Vec<usize> = (0..bust).filter(|&b| size(b) > 0).collect();
+    let mut even = vec![0usize; blocks];
+    if sampling.even_sampling && !hair.is_empty() {
+        let n_even = ((total as f64) * sampling.even_fraction as f64).round() as usize;
+        let per_bin = n_even / hair.len();
+        for &b in &hair {
+            even[b] = per_bin;
+        }
+        for k in index::sample(rng, hair.len(), n_even % hair.len()) {
+            even[hair[k]] += 1;
+        }
+    }
+    let n_importance = total - even.iter().sum::<usize>();
+    let pool_size = if n_importance == 0 {
+        0
+    } else {
+        ((n_importance as f64 * sampling.importance_pool as f64).ceil() as usize).max(1)
+    };
+    let sizes: Vec<usize> = (0..blocks).map(size).collect();
+    let pool_share = apportion(pool_size, &sizes);
+    let mut out = QueryRows::default();
+    let mut class = Vec::with_capacity(total);
+    let mut pool = QueryRows::default();
+    let mut pool_class = Vec::new();
+    let mut window = QueryRows::default();
+    for b in 0..blocks {
+        let (e, p, len) = (even[b], pool_share[b], sizes[b]);
+        if e + p == 0 {
+            continue;
+        }
+        let base = offsets[b] as usize;
+        let c = u8::from(b < bust);
+        window.clear();
+        if e + p <= len {
+            for (start, l) in wrapped_window(len, e + p, rng) {
+                if l > 0 {
+                    src.read_queries(base + start, l, &mut window)?;
+                }
+            }
+            push_rows(&mut out, &window, 0..e);
+            push_rows(&mut pool, &window, e..e + p);
+        } else {
+            // A bin smaller than its share: the whole bin, the even part with replacement.
+            src.read_queries(base, len, &mut window)?;
+            for _ in 0..e {
+                let k = rng.random_range(0..len);
+                push_rows(&mut out, &window, k..k + 1);
+            }
+            push_rows(&mut pool, &window, 0..p);
+        }
+        class.extend(std::iter::repeat_n(c, e));
+        pool_class.extend(std::iter::repeat_n(c, p));
+    }
+    if n_importance > 0 {
+        let mut acc = 0.0f64;
+        let cdf: Vec<f64> = pool
+            .sdf
+            .iter()
+            .map(|&d| {
+                if d.is_finite() {
+                    acc += ((-(d.abs() / sampling.sdf_tau_m)).exp() + sampling.importance_floor) as f64;
+                }
+                acc
+            })
+            .collect();
+        if acc.is_nan() || acc <= 0.0 {
+            return Err(DoaeError::Data {
+                what: "no drawn query has a positive importance weight (non-finite sdf?)".into(),
+            });
+        }
+        for _ in 0..n_importance {
+            let u = rng.random::<f64>() * acc;
+            let k = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
+            push_rows(&mut out, &pool, k..k + 1);
+            class.push(pool_class[k]);
+        }
+    }
+    Ok((out, class))
+}
+
+fn push_rows(out: &mut QueryRows, from: &QueryRows, range: std::ops::Range<usize>) {
+    out.points.extend_from_slice(&from.points[range.clone()]);
+    out.sdf.extend_from_slice(&from.sdf[range.clone()]);
+    out.orientation.extend_from_slice(&from.orientation[range]);
+}
+
+/// Up to `max` hair queries (all when `max` is 0) with their orientations, for evaluation: a
+/// window of every hair bin in proportion to its size (a uniform random sample of the hair
+/// queries); all of them are one read (the hair bins come first).
+pub fn hair_queries(src: &mut dyn RowSource, max: usize, rng: &mut ChaCha8Rng) -> Result<QueryRows> {
+    let offsets = src.bin_offsets().to_vec();
+    let bust = offsets.len().saturating_sub(2);
+    let hair_total = offsets.get(bust).copied().unwrap_or(0) as usize;
+    let mut out = QueryRows::default();
+    if max == 0 || max >= hair_total {
+        src.read_queries(0, hair_total, &mut out)?;
+        return Ok(out);
+    }
+    let sizes: Vec<usize> = (0..bust).map(|b| (offsets[b + 1] - offsets[b]) as usize).collect();
+    for (b, k) in apportion(max, &sizes).into_iter().enumerate() {
+        if k > 0 {
+            for (start, l) in wrapped_window(sizes[b], k, rng) {
+                if l > 0 {
+                    src.read_queries(offsets[b] as usize + start, l, &mut out)?;
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Up to `max` hair rows of the uniform cloud (all when `max` is 0): windows from a random
+/// start until enough hair rows came (the cloud is in random order).
+pub fn uniform_hair_rows(src: &mut dyn RowSource, max: usize, rng: &mut ChaCha8Rng) -> Result<Vec<[f32; 7]>> {
+    const STEP: usize = 1 << 16;
+    let n = src.uniform_rows();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let want = if max == 0 { usize::MAX } else { max };
+    let mut start = rng.random_range(0..n);
+    let (mut seen, mut out, mut rows) = (0, Vec::new(), Vec::new());
+    while seen < n && out.len() < want {
+        let len = STEP.min(n - seen).min(n - start);
+        rows.clear();
+        src.read_uniform(start, len, &mut rows)?;
+        out.extend(rows.iter().filter(|r| r[6] > 0.5).take(want - out.len()));
+        seen += len;
+        start = (start + len) % n;
+    }
+    Ok(out)
 }
 
 /// The stateless RNG of one (seed, iteration, stream): resuming needs only the iteration.
@@ -236,40 +337,43 @@ pub fn epoch_order(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hairtool_dataset::{Queries, Tuple, TupleInfo};
+    use hairtool_dataset::{Queries, Tuple, TupleInfo, TupleRows};
 
     /// 2 000 hair queries, 90 % in bin 0 (the dominant direction), the rest spread over bins
-    /// 1..=9, plus 500 bust queries in bin 64.
+    /// 1..=9, plus 500 bust queries in bin 64; arranged.
     fn skewed_tuple() -> Tuple {
         let mut q = Queries::default();
         for i in 0..2000u32 {
             let bin = if i % 10 == 0 { 1 + (i / 10 % 9) as u16 } else { 0 };
             q.points.push([i as f32 * 1e-4, 0.0, 0.0]);
             q.sdf.push(if i % 2 == 0 { 0.0 } else { 0.05 });
-            q.orientation.push([0.0, -1.0, 0.0]);
+            q.orientation.push([bin as f32, -1.0, 0.0]);
             q.class.push(1);
             q.bin.push(bin);
         }
         for i in 0..500 {
             q.points.push([0.0, i as f32 * 1e-4, 0.0]);
             q.sdf.push(-0.2);
-            q.orientation.push([0.0; 3]);
+            q.orientation.push([64.0, 0.0, 0.0]);
             q.class.push(0);
             q.bin.push(64);
         }
-        Tuple {
+        let mut t = Tuple {
             info: TupleInfo { name: "skewed".into(), ..Default::default() },
             uniform: (0..300).map(|i| [i as f32, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0]).collect(),
             salient: (0..100).map(|i| [0.0, i as f32, 0.0, 0.0, -1.0, 0.0, 1.0]).collect(),
             queries: q,
             ..Default::default()
-        }
+        };
+        t.arrange(300, 0, 64, 1).unwrap();
+        t
     }
 
-    fn bin_histogram(t: &PreparedTuple, idx: &[u32]) -> std::collections::BTreeMap<u16, usize> {
+    /// The bin of each drawn query (stored in its orientation's x).
+    fn bin_histogram(q: &QueryRows) -> std::collections::BTreeMap<u16, usize> {
         let mut h = std::collections::BTreeMap::new();
-        for &i in idx {
-            *h.entry(t.queries.bin[i as usize]).or_insert(0) += 1;
+        for o in &q.orientation {
+            *h.entry(o[0] as u16).or_insert(0) += 1;
         }
         h
     }
@@ -277,46 +381,133 @@ mod tests {
     #[test]
     fn even_sampling_spreads_the_even_share_over_hair_bins() {
         let cfg = SamplingConfig { queries_per_iter: 1000, even_fraction: 1.0, ..Default::default() };
-        let t = PreparedTuple::new(skewed_tuple(), &cfg).unwrap();
-        assert_eq!(t.hair_bin_count(), 10);
-        let idx = draw_queries(&t, &cfg, &mut stream_rng(1, 0, 0));
-        assert_eq!(idx.len(), 1000);
-        let h = bin_histogram(&t, &idx);
+        let t = skewed_tuple();
+        let (q, class) = draw_queries(&mut TupleRows::new(&t).unwrap(), &cfg, &mut stream_rng(1, 0, 0)).unwrap();
+        assert_eq!((q.len(), class.len()), (1000, 1000));
+        let h = bin_histogram(&q);
         assert_eq!(h.len(), 10, "{h:?}");
         assert!(h.values().all(|&c| c == 100), "{h:?}");
+        assert!(class.iter().all(|&c| c == 1));
     }
 
     #[test]
     fn without_even_sampling_the_dominant_bin_dominates_and_sdf_weights_apply() {
-        let cfg = SamplingConfig { queries_per_iter: 4000, even_sampling: false, ..Default::default() };
-        let t = PreparedTuple::new(skewed_tuple(), &cfg).unwrap();
-        let idx = draw_queries(&t, &cfg, &mut stream_rng(2, 0, 0));
-        let h = bin_histogram(&t, &idx);
-        assert!(h[&0] > 2500, "{h:?}");
-        // sdf 0 has weight 1.05, sdf 0.05 (5 τ) ≈ 0.057: near-surface queries dominate.
-        let near = idx.iter().filter(|&&i| t.queries.sdf[i as usize] == 0.0).count();
-        assert!(near as f64 > 0.8 * idx.len() as f64, "{near}");
+        let cfg = SamplingConfig { queries_per_iter: 1000, even_sampling: false, ..Default::default() };
+        let t = skewed_tuple();
+        let mut src = TupleRows::new(&t).unwrap();
+        let (q, class) = draw_queries(&mut src, &cfg, &mut stream_rng(2, 0, 0)).unwrap();
+        let h = bin_histogram(&q);
+        assert!(h[&0] > 600, "{h:?}");
+        // sdf 0 has weight 1.05, sdf 0.05 (5 τ) ≈ 0.057, the bust's −0.2 ≈ 0.05: near-surface
+        // queries dominate.
+        let near = q.sdf.iter().filter(|&&d| d == 0.0).count();
+        assert!(near as f64 > 0.8 * q.len() as f64, "{near}");
+        // The class follows the bin.
+        for (o, c) in q.orientation.iter().zip(&class) {
+            assert_eq!(*c == 0, o[0] == 64.0);
+        }
         // Mixed: half even, half importance.
         let mixed = SamplingConfig { queries_per_iter: 1000, ..Default::default() };
-        let h = bin_histogram(&t, &draw_queries(&t, &mixed, &mut stream_rng(3, 0, 0)));
-        assert!(h[&5] >= 50, "{h:?}");
+        let (q, _) = draw_queries(&mut src, &mixed, &mut stream_rng(3, 0, 0)).unwrap();
+        assert!(bin_histogram(&q)[&5] >= 50);
+    }
+
+    /// Windows of the layout are uniform samples: over many draws every row of the cloud is
+    /// drawn about equally often (chi-square over ten equal parts of the cloud, which the
+    /// layout's shuffle spreads over the whole file), and so is every part of a bin.
+    #[test]
+    fn windows_are_uniform_samples_chi_square() {
+        // Uniform rows carry their x in [0, 1): ten slabs of the box, 3 000 rows each.
+        let mut rows: Vec<[f32; 7]> =
+            (0..30_000).map(|i| [(i as f32 + 0.5) / 30_000.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]).collect();
+        rows.extend((0..10_000).map(|i| [(i as f32 + 0.5) / 10_000.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        let mut t = skewed_tuple();
+        t.uniform = hairtool_dataset::layout::arrange_uniform(&rows, 30_000, 0, 11);
+        let cfg =
+            SamplingConfig { uniform_points: 500, salient_points: 10, queries_per_iter: 10, ..Default::default() };
+        let mut src = TupleRows::new(&t).unwrap();
+        let mut slabs = [0f64; 10];
+        let mut bust = 0usize;
+        let draws = 400;
+        for k in 0..draws {
+            let d = draw(&mut src, &cfg, 4, &mut stream_rng(7, k, 0)).unwrap();
+            for r in &d.uniform {
+                if r[6] == 1.0 {
+                    slabs[(r[0] * 10.0) as usize] += 1.0;
+                } else {
+                    bust += 1;
+                }
+            }
+        }
+        let n: f64 = slabs.iter().sum();
+        let chi2: f64 = slabs.iter().map(|&o| (o - n / 10.0).powi(2) / (n / 10.0)).sum();
+        // Rows within a window are correlated only through the shuffle; 9 degrees of freedom:
+        // the 99.9 % quantile is 27.9.
+        assert!(chi2 < 27.9, "chi2 {chi2}, slabs {slabs:?}");
+        // The bust's share is kept (1/4 of the cloud).
+        let share = bust as f64 / (draws * 500) as f64;
+        assert!((share - 0.25).abs() < 0.01, "{share}");
+        // The contiguous (unshuffled) cloud would fail the same test.
+        let mut plain = t.clone();
+        plain.uniform = rows[..30_000].to_vec();
+        let mut src = TupleRows::new(&plain).unwrap();
+        let mut slabs = [0f64; 10];
+        for k in 0..20 {
+            let d = draw(&mut src, &cfg, 4, &mut stream_rng(7, k, 0)).unwrap();
+            for r in &d.uniform {
+                slabs[(r[0] * 10.0) as usize] += 1.0;
+            }
+        }
+        let n: f64 = slabs.iter().sum();
+        let chi2: f64 = slabs.iter().map(|&o| (o - n / 10.0).powi(2) / (n / 10.0)).sum();
+        assert!(chi2 > 100.0, "{chi2}");
     }
 
     #[test]
     fn draws_are_deterministic_and_sized() {
         let cfg =
             SamplingConfig { uniform_points: 64, salient_points: 200, queries_per_iter: 77, ..Default::default() };
-        let t = PreparedTuple::new(skewed_tuple(), &cfg).unwrap();
-        let a = draw(&t, &cfg, 16, &mut stream_rng(5, 3, 1));
-        let b = draw(&t, &cfg, 16, &mut stream_rng(5, 3, 1));
+        let t = skewed_tuple();
+        let mut src = TupleRows::new(&t).unwrap();
+        let a = draw(&mut src, &cfg, 16, &mut stream_rng(5, 3, 1)).unwrap();
+        let b = draw(&mut src, &cfg, 16, &mut stream_rng(5, 3, 1)).unwrap();
         assert_eq!(a, b);
-        assert_ne!(a, draw(&t, &cfg, 16, &mut stream_rng(5, 4, 1)));
-        assert_eq!((a.uniform.len(), a.salient.len(), a.queries.len()), (64, 200, 77));
+        assert_ne!(a, draw(&mut src, &cfg, 16, &mut stream_rng(5, 4, 1)).unwrap());
+        assert_eq!((a.uniform.len(), a.salient.len(), a.queries.len(), a.class.len()), (64, 200, 77, 77));
         assert_eq!((a.uniform_tokens.len(), a.salient_tokens.len()), (16, 16));
         let mut distinct = a.uniform.iter().map(|r| r[0] as i64).collect::<Vec<_>>();
         distinct.sort_unstable();
         distinct.dedup();
         assert_eq!(distinct.len(), 64, "without replacement when the cloud is large enough");
+        // The salient cloud (100 rows) is smaller than the draw: all of it, then repeats.
+        let mut s = a.salient.iter().map(|r| r[1] as i64).collect::<Vec<_>>();
+        s.sort_unstable();
+        s.dedup();
+        assert_eq!(s.len(), 100);
+    }
+
+    #[test]
+    fn evaluation_samples_take_hair_only() {
+        let t = skewed_tuple();
+        let mut src = TupleRows::new(&t).unwrap();
+        let all = hair_queries(&mut src, 0, &mut stream_rng(0, 0, 0)).unwrap();
+        assert_eq!(all.len(), 2000);
+        let some = hair_queries(&mut src, 500, &mut stream_rng(0, 0, 0)).unwrap();
+        assert_eq!(some.len(), 500);
+        assert!(some.orientation.iter().all(|o| o[0] < 64.0));
+        assert_eq!(bin_histogram(&some)[&0], 450, "in proportion to the bins");
+        let rows = uniform_hair_rows(&mut src, 50, &mut stream_rng(0, 0, 0)).unwrap();
+        assert_eq!(rows.len(), 50);
+        assert_eq!(uniform_hair_rows(&mut src, 0, &mut stream_rng(0, 0, 0)).unwrap().len(), 300);
+    }
+
+    #[test]
+    fn apportion_is_proportional_and_bounded() {
+        assert_eq!(apportion(10, &[5, 5]), vec![5, 5]);
+        assert_eq!(apportion(3, &[1, 1, 1, 1]), vec![1, 1, 1, 0]);
+        assert_eq!(apportion(100, &[2, 3]), vec![2, 3], "never more than a size");
+        assert_eq!(apportion(7, &[0, 70, 0]), vec![0, 7, 0]);
+        assert_eq!(apportion(7, &[0, 0]), vec![0, 0]);
     }
 
     #[test]
@@ -335,6 +526,12 @@ mod tests {
     fn bad_tuples_are_errors_not_panics() {
         let mut t = skewed_tuple();
         t.salient.clear();
-        assert!(matches!(PreparedTuple::new(t, &SamplingConfig::default()), Err(DoaeError::Data { .. })));
+        let r = draw(&mut TupleRows::new(&t).unwrap(), &SamplingConfig::default(), 8, &mut stream_rng(0, 0, 0));
+        assert!(matches!(r, Err(DoaeError::Data { .. })));
+        let mut t = skewed_tuple();
+        t.queries.sdf.iter_mut().for_each(|d| *d = f32::NAN);
+        let cfg = SamplingConfig { even_sampling: false, ..Default::default() };
+        let r = draw_queries(&mut TupleRows::new(&t).unwrap(), &cfg, &mut stream_rng(0, 0, 0));
+        assert!(matches!(r, Err(DoaeError::Data { .. })));
     }
 }

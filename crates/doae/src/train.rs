@@ -14,7 +14,8 @@
 //! the next iteration forks the updated model again.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex};
 use std::time::Instant;
 
 use burn::module::Module;
@@ -30,7 +31,7 @@ use crate::error::{io_err, DoaeError, Result};
 use crate::loss::{kl_divergence, loss, LossValues};
 use crate::metrics::{plot_loss_curve, read_metrics, MetricsLine, MetricsLog};
 use crate::model::{tensor_vec, Doae};
-use crate::sampling::{draw, epoch_order, standard_normal, stream_rng, streams, Draw, PreparedTuple};
+use crate::sampling::{draw, epoch_order, standard_normal, stream_rng, streams, Draw};
 
 /// The hairstyles of iteration `iteration`: consecutive positions of a seeded permutation per
 /// epoch, so every hairstyle is seen once per epoch.
@@ -49,35 +50,213 @@ pub fn batch_indices(seed: u64, iteration: usize, batch: usize, n: usize) -> Vec
         .collect()
 }
 
+/// Tuples that failed to read during a run: each is warned about once, then skipped (its
+/// draws go to the next hairstyle of the list that reads).
+#[derive(Debug, Default)]
+pub struct Skips {
+    /// Hairstyle index → (name, reason), in the order found.
+    bad: Mutex<Vec<(usize, String, String)>>,
+    /// Draws that went elsewhere because of them.
+    draws: AtomicUsize,
+    /// How many of `bad` were reported already ([`Skips::take_new`]).
+    reported: AtomicUsize,
+}
+
+impl Skips {
+    fn is_bad(&self, i: usize) -> bool {
+        self.bad.lock().is_ok_and(|b| b.iter().any(|(j, _, _)| *j == i))
+    }
+
+    fn add(&self, i: usize, name: String, reason: String) {
+        if let Ok(mut b) = self.bad.lock() {
+            if !b.iter().any(|(j, _, _)| *j == i) {
+                b.push((i, name, reason));
+            }
+        }
+    }
+
+    /// Draws skipped so far.
+    pub fn draws(&self) -> usize {
+        self.draws.load(Ordering::Relaxed)
+    }
+
+    /// Every tuple skipped so far: (name, reason).
+    pub fn tuples(&self) -> Vec<(String, String)> {
+        self.bad.lock().map(|b| b.iter().map(|(_, n, r)| (n.clone(), r.clone())).collect()).unwrap_or_default()
+    }
+
+    /// The tuples skipped since the last call: (name, reason), to warn about.
+    pub fn take_new(&self) -> Vec<(String, String)> {
+        let all = self.tuples();
+        let from = self.reported.swap(all.len(), Ordering::Relaxed);
+        all.into_iter().skip(from).collect()
+    }
+}
+
+/// The draw of hairstyle `i` with `rng`, or — when its tuple cannot be read — of the next
+/// hairstyle of the list that can (each failure recorded in `skips`), with a fresh `rng()`.
+pub fn draw_or_skip(
+    source: &dyn TupleSource,
+    i: usize,
+    sampling: &crate::config::SamplingConfig,
+    tokens: usize,
+    rng: &dyn Fn() -> rand_chacha::ChaCha8Rng,
+    skips: &Skips,
+) -> Result<Draw> {
+    let n = source.len();
+    for k in 0..n {
+        let j = (i + k) % n;
+        if skips.is_bad(j) {
+            continue;
+        }
+        match source.open(j).and_then(|mut rows| draw(rows.as_mut(), sampling, tokens, &mut rng())) {
+            Ok(d) => {
+                if k > 0 {
+                    skips.draws.fetch_add(1, Ordering::Relaxed);
+                }
+                return Ok(d);
+            }
+            Err(e) => skips.add(j, source.name(j), e.to_string()),
+        }
+    }
+    Err(DoaeError::Data { what: format!("none of the {n} hairstyles could be read:{}", skip_list(skips)) })
+}
+
+fn skip_list(skips: &Skips) -> String {
+    skips.tuples().iter().map(|(n, r)| format!("\n  {n}: {r}")).collect()
+}
+
 /// The CPU batch and the KL noise of one iteration.
 pub fn iteration_batch(
     source: &dyn TupleSource,
     config: &TrainConfig,
     iteration: usize,
 ) -> Result<(HostBatch, Vec<f32>)> {
+    iteration_batch_skipping(source, config, iteration, &Skips::default())
+}
+
+/// [`iteration_batch`], skipping tuples that cannot be read ([`draw_or_skip`]). The draws run
+/// one after the other: the batches of a run are made by a pool of reader threads
+/// ([`Prefetch`]), ahead of the step.
+pub fn iteration_batch_skipping(
+    source: &dyn TupleSource,
+    config: &TrainConfig,
+    iteration: usize,
+    skips: &Skips,
+) -> Result<(HostBatch, Vec<f32>)> {
     if source.is_empty() {
         return Err(DoaeError::Data { what: "the training split has no hairstyles".into() });
     }
     let model = config.model()?;
     let indices = batch_indices(config.seed, iteration, config.batch_size, source.len());
-    let drawn: Vec<(Arc<PreparedTuple>, Draw)> = indices
-        .par_iter()
+    let draws: Vec<Draw> = indices
+        .iter()
         .enumerate()
         .map(|(b, &i)| {
-            let t = source.get(i)?;
-            let mut rng = stream_rng(config.seed, iteration as u64, b as u64);
-            let d = draw(&t, &config.sampling, model.tokens, &mut rng);
-            Ok((t, d))
+            let rng = || stream_rng(config.seed, iteration as u64, b as u64);
+            draw_or_skip(source, i, &config.sampling, model.tokens, &rng, skips)
         })
         .collect::<Result<_>>()?;
-    let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
-    let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
-    let batch = HostBatch::from_draws(&tuples, &draws);
+    let batch = HostBatch::from_draws(&draws);
     let noise = standard_normal(
         config.batch_size * model.latent_tokens() * model.latent_channels,
         &mut stream_rng(config.seed, iteration as u64, streams::NOISE),
     );
     Ok((batch, noise))
+}
+
+type Ready = Result<(HostBatch, Vec<f32>)>;
+
+struct PrefetchState {
+    /// The next iteration a reader may claim.
+    next: usize,
+    /// The iteration the step waits for (readers stay within `depth` of it).
+    wanted: usize,
+    done: std::collections::BTreeMap<usize, Ready>,
+    stop: bool,
+}
+
+/// The batches of iterations `start..end` made ahead of the step by reader threads, at most
+/// `depth` beyond the one the step waits for. A batch depends only on `(seed, iteration)`, so
+/// the order in which readers finish does not change what the step sees.
+pub struct Prefetch {
+    end: usize,
+    depth: usize,
+    state: Mutex<PrefetchState>,
+    changed: Condvar,
+}
+
+impl Prefetch {
+    pub fn new(start: usize, end: usize, depth: usize) -> Self {
+        Self {
+            end,
+            depth: depth.max(1),
+            state: Mutex::new(PrefetchState { next: start, wanted: start, done: Default::default(), stop: false }),
+            changed: Condvar::new(),
+        }
+    }
+
+    /// A reader: claims iterations and makes their batches until [`Self::stop`] or the end.
+    pub fn read(&self, source: &dyn TupleSource, config: &TrainConfig, skips: &Skips) {
+        loop {
+            let iteration = {
+                let Ok(mut st) = self.state.lock() else { return };
+                while !st.stop && st.next < self.end && st.next >= st.wanted + self.depth {
+                    st = match self.changed.wait(st) {
+                        Ok(g) => g,
+                        Err(_) => return,
+                    };
+                }
+                if st.stop || st.next >= self.end {
+                    return;
+                }
+                st.next += 1;
+                st.next - 1
+            };
+            let batch = iteration_batch_skipping(source, config, iteration, skips);
+            let Ok(mut st) = self.state.lock() else { return };
+            st.done.insert(iteration, batch);
+            self.changed.notify_all();
+        }
+    }
+
+    /// The batch of `iteration` (waiting for it) and the seconds waited.
+    pub fn take(&self, iteration: usize) -> Result<(HostBatch, Vec<f32>, f64)> {
+        let t0 = Instant::now();
+        let poisoned = || DoaeError::Data { what: "a batch reader thread panicked".into() };
+        let mut st = self.state.lock().map_err(|_| poisoned())?;
+        st.wanted = iteration;
+        self.changed.notify_all();
+        loop {
+            if let Some(ready) = st.done.remove(&iteration) {
+                st.wanted = iteration + 1;
+                self.changed.notify_all();
+                let (batch, noise) = ready?;
+                return Ok((batch, noise, t0.elapsed().as_secs_f64()));
+            }
+            if st.next <= iteration && st.stop {
+                return Err(DoaeError::Data { what: "the batch readers stopped".into() });
+            }
+            st = self.changed.wait(st).map_err(|_| poisoned())?;
+        }
+    }
+
+    /// Tells the readers to finish.
+    pub fn stop(&self) {
+        if let Ok(mut st) = self.state.lock() {
+            st.stop = true;
+        }
+        self.changed.notify_all();
+    }
+}
+
+/// Stops a [`Prefetch`] when dropped (however the loop ends), so its scoped readers return.
+struct StopOnDrop<'a>(&'a Prefetch);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.stop();
+    }
 }
 
 /// Forward and backward of one share: the loss values (unscaled) and the gradients of
@@ -239,28 +418,41 @@ pub struct TrainReport {
     pub checkpoint: Option<PathBuf>,
     /// Whether the run reached `config.iterations` (the checkpoint then has the mean latent).
     pub finished: bool,
+    /// Tuples that could not be read during this call and were skipped: (name, reason).
+    pub skipped: Vec<(String, String)>,
+    /// Draws that went to another hairstyle because of them.
+    pub skipped_draws: usize,
+    /// Seconds the steps of this call waited for their batches, in all.
+    pub data_wait_s: f64,
+    /// Tuples left out before the first step (bad headers, `--skip-bad`), set by
+    /// [`crate::run::run_train`].
+    pub left_out: Vec<hairtool_dataset::BadTuple>,
 }
 
 /// The losses of the validation hairstyles (the first `val_hairstyles`, or all), each with
-/// the same fixed draw at every validation, the latent mean as code (no noise).
-pub fn validate(model: &Doae, source: &dyn TupleSource, config: &TrainConfig, device: &Device) -> Result<LossValues> {
+/// the same fixed draw at every validation, the latent mean as code (no noise). A tuple that
+/// cannot be read is replaced by the next that can ([`draw_or_skip`]).
+pub fn validate(
+    model: &Doae,
+    source: &dyn TupleSource,
+    config: &TrainConfig,
+    device: &Device,
+    skips: &Skips,
+) -> Result<LossValues> {
     let n = if config.val_hairstyles == 0 { source.len() } else { config.val_hairstyles.min(source.len()) };
     let tokens = config.model()?.tokens;
     let mut sum = LossValues::default();
     let mut count = 0usize;
     let indices: Vec<usize> = (0..n).collect();
     for chunk in indices.chunks(config.batch_size.max(1)) {
-        let drawn: Vec<(Arc<PreparedTuple>, Draw)> = chunk
+        let draws: Vec<Draw> = chunk
             .par_iter()
             .map(|&i| {
-                let t = source.get(i)?;
-                let d = draw(&t, &config.sampling, tokens, &mut stream_rng(config.seed, i as u64, streams::VALIDATION));
-                Ok((t, d))
+                let rng = || stream_rng(config.seed, i as u64, streams::VALIDATION);
+                draw_or_skip(source, i, &config.sampling, tokens, &rng, skips)
             })
             .collect::<Result<_>>()?;
-        let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
-        let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
-        let db = HostBatch::from_draws(&tuples, &draws).to_device(device);
+        let db = HostBatch::from_draws(&draws).to_device(device);
         let (mean, logvar) = model.encode(db.uniform, db.salient);
         let kl = kl_divergence(mean.clone(), logvar);
         let decoded = model.decode(mean, db.queries);
@@ -285,26 +477,41 @@ pub fn validate(model: &Doae, source: &dyn TupleSource, config: &TrainConfig, de
 
 /// The mean over the training hairstyles of the encoder's mean, `[1, 2T, latent]`: where the
 /// latent optimisation of inference starts. Each hairstyle is encoded from one fixed draw of
-/// the configured sizes, FPS from the first drawn point.
-pub fn mean_latent(model: &Doae, source: &dyn TupleSource, config: &TrainConfig, device: &Device) -> Result<Tensor<3>> {
+/// the configured sizes, FPS from the first drawn point; a tuple that cannot be read is left
+/// out (recorded in `skips`).
+pub fn mean_latent(
+    model: &Doae,
+    source: &dyn TupleSource,
+    config: &TrainConfig,
+    device: &Device,
+    skips: &Skips,
+) -> Result<Tensor<3>> {
     let m = config.model()?;
     let mut sampling = config.sampling.clone();
     sampling.random_fps_start = false;
     sampling.queries_per_iter = 1;
     let mut sum = vec![0f64; m.latent_tokens() * m.latent_channels];
+    let mut encoded = 0usize;
     let indices: Vec<usize> = (0..source.len()).collect();
     for chunk in indices.chunks(config.mean_latent_batch.max(1)) {
-        let drawn: Vec<(Arc<PreparedTuple>, Draw)> = chunk
+        let draws: Vec<Draw> = chunk
             .par_iter()
-            .map(|&i| {
-                let t = source.get(i)?;
-                let d = draw(&t, &sampling, m.tokens, &mut stream_rng(config.seed, i as u64, streams::INFERENCE));
-                Ok((t, d))
+            .filter_map(|&i| {
+                let mut rng = stream_rng(config.seed, i as u64, streams::INFERENCE);
+                match source.open(i).and_then(|mut rows| draw(rows.as_mut(), &sampling, m.tokens, &mut rng)) {
+                    Ok(d) => Some(d),
+                    Err(e) => {
+                        skips.add(i, source.name(i), e.to_string());
+                        None
+                    }
+                }
             })
-            .collect::<Result<_>>()?;
-        let tuples: Vec<&PreparedTuple> = drawn.iter().map(|(t, _)| t.as_ref()).collect();
-        let draws: Vec<Draw> = drawn.iter().map(|(_, d)| d.clone()).collect();
-        let db = HostBatch::from_draws(&tuples, &draws).to_device(device);
+            .collect();
+        if draws.is_empty() {
+            continue;
+        }
+        encoded += draws.len();
+        let db = HostBatch::from_draws(&draws).to_device(device);
         let (mean, _) = model.encode(db.uniform, db.salient);
         let values = tensor_vec(mean);
         for row in values.chunks_exact(sum.len()) {
@@ -313,8 +520,12 @@ pub fn mean_latent(model: &Doae, source: &dyn TupleSource, config: &TrainConfig,
             }
         }
     }
-    let n = source.len().max(1) as f64;
-    let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+    if encoded == 0 {
+        return Err(DoaeError::Data {
+            what: format!("no training hairstyle could be read for the mean latent:{}", skip_list(skips)),
+        });
+    }
+    let mean: Vec<f32> = sum.iter().map(|s| (s / encoded as f64) as f32).collect();
     Ok(checkpoint::latent_tensor(mean, m.latent_tokens(), m.latent_channels, device))
 }
 
@@ -328,6 +539,8 @@ fn resumable_with(saved: &TrainConfig, given: &TrainConfig) -> bool {
     a.log_every = given.log_every;
     a.val_hairstyles = given.val_hairstyles;
     a.cache_tuples = given.cache_tuples;
+    a.loader_threads = given.loader_threads;
+    a.prefetch_batches = given.prefetch_batches;
     &a == given
 }
 
@@ -407,6 +620,10 @@ pub fn train(
         last_val: None,
         checkpoint: checkpoint_dir,
         finished: false,
+        skipped: Vec::new(),
+        skipped_draws: 0,
+        data_wait_s: 0.0,
+        left_out: Vec::new(),
     };
     let save = |trainer: &Trainer, iteration: usize, lines: usize, mean: Option<&Tensor<3>>| -> Result<PathBuf> {
         let p = (iteration * config.batch_size) as u64;
@@ -433,61 +650,99 @@ pub fn train(
     };
     let started = Instant::now();
     let mut last = config.iterations;
-    for (session, iteration) in (start..config.iterations).enumerate() {
-        if session > 0 && options.time_budget.is_some_and(|b| started.elapsed() >= b) {
-            last = iteration;
-            break;
+    let (train_skips, val_skips) = (Skips::default(), Skips::default());
+    let warn = |skips: &Skips, split: &str| {
+        for (name, reason) in skips.take_new() {
+            let line = format!("warning: skipping {split} hairstyle {name}: {reason}");
+            if bar.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                bar.println(line);
+            }
         }
-        if options.stop_after.is_some_and(|k| session >= k) {
-            bar.abandon();
-            return Ok(report);
+    };
+    let prefetch = Prefetch::new(start, config.iterations, config.prefetch_batches);
+    let stopped = std::thread::scope(|scope| -> Result<bool> {
+        for _ in 0..config.loader_threads {
+            scope.spawn(|| prefetch.read(train, config, &train_skips));
         }
-        let t0 = Instant::now();
-        let (batch, noise) = iteration_batch(train, config, iteration)?;
-        // How far through the run: by iterations, or by the time budget when it ends first
-        // (a resumed run restarts its time budget, and with it the time part of the schedule).
-        let by_time = options.time_budget.map_or(0.0, |b| started.elapsed().as_secs_f64() / b.as_secs_f64().max(1e-9));
-        let progress = (iteration as f64 / config.iterations.max(1) as f64).max(by_time);
-        let values = trainer.step_at(&batch, &noise, progress);
-        let done = iteration + 1;
-        report.iterations = done;
-        report.last_train = Some(values);
-        let out_of_time = options.time_budget.is_some_and(|b| started.elapsed() >= b);
-        if done % config.log_every == 0 || done == config.iterations || out_of_time {
-            log.write(&MetricsLine {
-                split: "train".into(),
-                iteration: done,
-                loss: values,
-                seconds: t0.elapsed().as_secs_f64(),
-            })?;
+        let _stop = StopOnDrop(&prefetch);
+        for (session, iteration) in (start..config.iterations).enumerate() {
+            if session > 0 && options.time_budget.is_some_and(|b| started.elapsed() >= b) {
+                last = iteration;
+                break;
+            }
+            if options.stop_after.is_some_and(|k| session >= k) {
+                return Ok(true);
+            }
+            let t0 = Instant::now();
+            let (batch, noise, data_wait_s) = prefetch.take(iteration)?;
+            report.data_wait_s += data_wait_s;
+            warn(&train_skips, "train");
+            // How far through the run: by iterations, or by the time budget when it ends first
+            // (a resumed run restarts its time budget, and with it the time part of the schedule).
+            let by_time =
+                options.time_budget.map_or(0.0, |b| started.elapsed().as_secs_f64() / b.as_secs_f64().max(1e-9));
+            let progress = (iteration as f64 / config.iterations.max(1) as f64).max(by_time);
+            let values = trainer.step_at(&batch, &noise, progress);
+            let done = iteration + 1;
+            report.iterations = done;
+            report.last_train = Some(values);
+            let out_of_time = options.time_budget.is_some_and(|b| started.elapsed() >= b);
+            if done % config.log_every == 0 || done == config.iterations || out_of_time {
+                log.write(&MetricsLine {
+                    split: "train".into(),
+                    iteration: done,
+                    loss: values,
+                    seconds: t0.elapsed().as_secs_f64(),
+                    data_wait_s: Some(data_wait_s),
+                    skipped_draws: Some(train_skips.draws()),
+                })?;
+            }
+            if let Some(val) = val.filter(|v| config.val_every > 0 && done % config.val_every == 0 && !v.is_empty()) {
+                let tv = Instant::now();
+                let v = validate(&trainer.model().valid(), val, config, &device.clone().inner(), &val_skips)?;
+                warn(&val_skips, "val");
+                log.write(&MetricsLine {
+                    split: "val".into(),
+                    iteration: done,
+                    loss: v,
+                    seconds: tv.elapsed().as_secs_f64(),
+                    data_wait_s: None,
+                    skipped_draws: Some(val_skips.draws()),
+                })?;
+                report.last_val = Some(v);
+                plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
+            }
+            bar.set_position(done as u64);
+            bar.set_message(loss_message(&values, report.last_val.as_ref()));
+            if done % config.checkpoint_every == 0 && done != config.iterations && !out_of_time {
+                report.checkpoint = Some(save(&trainer, done, log.lines(), None)?);
+                plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
+            }
         }
-        if let Some(val) = val.filter(|v| config.val_every > 0 && done % config.val_every == 0 && !v.is_empty()) {
-            let tv = Instant::now();
-            let v = validate(&trainer.model().valid(), val, config, &device.clone().inner())?;
-            log.write(&MetricsLine {
-                split: "val".into(),
-                iteration: done,
-                loss: v,
-                seconds: tv.elapsed().as_secs_f64(),
-            })?;
-            report.last_val = Some(v);
-            plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
-        }
-        bar.set_position(done as u64);
-        bar.set_message(loss_message(&values, report.last_val.as_ref()));
-        if done % config.checkpoint_every == 0 && done != config.iterations && !out_of_time {
-            report.checkpoint = Some(save(&trainer, done, log.lines(), None)?);
-            plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
-        }
+        Ok(false)
+    })?;
+    let skipped = |report: &mut TrainReport| {
+        report.skipped = train_skips.tuples();
+        report.skipped.extend(val_skips.tuples());
+        report.skipped_draws = train_skips.draws() + val_skips.draws();
+    };
+    if stopped {
+        bar.abandon();
+        skipped(&mut report);
+        return Ok(report);
     }
     bar.finish();
     // The final checkpoint carries the mean latent code of the training set.
     let plain = trainer.model().valid();
     let inference_device = device.inner();
-    let mean = mean_latent(&plain, train, config, &inference_device)?;
+    let mean = mean_latent(&plain, train, config, &inference_device, &train_skips)?;
+    warn(&train_skips, "train");
     report.checkpoint = Some(save(&trainer, last, log.lines(), Some(&mean))?);
     report.iterations = last;
     report.finished = true;
+    skipped(&mut report);
     plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
     Ok(report)
 }

@@ -110,7 +110,7 @@ fn synthetic_tuple(name: &str, strands: usize, curly: bool, phase: f32) -> Tuple
         q.class.push(0);
         q.bin.push(BINS as u16);
     }
-    Tuple {
+    let mut t = Tuple {
         info: TupleInfo {
             name: name.into(),
             params: serde_json::json!({ "direction_bins": BINS }),
@@ -121,7 +121,10 @@ fn synthetic_tuple(name: &str, strands: usize, curly: bool, phase: f32) -> Tuple
         salient,
         queries: q,
         ..Default::default()
-    }
+    };
+    // The sampling layout, as synth writes it.
+    t.arrange(uniform_hair.len(), 0, BINS, hairtool_dataset::manifest::fnv1a(name.as_bytes())).unwrap();
+    t
 }
 
 /// A very small model and draw sizes: the whole suite runs in well under two minutes.
@@ -285,7 +288,7 @@ impl ModuleVisitor for GradCheck<'_> {
 #[test]
 fn gradients_reach_every_parameter() {
     let config = test_config(1);
-    let source = MemorySource::new(dataset(2), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(2)).unwrap();
     let (batch, noise) = iteration_batch(&source, &config, 0).unwrap();
     let device = autodiff();
     let model = config.model().unwrap().init_seeded(&device, 3);
@@ -306,7 +309,7 @@ fn gradients_reach_every_parameter() {
 fn loss_halves_in_a_short_run() {
     let mut config = test_config(80);
     config.log_every = 1;
-    let source = MemorySource::new(dataset(2), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(2)).unwrap();
     let mut trainer = Trainer::new(&config, vec![autodiff()]).unwrap();
     let losses: Vec<f32> = (0..config.iterations)
         .map(|i| {
@@ -329,7 +332,7 @@ fn outputs(model: &Doae, batch: &HostBatch, device: &Device) -> Vec<u32> {
 #[test]
 fn checkpoint_round_trip_is_bit_identical() {
     let config = test_config(2);
-    let source = MemorySource::new(dataset(2), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(2)).unwrap();
     let mut trainer = Trainer::new(&config, vec![autodiff()]).unwrap();
     for i in 0..2 {
         let (b, n) = iteration_batch(&source, &config, i).unwrap();
@@ -386,8 +389,8 @@ fn killed_and_resumed_run_repeats_the_uninterrupted_loss_curve() {
     let mut config = test_config(8);
     config.checkpoint_every = 3;
     config.val_every = 4;
-    let source = MemorySource::new(dataset(3), &config.sampling).unwrap();
-    let val = MemorySource::new(vec![synthetic_tuple("val", 5, true, 0.7)], &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(3)).unwrap();
+    let val = MemorySource::new(vec![synthetic_tuple("val", 5, true, 0.7)]).unwrap();
     let options = |out: &Path, resume: bool, stop_after: Option<usize>| TrainOptions {
         out: out.to_path_buf(),
         resume,
@@ -502,7 +505,7 @@ fn outputs_params(model: &Doae) -> Vec<u32> {
 #[test]
 fn evaluation_splits_curly_and_straight() {
     let config = test_config(1);
-    let source = MemorySource::new(dataset(4), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(4)).unwrap();
     let model = config.model().unwrap().init(&Device::flex());
     let report = evaluate(
         &model,
@@ -558,6 +561,7 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
         devices: vec![],
         progress: false,
         minutes: None,
+        skip_bad: false,
     };
     let report = run_train(&run).unwrap();
     assert!(report.finished && report.last_val.is_some());
@@ -570,9 +574,12 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
     assert!(last.join(hairtool_doae::checkpoint::MEAN_LATENT_FILE).exists());
     let lines = read_metrics(&out.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.iter().filter(|l| l.split == "val").count(), 1);
-    let source = hairtool_doae::Hdf5Source::open(&data, Split::Train, &config.sampling, 1).unwrap();
+    let source = hairtool_doae::Hdf5Source::open_all_good(&data, Split::Train).unwrap();
     assert_eq!(source.len(), 2);
-    assert_eq!(source.get(1).unwrap().name, "h1");
+    assert_eq!(source.name(1), "h1");
+    // Every logged train step records its data wait and the skipped draws (none here).
+    let train_lines: Vec<_> = lines.iter().filter(|l| l.split == "train").collect();
+    assert!(train_lines.iter().all(|l| l.data_wait_s.is_some_and(|w| w >= 0.0) && l.skipped_draws == Some(0)));
     let eval = EvalRun {
         checkpoint: out.clone(),
         data,
@@ -591,7 +598,7 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
 fn data_parallel_step_matches_the_single_device_step() {
     // Two "devices" on the CPU exercise the split / fork / gradient-sum path of --devices.
     let config = test_config(3);
-    let source = MemorySource::new(dataset(2), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(2)).unwrap();
     let mut single = Trainer::new(&config, vec![autodiff()]).unwrap();
     let mut multi = Trainer::new(&config, vec![autodiff(), autodiff()]).unwrap();
     for i in 0..3 {
@@ -635,7 +642,7 @@ fn training_attention_path_matches_the_inference_path() {
 #[test]
 fn baselines_nearest_training_and_mean_latent() {
     let config = test_config(1);
-    let source = MemorySource::new(dataset(4), &config.sampling).unwrap();
+    let source = MemorySource::new(dataset(4)).unwrap();
     let model = config.model().unwrap().init(&Device::flex());
     let options = EvalOptions { max_points: 200, predictor: Predictor::NearestTraining, ..Default::default() };
     let nearest = evaluate(
@@ -675,4 +682,117 @@ fn baselines_nearest_training_and_mean_latent() {
     assert_eq!(mean.total.hairstyles, 4);
     assert!(mean.total.mean_angle_deg.mean.is_finite());
     assert!(mean.total.mean_angle_deg.mean > nearest.total.mean_angle_deg.mean);
+}
+
+/// A dataset with a truncated tuple is refused before the first step, every bad file named;
+/// with `skip_bad` it trains without it.
+#[test]
+fn bad_tuples_are_listed_before_the_first_step_and_skip_bad_leaves_them_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let mut manifest = Manifest {
+        hairtool_version: "test".into(),
+        params: serde_json::json!({ "direction_bins": BINS }),
+        entries: Vec::new(),
+    };
+    for i in 0..4 {
+        let t = synthetic_tuple(&format!("h{i}"), 5, i % 2 == 0, i as f32);
+        let file = std::path::PathBuf::from(format!("tuples/h{i}.h5"));
+        hairtool_dataset::write_tuple(&data.join(&file), &t, 0).unwrap();
+        manifest.entries.push(ManifestEntry {
+            name: t.info.name.clone(),
+            file,
+            source: String::new(),
+            split: Split::Train,
+            tags: t.info.tags.clone(),
+            counts: serde_json::Value::Null,
+        });
+    }
+    manifest.save(&data.join("manifest.json")).unwrap();
+    // h1 truncated, h3 gone.
+    let h1 = data.join("tuples/h1.h5");
+    let bytes = std::fs::read(&h1).unwrap();
+    std::fs::write(&h1, &bytes[..bytes.len() / 3]).unwrap();
+    std::fs::remove_file(data.join("tuples/h3.h5")).unwrap();
+    let config_path = dir.path().join("train.json");
+    test_config(2).save_json(&config_path).unwrap();
+    let run = TrainRun {
+        data: data.clone(),
+        config: Some(config_path),
+        out: dir.path().join("run"),
+        resume: false,
+        backend: BackendKind::Flex,
+        devices: vec![],
+        progress: false,
+        minutes: None,
+        skip_bad: false,
+    };
+    let e = run_train(&run).unwrap_err();
+    assert!(matches!(e, hairtool_doae::DoaeError::BadTuples { count: 2, .. }), "{e}");
+    let e = e.to_string();
+    assert!(e.contains("h1.h5") && e.contains("h3.h5") && !e.contains("h0.h5"), "{e}");
+    assert!(!dir.path().join("run").join("metrics.jsonl").exists(), "nothing trained");
+    let report = run_train(&TrainRun { skip_bad: true, ..run }).unwrap();
+    assert!(report.finished);
+    assert_eq!(report.left_out.iter().map(|b| b.name.as_str()).collect::<Vec<_>>(), ["h1", "h3"]);
+    assert!(report.skipped.is_empty());
+}
+
+/// A source whose hairstyle `bad` fails to read (a file that breaks during the run).
+struct Failing {
+    inner: MemorySource,
+    bad: usize,
+}
+
+impl TupleSource for Failing {
+    fn len(&self) -> usize {
+        self.inner.len()
+    }
+    fn name(&self, i: usize) -> String {
+        self.inner.name(i)
+    }
+    fn tags(&self, i: usize) -> serde_json::Value {
+        self.inner.tags(i)
+    }
+    fn open(&self, i: usize) -> hairtool_doae::Result<Box<dyn hairtool_dataset::RowSource + '_>> {
+        if i == self.bad {
+            return Err(hairtool_doae::DoaeError::Data { what: "read failed, in h1.h5".into() });
+        }
+        self.inner.open(i)
+    }
+}
+
+/// A tuple that fails to read mid-run is skipped (its draws go to the next hairstyle),
+/// counted in the metrics and the report; the run finishes.
+#[test]
+fn a_tuple_that_fails_mid_run_is_skipped_and_counted() {
+    let mut config = test_config(4);
+    config.loader_threads = 3;
+    config.prefetch_batches = 2;
+    let source = Failing { inner: MemorySource::new(dataset(3)).unwrap(), bad: 1 };
+    let out = tempfile::tempdir().unwrap();
+    let options = TrainOptions {
+        out: out.path().to_path_buf(),
+        resume: false,
+        devices: vec![autodiff()],
+        progress: false,
+        stop_after: None,
+        time_budget: None,
+    };
+    let report = train(&config, &source, None, &options).unwrap();
+    assert!(report.finished);
+    assert_eq!(report.skipped.len(), 1);
+    assert_eq!(report.skipped[0].0, source.name(1));
+    assert!(report.skipped[0].1.contains("h1.h5"));
+    // 4 iterations of 2 over 3 hairstyles: hairstyle 1 is drawn 2 or 3 times.
+    assert!(report.skipped_draws >= 2, "{}", report.skipped_draws);
+    let lines = read_metrics(&out.path().join("metrics.jsonl")).unwrap();
+    assert_eq!(lines.last().and_then(|l| l.skipped_draws), Some(report.skipped_draws));
+    // The batches are those of a source without hairstyle 1's failure but drawn elsewhere:
+    // deterministic, whatever the reader threads' order.
+    let again = tempfile::tempdir().unwrap();
+    let mut one_reader = config.clone();
+    one_reader.loader_threads = 1;
+    train(&one_reader, &source, None, &TrainOptions { out: again.path().to_path_buf(), ..options.clone() }).unwrap();
+    assert_eq!(train_losses(out.path()), train_losses(again.path()));
 }

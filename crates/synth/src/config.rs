@@ -51,7 +51,13 @@ pub struct SynthConfig {
     pub val_fraction: f32,
     pub test_fraction: f32,
     /// gzip level of the large HDF5 datasets (0 = none, fastest; 4 is a good trade-off).
+    /// Compressed arrays are chunked: a training window then reads whole chunks.
     pub compression: u8,
+    /// Storage budget: rows of the uniform cloud kept in the tuple (a seeded random subset,
+    /// hair and bust rows in their proportion; 0 keeps all). A training draw takes a few
+    /// thousand of them; the default keeps a DiffLocks-size tuple (5.1 M rows synthesised)
+    /// under 40 MB.
+    pub uniform_max_rows: usize,
 }
 
 impl Default for SynthConfig {
@@ -80,6 +86,7 @@ impl Default for SynthConfig {
             val_fraction: 0.05,
             test_fraction: 0.05,
             compression: 0,
+            uniform_max_rows: 500_000,
         }
     }
 }

@@ -4,6 +4,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
+use hairtool_dataset::layout::{arrange_salient, arrange_uniform, kept_rows};
 use hairtool_dataset::{Queries, Tuple, TupleInfo};
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
@@ -32,6 +33,8 @@ pub enum SynthError {
     Union(String),
     #[error("signed distance: {0}")]
     Sdf(String),
+    #[error("tuple layout: {0}")]
+    Layout(#[from] hairtool_dataset::LayoutError),
 }
 
 /// What every hairstyle of a run shares: the bust, its signed distance, its interior samples
@@ -203,7 +206,7 @@ pub fn synthesize(
 /// Takes parts of a tuple as soon as they are computed, while synthesis goes on (`hairtool
 /// synth` writes the uniform cloud into the tuple file meanwhile).
 pub trait EarlyParts: Sync {
-    /// The uniform cloud (hair rows, then bust rows), final. A clone of the `Arc` may be kept
+    /// The uniform cloud as stored (the layout's random order and row budget). A clone of the `Arc` may be kept
     /// until [`EarlyParts::settle`].
     fn uniform(&self, rows: &Arc<Vec<[f32; 7]>>);
     /// Called when every stage is done, before the tuple is assembled: drop the clones.
@@ -271,18 +274,21 @@ pub fn synthesize_with(
             let mut times = StageTimes::default();
             let (salient_ids, salient) = times.time("salient", || {
                 let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
-                let points = salient_points(&hair, &ids, cfg.salient_points);
+                let mut points = salient_points(&hair, &ids, cfg.salient_points);
+                arrange_salient(&mut points, seed);
                 (ids, points)
             });
             let (uniform, hair_uniform) = times.time("uniform", || {
-                uniform_cloud(
+                let (rows, hair_rows) = uniform_cloud(
                     &dense,
                     Vec3::from(cfg.box_min_m),
                     Vec3::from(cfg.box_max_m),
                     cfg.uniform_cell_mm / 1000.0,
                     cfg.keep_dist_mm / 1000.0,
                     &shared.bust_points,
-                )
+                );
+                // The stored cloud: random order, at most `uniform_max_rows` (layout 2).
+                (arrange_uniform(&rows, hair_rows, cfg.uniform_max_rows, seed), hair_rows)
             });
             let uniform = Arc::new(uniform);
             if let Some(early) = early {
@@ -316,7 +322,18 @@ pub fn synthesize_with(
     orientation.extend(away_labels.0);
     class.extend(away_labels.1);
     let bin = bins(&orientation, &class, &shared.anchors);
+    let mut queries = Queries {
+        points: points.iter().map(|p| p.to_array()).collect(),
+        sdf: sdf_values,
+        orientation,
+        class,
+        bin,
+        bin_offsets: Vec::new(),
+    };
+    queries.arrange(cfg.direction_bins, seed)?;
     times.record("bins", t);
+    let bust_rows = shared.bust_points.len();
+    let (kept_hair, kept_bust) = kept_rows(hair_uniform, bust_rows, cfg.uniform_max_rows);
 
     let counts = serde_json::json!({
         "strands": hair.num_strands(),
@@ -328,10 +345,12 @@ pub fn synthesize_with(
         "surface_faces": surface.faces.len(),
         "salient_strands": salient_ids.len(),
         "salient": salient.len(),
-        "uniform_hair": hair_uniform,
-        "uniform_bust": shared.bust_points.len(),
+        "uniform_hair": kept_hair,
+        "uniform_bust": kept_bust,
         "uniform": uniform.len(),
-        "queries": points.len(),
+        "uniform_hair_synthesised": hair_uniform,
+        "uniform_bust_synthesised": bust_rows,
+        "queries": queries.len(),
     });
     times.push("total", started.elapsed().as_secs_f64());
     Ok(Tuple {
@@ -347,13 +366,7 @@ pub fn synthesize_with(
         },
         uniform,
         salient,
-        queries: Queries {
-            points: points.iter().map(|p| p.to_array()).collect(),
-            sdf: sdf_values,
-            orientation,
-            class,
-            bin,
-        },
+        queries,
         mesh_vertices: surface.vertices.iter().map(|p| p.to_array()).collect(),
         mesh_faces: surface.faces,
     })

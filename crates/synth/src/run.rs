@@ -3,7 +3,8 @@
 //!
 //! Layout of an output folder:
 //! - `tuples/NAME.h5` — one tuple per hairstyle, written atomically (temp file + rename), so a
-//!   file that exists is complete and a rerun skips it;
+//!   file that exists is complete and a rerun skips it; a rerun also removes the temporary
+//!   files (`.NAME.h5.tmpPID`) of killed runs whose process is gone;
 //! - `manifests/shard-I-of-N.json` — the manifest of one shard's finished tuples;
 //! - `failures/shard-I-of-N.json` — hairstyles that failed, with the reason;
 //! - `timings/NAME.json` — seconds per stage (kept out of the tuple, whose bytes are
@@ -18,7 +19,10 @@ use std::time::Instant;
 
 use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
-use hairtool_dataset::{read_tuple, write_tuple, DatasetError, Parts, TupleWriter};
+use hairtool_dataset::{
+    read_tuple, remove_stale_temporaries, tuple_schema_version, write_tuple, DatasetError, Parts, TupleWriter,
+    SCHEMA_VERSION,
+};
 use hairtool_geometry::Mesh;
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 use hairtool_strands::frames::{FramePreset, FrameSpec};
@@ -47,6 +51,8 @@ pub struct RunSummary {
     pub failed: Vec<Failure>,
     pub seconds: f64,
     pub manifest: PathBuf,
+    /// Temporary files of killed runs removed at the start (their writers were gone).
+    pub removed_temporaries: Vec<PathBuf>,
 }
 
 /// One hairstyle that failed, and why.
@@ -93,7 +99,14 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
             path: d,
         })?;
     }
-    let todo: Vec<&Input> = inputs.iter().filter(|i| !tuple_path(&opts.out, &i.name).exists()).collect();
+    // A run killed by SIGKILL leaves `.NAME.h5.tmpPID` files that nobody else removes.
+    let removed_temporaries = remove_stale_temporaries(&opts.out.join("tuples"))?;
+    // Tuples of an older layout are made again (replaced atomically).
+    let done = |i: &&Input| {
+        let p = tuple_path(&opts.out, &i.name);
+        p.exists() && tuple_schema_version(&p).is_ok_and(|v| v == SCHEMA_VERSION)
+    };
+    let todo: Vec<&Input> = inputs.iter().filter(|i| !done(i)).collect();
     let skipped_existing = inputs.len() - todo.len();
     // The bust is prepared beside reading and densifying the first hairstyle.
     let (shared, first) = match todo.first() {
@@ -164,7 +177,14 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     } else {
         mpath
     };
-    Ok(RunSummary { written, skipped_existing, failed, seconds: started.elapsed().as_secs_f64(), manifest: merged })
+    Ok(RunSummary {
+        written,
+        skipped_existing,
+        failed,
+        seconds: started.elapsed().as_secs_f64(),
+        manifest: merged,
+        removed_temporaries,
+    })
 }
 
 /// Reads, converts, cleans and densifies one hairstyle; the error is the reason.

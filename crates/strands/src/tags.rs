@@ -123,13 +123,23 @@ pub const MAX_RESAMPLED_POINTS: usize = 1 << 20;
 /// strand would need more than [`MAX_RESAMPLED_POINTS`] (a file in the wrong unit); a strand
 /// with a non-finite point, or a step that is not positive, comes back unchanged.
 pub fn resample_by_arc_length(strand: &[Vec3], step: f32) -> Vec<Vec3> {
+    let mut out = Vec::new();
+    resample_by_arc_length_each(strand, step, |p| out.push(p));
+    out
+}
+
+/// [`resample_by_arc_length`] without allocating: hands the points to `emit` in order and
+/// returns how many there were (the same points, bit for bit).
+pub fn resample_by_arc_length_each(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> usize {
     let total = arc_length(strand) as f32;
     if step.is_nan() || step <= 0.0 || !total.is_finite() {
-        return strand.to_vec();
+        strand.iter().for_each(|&p| emit(p));
+        return strand.len();
     }
     let step = step.max(total / MAX_RESAMPLED_POINTS as f32);
-    let Some(&root) = strand.first() else { return Vec::new() };
-    let mut out = vec![root];
+    let Some(&root) = strand.first() else { return 0 };
+    emit(root);
+    let (mut count, mut last) = (1, root);
     // Distance still to walk before the next sample.
     let mut to_next = step;
     for w in strand.windows(2) {
@@ -138,17 +148,20 @@ pub fn resample_by_arc_length(strand: &[Vec3], step: f32) -> Vec<Vec3> {
         let mut at = 0.0;
         while len - at >= to_next {
             at += to_next;
-            out.push(a.lerp(b, at / len));
+            last = a.lerp(b, at / len);
+            emit(last);
+            count += 1;
             to_next = step;
         }
         to_next -= len - at;
     }
-    if let (Some(&tip), Some(&last)) = (strand.last(), out.last()) {
+    if let Some(&tip) = strand.last() {
         if tip.distance(last) > step * 1e-3 {
-            out.push(tip);
+            emit(tip);
+            count += 1;
         }
     }
-    out
+    count
 }
 
 /// Curliness of one strand in rad/m (see the module docs); `None` for strands shorter than

@@ -1,7 +1,7 @@
 //! Densify: every strand resampled by arc length, with unit root → tip tangents.
 
 use glam::Vec3;
-use hairtool_strands::tags::resample_by_arc_length;
+use hairtool_strands::tags::resample_by_arc_length_each;
 use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
@@ -25,52 +25,67 @@ impl DensePoints {
 /// Central-difference unit tangents of a polyline (one-sided at the ends), like numpy's
 /// `gradient`; zero where the strand does not move.
 pub fn tangents(points: &[Vec3]) -> Vec<Vec3> {
+    let mut out = vec![Vec3::ZERO; points.len()];
+    tangents_into(points, &mut out);
+    out
+}
+
+/// [`tangents`] into `out` (of the same length).
+pub fn tangents_into(points: &[Vec3], out: &mut [Vec3]) {
     let n = points.len();
-    (0..n)
-        .map(|i| {
-            let d = match (i, n) {
-                (_, 0 | 1) => Vec3::ZERO,
-                (0, _) => points[1] - points[0],
-                (i, n) if i == n - 1 => points[n - 1] - points[n - 2],
-                (i, _) => (points[i + 1] - points[i - 1]) * 0.5,
-            };
-            d.normalize_or_zero()
-        })
-        .collect()
+    for (i, t) in out.iter_mut().enumerate().take(n) {
+        let d = match (i, n) {
+            (_, 0 | 1) => Vec3::ZERO,
+            (0, _) => points[1] - points[0],
+            (i, n) if i == n - 1 => points[n - 1] - points[n - 2],
+            (i, _) => (points[i + 1] - points[i - 1]) * 0.5,
+        };
+        *t = d.normalize_or_zero();
+    }
 }
 
 /// Resamples every strand at `step_m` of arc length (the tip included) and computes tangents.
 /// Strands with fewer than 2 points or no length contribute nothing.
+///
+/// Two passes over the strands, in parallel: the first counts every strand's points, the
+/// second writes them straight into place (no per-strand buffers: those were a second copy of
+/// the whole cloud, 0.8 GB for a DiffLocks-size hairstyle).
 pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
-    let per: Vec<(Vec<Vec3>, Vec<Vec3>)> = hair
-        .strands()
-        .collect::<Vec<_>>()
+    let strands: Vec<&[Vec3]> = hair.strands().collect();
+    let counts: Vec<usize> = strands
         .par_iter()
-        .filter(|s| s.len() >= 2)
         .map(|s| {
-            let pts = resample_by_arc_length(s, step_m);
-            let t = tangents(&pts);
-            (pts, t)
+            if s.len() < 2 {
+                return 0;
+            }
+            let n = resample_by_arc_length_each(s, step_m, |_| {});
+            if n >= 2 {
+                n
+            } else {
+                0
+            }
         })
-        .filter(|(p, _)| p.len() >= 2)
         .collect();
-    let total = per.iter().map(|(p, _)| p.len()).sum();
-    // The strands' points copied into place in parallel (a serial concatenation of the 4 M
-    // points of a full hairstyle, faulting in 96 MB on one thread, was half of this step).
+    let total = counts.iter().sum();
+    // Filled in parallel (a serial fill faults in the whole cloud on one thread).
     let mut out = DensePoints { positions: Vec::with_capacity(total), tangents: Vec::with_capacity(total) };
     out.positions.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
     out.tangents.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
-    let mut jobs = Vec::with_capacity(per.len());
+    let mut jobs = Vec::with_capacity(strands.len());
     let (mut pos, mut tan) = (out.positions.as_mut_slice(), out.tangents.as_mut_slice());
-    for (p, t) in &per {
-        let (p_here, p_rest) = pos.split_at_mut(p.len());
-        let (t_here, t_rest) = tan.split_at_mut(t.len());
-        jobs.push((p_here, p, t_here, t));
+    for (s, &n) in strands.iter().zip(&counts).filter(|(_, &n)| n > 0) {
+        let (p_here, p_rest) = pos.split_at_mut(n);
+        let (t_here, t_rest) = tan.split_at_mut(n);
+        jobs.push((*s, p_here, t_here));
         (pos, tan) = (p_rest, t_rest);
     }
-    jobs.into_par_iter().for_each(|(p_out, p, t_out, t)| {
-        p_out.copy_from_slice(p);
-        t_out.copy_from_slice(t);
+    jobs.into_par_iter().for_each(|(s, p_out, t_out)| {
+        let mut k = 0;
+        resample_by_arc_length_each(s, step_m, |p| {
+            p_out[k] = p;
+            k += 1;
+        });
+        tangents_into(p_out, t_out);
     });
     out
 }
@@ -88,5 +103,37 @@ mod tests {
         for w in d.positions.windows(2) {
             assert!(((w[1] - w[0]).length() - 0.001).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn in_place_densify_is_the_per_strand_resampling() {
+        use hairtool_strands::tags::resample_by_arc_length;
+        // Uneven spacing, a repeated point, a single-point and a zero-length strand.
+        let mut strands: Vec<Vec<Vec3>> = (0..50)
+            .map(|s| {
+                (0..(3 + s % 17))
+                    .map(|i| {
+                        let t = (i * i) as f32 * 0.0007 + s as f32 * 1e-4;
+                        Vec3::new((40.0 * t).sin() * 0.01, 1.7 - t, s as f32 * 0.002)
+                    })
+                    .collect()
+            })
+            .collect();
+        let repeated = strands[3][2];
+        strands[3].insert(2, repeated);
+        strands.push(vec![Vec3::ONE]);
+        strands.push(vec![Vec3::ONE, Vec3::ONE]);
+        let hair = Hairstyle::from_strands(strands.iter().cloned());
+        let d = densify(&hair, 0.001);
+        let (mut positions, mut tangents_all) = (Vec::new(), Vec::new());
+        for s in strands.iter().filter(|s| s.len() >= 2) {
+            let p = resample_by_arc_length(s, 0.001);
+            if p.len() >= 2 {
+                tangents_all.extend(tangents(&p));
+                positions.extend(p);
+            }
+        }
+        assert_eq!(d.positions, positions);
+        assert_eq!(d.tangents, tangents_all);
     }
 }

@@ -5,20 +5,63 @@ use hairtool_strands::tags::resample_by_arc_length_each;
 use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
-/// The dense hair cloud `P_dense`: positions and unit tangents, strand after strand.
+/// The dense hair cloud `P_dense`: positions, strand after strand, and their unit tangents.
 #[derive(Debug, Clone, Default)]
 pub struct DensePoints {
     pub positions: Vec<Vec3>,
-    pub tangents: Vec<Vec3>,
+    tangents: Tangents,
+}
+
+/// Where the tangents of [`DensePoints`] come from.
+#[derive(Debug, Clone)]
+enum Tangents {
+    /// One per position, given.
+    Given(Vec<Vec3>),
+    /// Central differences within each strand ([`tangents`]), computed when asked for: bit `i`
+    /// of `last` marks the last point of a strand. (Stored, they were 0.4 GB more for a
+    /// DiffLocks-size hairstyle, read for only a few million uniform rows and query labels.)
+    OfStrands { last: Vec<u64> },
+}
+
+impl Default for Tangents {
+    fn default() -> Self {
+        Self::Given(Vec::new())
+    }
 }
 
 impl DensePoints {
+    /// Points with given tangents; positions past the last tangent are dropped.
+    pub fn with_tangents(mut positions: Vec<Vec3>, tangents: Vec<Vec3>) -> Self {
+        positions.truncate(tangents.len());
+        Self { positions, tangents: Tangents::Given(tangents) }
+    }
+
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
+    }
+
+    /// The unit tangent of point `i < len()` (zero where the strand does not move).
+    #[inline]
+    pub fn tangent(&self, i: usize) -> Vec3 {
+        match &self.tangents {
+            Tangents::Given(t) => t.get(i).copied().unwrap_or(Vec3::ZERO),
+            Tangents::OfStrands { last } => {
+                let is_last = |j: usize| (last[j / 64] >> (j % 64)) & 1 == 1;
+                let p = &self.positions;
+                // The cases of `tangents_into`, for the point's place in its strand.
+                let d = match (i == 0 || is_last(i - 1), is_last(i)) {
+                    (true, true) => Vec3::ZERO,
+                    (true, false) => p[i + 1] - p[i],
+                    (false, true) => p[i] - p[i - 1],
+                    (false, false) => (p[i + 1] - p[i - 1]) * 0.5,
+                };
+                d.normalize_or_zero()
+            }
+        }
     }
 }
 
@@ -44,12 +87,13 @@ pub fn tangents_into(points: &[Vec3], out: &mut [Vec3]) {
     }
 }
 
-/// Resamples every strand at `step_m` of arc length (the tip included) and computes tangents.
-/// Strands with fewer than 2 points or no length contribute nothing.
+/// Resamples every strand at `step_m` of arc length (the tip included); tangents are the
+/// central differences of each strand ([`DensePoints::tangent`]). Strands with fewer than 2
+/// points or no length contribute nothing.
 ///
 /// Two passes over the strands, in parallel: the first counts every strand's points, the
 /// second writes them straight into place (no per-strand buffers: those were a second copy of
-/// the whole cloud, 0.8 GB for a DiffLocks-size hairstyle).
+/// the whole cloud, 0.4 GB for a DiffLocks-size hairstyle).
 pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
     let strands: Vec<&[Vec3]> = hair.strands().collect();
     let counts: Vec<usize> = strands
@@ -68,26 +112,26 @@ pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
         .collect();
     let total = counts.iter().sum();
     // Filled in parallel (a serial fill faults in the whole cloud on one thread).
-    let mut out = DensePoints { positions: Vec::with_capacity(total), tangents: Vec::with_capacity(total) };
-    out.positions.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
-    out.tangents.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
+    let mut positions = Vec::with_capacity(total);
+    positions.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
+    let mut last = vec![0u64; total.div_ceil(64)];
     let mut jobs = Vec::with_capacity(strands.len());
-    let (mut pos, mut tan) = (out.positions.as_mut_slice(), out.tangents.as_mut_slice());
+    let (mut pos, mut end) = (positions.as_mut_slice(), 0usize);
     for (s, &n) in strands.iter().zip(&counts).filter(|(_, &n)| n > 0) {
-        let (p_here, p_rest) = pos.split_at_mut(n);
-        let (t_here, t_rest) = tan.split_at_mut(n);
-        jobs.push((*s, p_here, t_here));
-        (pos, tan) = (p_rest, t_rest);
+        let (here, rest) = pos.split_at_mut(n);
+        jobs.push((*s, here));
+        pos = rest;
+        end += n;
+        last[(end - 1) / 64] |= 1 << ((end - 1) % 64);
     }
-    jobs.into_par_iter().for_each(|(s, p_out, t_out)| {
+    jobs.into_par_iter().for_each(|(s, out)| {
         let mut k = 0;
         resample_by_arc_length_each(s, step_m, |p| {
-            p_out[k] = p;
+            out[k] = p;
             k += 1;
         });
-        tangents_into(p_out, t_out);
     });
-    out
+    DensePoints { positions, tangents: Tangents::OfStrands { last } }
 }
 
 #[cfg(test)]
@@ -99,7 +143,7 @@ mod tests {
         let hair = Hairstyle::from_strands([vec![Vec3::ZERO, Vec3::new(0.0, -0.1, 0.0)]]);
         let d = densify(&hair, 0.001);
         assert!((d.len() as i64 - 101).abs() <= 1, "{}", d.len());
-        assert!(d.tangents.iter().all(|t| (*t - Vec3::NEG_Y).length() < 1e-5));
+        assert!((0..d.len()).all(|i| (d.tangent(i) - Vec3::NEG_Y).length() < 1e-5));
         for w in d.positions.windows(2) {
             assert!(((w[1] - w[0]).length() - 0.001).abs() < 1e-5);
         }
@@ -134,6 +178,6 @@ mod tests {
             }
         }
         assert_eq!(d.positions, positions);
-        assert_eq!(d.tangents, tangents_all);
+        assert_eq!((0..d.len()).map(|i| d.tangent(i)).collect::<Vec<_>>(), tangents_all);
     }
 }

@@ -385,6 +385,14 @@ impl PointTree {
     }
 }
 
+/// The tangents of the labelled hair points: the dense points' own (all finite), or a copy
+/// for the finite ones.
+#[derive(Debug, Clone)]
+enum HairTangents<'a> {
+    Dense(&'a DensePoints),
+    Copied(Vec<Vec3>),
+}
+
 /// Nearest-labelled-point lookup over the dense hair points and the bust samples. It reads the
 /// dense tangents where they are (the usual case: every dense point finite) instead of copying
 /// 4 M of them.
@@ -392,7 +400,7 @@ impl PointTree {
 pub struct Labeller<'a> {
     tree: PointTree,
     /// Tangent of labelled hair point `i < hair` (finite dense points, in order).
-    tangents: Cow<'a, [Vec3]>,
+    tangents: HairTangents<'a>,
     /// Labelled points `0..hair` are hair (class 1), the rest bust samples (orientation 0,
     /// class 0).
     hair: usize,
@@ -406,13 +414,14 @@ impl<'a> Labeller<'a> {
         let cap = (u32::MAX - 1) as usize;
         let finite = |p: &Vec3| p.is_finite();
         // Positions without a tangent (a malformed `DensePoints`) are left out too.
-        let n = dense.positions.len().min(dense.tangents.len()).min(cap);
-        let (positions, tangents) = (&dense.positions[..n], &dense.tangents[..n]);
-        let (positions, tangents): (Cow<'a, [Vec3]>, Cow<'a, [Vec3]>) = if positions.par_iter().all(finite) {
-            (Cow::Borrowed(positions), Cow::Borrowed(tangents))
+        let n = dense.len().min(cap);
+        let positions = &dense.positions[..n];
+        let (positions, tangents): (Cow<'a, [Vec3]>, HairTangents<'a>) = if positions.par_iter().all(finite) {
+            (Cow::Borrowed(positions), HairTangents::Dense(dense))
         } else {
-            let (p, t) = positions.iter().zip(tangents).filter(|(p, _)| finite(p)).unzip();
-            (Cow::Owned(p), Cow::Owned(t))
+            let kept: Vec<usize> = (0..n).filter(|&i| finite(&positions[i])).collect();
+            let p = kept.iter().map(|&i| positions[i]).collect();
+            (Cow::Owned(p), HairTangents::Copied(kept.iter().map(|&i| dense.tangent(i)).collect()))
         };
         let hair = positions.len();
         let bust: Vec<Vec3> = bust.iter().copied().filter(finite).take(cap - hair).collect();
@@ -480,7 +489,11 @@ impl<'a> Labeller<'a> {
             .collect();
         for (i, j) in nearest {
             if (j as usize) < self.hair {
-                orientation[i as usize] = self.tangents[j as usize].to_array();
+                orientation[i as usize] = match &self.tangents {
+                    HairTangents::Dense(d) => d.tangent(j as usize),
+                    HairTangents::Copied(t) => t[j as usize],
+                }
+                .to_array();
                 class[i as usize] = CLASS_HAIR;
             }
         }
@@ -619,7 +632,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let positions = random_points(4000, 0.0, 0.5, &mut rng);
         let tangents = random_points(4000, -1.0, 1.0, &mut rng).into_iter().map(|t| t.normalize()).collect();
-        let dense = DensePoints { positions, tangents };
+        let dense = DensePoints::with_tangents(positions, tangents);
         let bust = random_points(1000, 0.3, 0.9, &mut rng);
         let lab = Labeller::new(&dense, &bust);
         assert_eq!(lab.len(), 5000);
@@ -631,7 +644,7 @@ mod tests {
         for (i, q) in queries.iter().enumerate().take(20_000) {
             let (j, _) = linear_nearest(q.to_array(), &all);
             let j = j as usize;
-            let want = if j < 4000 { (dense.tangents[j].to_array(), 1u8) } else { ([0.0; 3], 0u8) };
+            let want = if j < 4000 { (dense.tangent(j).to_array(), 1u8) } else { ([0.0; 3], 0u8) };
             assert_eq!((o[i], c[i]), want, "query {i} at {q}");
             assert_eq!(lab.nearest(*q), Some(j));
         }
@@ -650,10 +663,10 @@ mod tests {
             holed.positions[k] = Vec3::NAN;
         }
         let kept: Vec<usize> = (0..4000).filter(|k| ![0, 17, 3999].contains(k)).collect();
-        let finite = DensePoints {
-            positions: kept.iter().map(|&k| dense.positions[k]).collect(),
-            tangents: kept.iter().map(|&k| dense.tangents[k]).collect(),
-        };
+        let finite = DensePoints::with_tangents(
+            kept.iter().map(|&k| dense.positions[k]).collect(),
+            kept.iter().map(|&k| dense.tangent(k)).collect(),
+        );
         let mut bust_nan = bust.clone();
         bust_nan.push(Vec3::NAN);
         let (a, b) = (Labeller::new(&holed, &bust_nan), Labeller::new(&finite, &bust));

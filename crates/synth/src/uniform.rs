@@ -332,11 +332,11 @@ pub fn uniform_cloud(
     bust: &[Vec3],
 ) -> (Vec<[f32; 7]>, usize) {
     // Positions without a tangent (a malformed `DensePoints`) are left out.
-    let n = dense.positions.len().min(dense.tangents.len());
+    let n = dense.len();
     let mut rows = match UniformGrid::new(box_min, box_max, cell_m) {
         Some(grid) => {
             let slabs = scatter(&dense.positions[..n], &grid, keep_m);
-            emit_all(&slabs, bust.len(), |c, i, _| row(&grid, c, dense.tangents[i as usize]))
+            emit_all(&slabs, bust.len(), |c, i, _| row(&grid, c, dense.tangent(i as usize)))
         }
         None => Vec::with_capacity(bust.len()),
     };
@@ -386,7 +386,7 @@ pub fn uniform_hair_points_kdtree(
     if keep_m <= 0.0 || !keep_m.is_finite() || dense.is_empty() {
         return Vec::new();
     }
-    let n = dense.positions.len().min(dense.tangents.len());
+    let n = dense.len();
     let finite: Vec<u32> = (0..n as u32).filter(|&i| dense.positions[i as usize].is_finite()).collect();
     let pts: Vec<[f32; 3]> = finite.iter().map(|&i| dense.positions[i as usize].to_array()).collect();
     if pts.is_empty() {
@@ -400,7 +400,7 @@ pub fn uniform_hair_points_kdtree(
             let q = grid.centre(c);
             let nn = tree.query(&q.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute();
             let i = finite[nn.item as usize] as usize;
-            (centre_distance2(q, dense.positions[i]) < keep2).then(|| row(&grid, c, dense.tangents[i]))
+            (centre_distance2(q, dense.positions[i]) < keep2).then(|| row(&grid, c, dense.tangent(i)))
         })
         .collect()
 }
@@ -419,7 +419,7 @@ mod tests {
             })
             .collect();
         let tangents = positions.iter().map(|p| (*p - lo).normalize_or_zero()).collect();
-        DensePoints { positions, tangents }
+        DensePoints::with_tangents(positions, tangents)
     }
 
     /// Linear scan: nearest dense point (lowest index on ties) and its d².
@@ -503,7 +503,7 @@ mod tests {
         for r in fast.iter().step_by(7) {
             let (i, d) = linear_nearest(Vec3::new(r[0], r[1], r[2]), &dense.positions);
             assert!(d < 0.002 * 0.002);
-            assert_eq!(&r[3..6], &dense.tangents[i].to_array());
+            assert_eq!(&r[3..6], &dense.tangent(i).to_array());
         }
     }
 
@@ -515,7 +515,7 @@ mod tests {
         // (±1.5, ±1.5) → 2.12 mm, (±2.5, ±0.5) → 2.55 mm: per x cell, 4 cells within 1.5 mm,
         // 12 within 2 mm and 16 within 2.2 mm.
         let positions: Vec<Vec3> = (0..2600).map(|s| Vec3::new(-0.003 + s as f32 * 1e-5, 0.01, 0.01)).collect();
-        let dense = DensePoints { tangents: vec![Vec3::X; positions.len()], positions };
+        let dense = DensePoints::with_tangents(positions.clone(), vec![Vec3::X; positions.len()]);
         let (lo, hi) = (Vec3::ZERO, Vec3::splat(0.02));
         for (keep, per_x) in [(0.0015f32, 4usize), (0.002, 12), (0.0022, 16)] {
             let rows = uniform_hair_points(&dense, lo, hi, 0.001, keep);
@@ -532,16 +532,16 @@ mod tests {
         assert!((g.centre([0, 0, 0]) - Vec3::new(-0.299, 1.001, -0.299)).length() < 1e-6);
         assert!(UniformGrid::new(Vec3::ZERO, Vec3::ONE, 0.0).is_none());
         assert!(UniformGrid::new(Vec3::ONE, Vec3::ZERO, 0.1).is_none());
-        let dense = DensePoints { positions: vec![Vec3::NAN, Vec3::splat(0.5)], tangents: vec![Vec3::X, Vec3::Y] };
+        let dense = DensePoints::with_tangents(vec![Vec3::NAN, Vec3::splat(0.5)], vec![Vec3::X, Vec3::Y]);
         let rows = uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.1);
         // The centre (0.55, 0.55, 0.55) etc.: the 8 cells around (0.5, 0.5, 0.5) at 0.087.
         assert_eq!(rows.len(), 8);
         assert!(uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.0).is_empty());
         assert!(uniform_hair_points(&DensePoints::default(), Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
-        let nan = DensePoints { positions: vec![Vec3::NAN; 3], tangents: vec![Vec3::X; 3] };
+        let nan = DensePoints::with_tangents(vec![Vec3::NAN; 3], vec![Vec3::X; 3]);
         assert!(uniform_hair_points_kdtree(&nan, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
         // A position without a tangent is left out rather than read past the tangents.
-        let short = DensePoints { positions: vec![Vec3::splat(0.5); 2], tangents: vec![Vec3::Y] };
+        let short = DensePoints::with_tangents(vec![Vec3::splat(0.5); 2], vec![Vec3::Y]);
         assert_eq!(uniform_hair_points(&short, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).len(), 8);
     }
 }

@@ -124,7 +124,7 @@ fn print_line(layout: &str, samples: usize, seconds: f64, draw_io: u64, disk: u6
     println!(
         "{{\"layout\": \"{layout}\", \"tuples\": {tuples}, \"samples\": {samples}, \"seconds\": {seconds:.3}, \
          \"samples_per_s\": {:.1}, \"mb_read_per_sample\": {:.3}, \"mb_from_disk_per_sample\": {:.3}, \
-         \"mb_read_with_headers\": {:.1}}}",
+         \"mb_read_in_all\": {:.1}}}",
         s / seconds,
         draw_io as f64 / s / 1e6,
         disk as f64 / s / 1e6,

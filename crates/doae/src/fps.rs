@@ -6,6 +6,7 @@
 //! the tests). Large clouds split the per-step update over rayon chunks; the reduction keeps
 //! the lowest index, so the result does not depend on the number of threads.
 
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 /// Above this many points one FPS step runs in parallel chunks.
@@ -68,23 +69,47 @@ pub fn farthest_point_sampling_rows(rows: &[[f32; 7]], k: usize, start: usize) -
     farthest_point_sampling(&points, k, start)
 }
 
+/// Lanes of the fused update: 16 f32 fill an AVX-512 register, two AVX2 ones.
+const LANES: usize = 16;
+
 /// Lowers `nearest` by the distance to `c` and returns (index, value) of the largest entry,
-/// the lowest index among equals.
+/// the lowest index among equals. One pass: each lane keeps its largest value and the first
+/// index reaching it (a strict `>`), and the lanes are merged by value, then index. A scalar
+/// argmax after the update took two thirds of a training draw's CPU (the loader's profile);
+/// this form vectorises.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn update_chunk(nearest: &mut [f32], xs: &[f32], ys: &[f32], zs: &[f32], c: [f32; 3], offset: usize) -> (usize, f32) {
-    for i in 0..nearest.len() {
-        let dx = xs[i] - c[0];
-        let dy = ys[i] - c[1];
-        let dz = zs[i] - c[2];
+    let n = nearest.len();
+    let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
+    let mut best_v = [f32::NEG_INFINITY; LANES];
+    let mut best_i = [0u32; LANES];
+    let full = n / LANES * LANES;
+    for base in (0..full).step_by(LANES) {
+        let near = &mut nearest[base..base + LANES];
+        let (x, y, z) = (&xs[base..base + LANES], &ys[base..base + LANES], &zs[base..base + LANES]);
+        for l in 0..LANES {
+            let (dx, dy, dz) = (x[l] - c[0], y[l] - c[1], z[l] - c[2]);
+            let d = dx * dx + dy * dy + dz * dz;
+            let v = if d < near[l] { d } else { near[l] };
+            near[l] = v;
+            let gt = v > best_v[l];
+            best_v[l] = if gt { v } else { best_v[l] };
+            best_i[l] = if gt { (base + l) as u32 } else { best_i[l] };
+        }
+    }
+    let mut best = (usize::MAX, f32::NEG_INFINITY);
+    for l in 0..LANES {
+        if best_v[l] > f32::NEG_INFINITY {
+            best = pick(best, (offset + best_i[l] as usize, best_v[l]));
+        }
+    }
+    for i in full..n {
+        let (dx, dy, dz) = (xs[i] - c[0], ys[i] - c[1], zs[i] - c[2]);
         let d = dx * dx + dy * dy + dz * dz;
         if d < nearest[i] {
             nearest[i] = d;
         }
-    }
-    let mut best = (usize::MAX, f32::NEG_INFINITY);
-    for (i, &d) in nearest.iter().enumerate() {
-        if d > best.1 {
-            best = (offset + i, d);
-        }
+        best = pick(best, (offset + i, nearest[i]));
     }
     best
 }
@@ -135,6 +160,18 @@ mod tests {
             let pts = cloud(n, seed);
             let start = (seed as usize * 7) % n;
             assert_eq!(farthest_point_sampling(&pts, k, start), brute_force(&pts, k, start), "seed {seed}");
+        }
+    }
+
+    /// Many equal distances (points on a coarse lattice, repeated): the lowest index wins
+    /// across the fused update's lanes and its scalar tail alike.
+    #[test]
+    fn ties_go_to_the_lowest_index_across_lanes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for n in [17usize, 333, 1000] {
+            let pts: Vec<[f32; 3]> =
+                (0..n).map(|_| [rng.random_range(0..3) as f32, rng.random_range(0..3) as f32, 0.0]).collect();
+            assert_eq!(farthest_point_sampling(&pts, 9, n / 2), brute_force(&pts, 9, n / 2), "n {n}");
         }
     }
 

@@ -159,10 +159,14 @@ impl Queries {
         Ok(())
     }
 
-    /// Whether the queries are in the layout's order: `bin_offsets` present, starting at 0,
-    /// ending at the row count, and every row in its bin's range.
+    /// Whether the queries are in the layout's order: arrays of one length, `bin_offsets`
+    /// present, starting at 0, ending at the row count, and every row in its bin's range.
     pub fn is_arranged(&self) -> bool {
         let o = &self.bin_offsets;
+        let n = self.len();
+        if [self.sdf.len(), self.orientation.len(), self.class.len(), self.bin.len()].iter().any(|&l| l != n) {
+            return false;
+        }
         if o.len() < 2 || o[0] != 0 || o[o.len() - 1] != self.len() as u64 || o.windows(2).any(|w| w[0] > w[1]) {
             return false;
         }

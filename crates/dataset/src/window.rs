@@ -317,6 +317,22 @@ impl WindowReader<'_> {
     }
 }
 
+impl WindowReader<'_> {
+    /// Appends rows `start..start + len` of the `[N, W]` f32 `column` to `out`.
+    fn read_rows<const W: usize>(
+        &mut self,
+        column: &Column,
+        start: usize,
+        len: usize,
+        out: &mut Vec<[f32; W]>,
+    ) -> Result<(), DatasetError> {
+        let mut flat: Vec<f32> = Vec::with_capacity(len * W);
+        self.read(column, start, len, &mut flat)?;
+        out.extend(flat.chunks_exact(W).map(|r| std::array::from_fn(|k| r[k])));
+        Ok(())
+    }
+}
+
 #[cfg(unix)]
 fn read_exact_at(file: &std::fs::File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
     std::os::unix::fs::FileExt::read_exact_at(file, buf, at)
@@ -342,27 +358,17 @@ impl RowSource for WindowReader<'_> {
     }
     fn read_uniform(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
         let c = self.index.uniform.clone();
-        let mut flat: Vec<f32> = Vec::new();
-        self.read(&c, start, len, &mut flat)?;
-        out.extend(flat.chunks_exact(7).map(|r| std::array::from_fn(|k| r[k])));
-        Ok(())
+        self.read_rows(&c, start, len, out)
     }
     fn read_salient(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
         let c = self.index.salient.clone();
-        let mut flat: Vec<f32> = Vec::new();
-        self.read(&c, start, len, &mut flat)?;
-        out.extend(flat.chunks_exact(7).map(|r| std::array::from_fn(|k| r[k])));
-        Ok(())
+        self.read_rows(&c, start, len, out)
     }
     fn read_queries(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
         let (p, s, o) = (self.index.points.clone(), self.index.sdf.clone(), self.index.orientation.clone());
-        let mut flat: Vec<f32> = Vec::new();
-        self.read(&p, start, len, &mut flat)?;
-        out.points.extend(flat.chunks_exact(3).map(|r| [r[0], r[1], r[2]]));
+        self.read_rows(&p, start, len, &mut out.points)?;
         self.read(&s, start, len, &mut out.sdf)?;
-        flat.clear();
-        self.read(&o, start, len, &mut flat)?;
-        out.orientation.extend(flat.chunks_exact(3).map(|r| [r[0], r[1], r[2]]));
+        self.read_rows(&o, start, len, &mut out.orientation)?;
         Ok(())
     }
 }

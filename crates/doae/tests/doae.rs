@@ -524,16 +524,14 @@ fn evaluation_splits_curly_and_straight() {
     assert!(report.to_markdown().contains("| curly | 2 |"));
 }
 
-#[test]
-fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
+/// Writes `synthetic_tuple("h{i}", ...)` for every split given, with its manifest, into `data`.
+fn write_dataset(data: &Path, splits: &[Split]) {
     let mut manifest = Manifest {
         hairtool_version: "test".into(),
         params: serde_json::json!({ "direction_bins": BINS }),
         entries: Vec::new(),
     };
-    for (i, split) in [Split::Train, Split::Train, Split::Val, Split::Test, Split::Test].into_iter().enumerate() {
+    for (i, &split) in splits.iter().enumerate() {
         let t = synthetic_tuple(&format!("h{i}"), 5, i % 2 == 0, i as f32);
         let file = std::path::PathBuf::from(format!("tuples/h{i}.h5"));
         hairtool_dataset::write_tuple(&data.join(&file), &t, 0).unwrap();
@@ -547,6 +545,13 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
         });
     }
     manifest.save(&data.join("manifest.json")).unwrap();
+}
+
+#[test]
+fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    write_dataset(&data, &[Split::Train, Split::Train, Split::Val, Split::Test, Split::Test]);
     let mut config = test_config(3);
     config.val_every = 2;
     let config_path = dir.path().join("train.json");
@@ -690,25 +695,7 @@ fn baselines_nearest_training_and_mean_latent() {
 fn bad_tuples_are_listed_before_the_first_step_and_skip_bad_leaves_them_out() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let mut manifest = Manifest {
-        hairtool_version: "test".into(),
-        params: serde_json::json!({ "direction_bins": BINS }),
-        entries: Vec::new(),
-    };
-    for i in 0..4 {
-        let t = synthetic_tuple(&format!("h{i}"), 5, i % 2 == 0, i as f32);
-        let file = std::path::PathBuf::from(format!("tuples/h{i}.h5"));
-        hairtool_dataset::write_tuple(&data.join(&file), &t, 0).unwrap();
-        manifest.entries.push(ManifestEntry {
-            name: t.info.name.clone(),
-            file,
-            source: String::new(),
-            split: Split::Train,
-            tags: t.info.tags.clone(),
-            counts: serde_json::Value::Null,
-        });
-    }
-    manifest.save(&data.join("manifest.json")).unwrap();
+    write_dataset(&data, &[Split::Train; 4]);
     // h1 truncated, h3 gone.
     let h1 = data.join("tuples/h1.h5");
     let bytes = std::fs::read(&h1).unwrap();

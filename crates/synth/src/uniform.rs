@@ -34,7 +34,7 @@
 //! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
 //! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells, 2 shared cores):
 //! scatter 0.3–0.4 s, the same 3 196 319 rows as the kiddo version (5.2 s: 6 M candidate
-//! queries) and as the peer within 0.01 % (its densify differs slightly); since session 7
+//! queries) and as the peer within 0.01 % (its densify differs slightly); now
 //! 0.21–0.24 s (the z offsets once per point, each cell row one slice, parallel bucketing).
 //! Peak memory of the scatter is the output (90 MB) plus ~80 MB of temporaries.
 

@@ -71,7 +71,7 @@ pub trait RowSource {
 }
 
 /// Where one array's rows are.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Column {
     /// The dataset's path in the file.
     name: &'static str,
@@ -357,15 +357,15 @@ impl RowSource for WindowReader<'_> {
         &self.index.bin_offsets
     }
     fn read_uniform(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
-        let c = self.index.uniform.clone();
+        let c = self.index.uniform;
         self.read_rows(&c, start, len, out)
     }
     fn read_salient(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
-        let c = self.index.salient.clone();
+        let c = self.index.salient;
         self.read_rows(&c, start, len, out)
     }
     fn read_queries(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
-        let (p, s, o) = (self.index.points.clone(), self.index.sdf.clone(), self.index.orientation.clone());
+        let (p, s, o) = (self.index.points, self.index.sdf, self.index.orientation);
         self.read_rows(&p, start, len, &mut out.points)?;
         self.read(&s, start, len, &mut out.sdf)?;
         self.read_rows(&o, start, len, &mut out.orientation)?;

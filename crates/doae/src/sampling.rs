@@ -58,12 +58,24 @@ pub struct Draw {
     pub class: Vec<u8>,
 }
 
-/// The windows of `k` rows of a cloud of `n` rows at a random start, wrapping round: one or
-/// two `(start, len)` ranges (`k ≤ n`).
-fn wrapped_window(n: usize, k: usize, rng: &mut ChaCha8Rng) -> [(usize, usize); 2] {
+/// Reads the window of `k` rows of `n` (`k ≤ n`, `n > 0`) at a random start, wrapping round
+/// the end: `read(start, len)` once, and again from row 0 for the rest.
+fn read_wrapped<F>(
+    n: usize,
+    k: usize,
+    rng: &mut ChaCha8Rng,
+    mut read: F,
+) -> std::result::Result<(), hairtool_dataset::DatasetError>
+where
+    F: FnMut(usize, usize) -> std::result::Result<(), hairtool_dataset::DatasetError>,
+{
     let start = rng.random_range(0..n);
     let first = k.min(n - start);
-    [(start, first), (0, k - first)]
+    read(start, first)?;
+    if k > first {
+        read(0, k - first)?;
+    }
+    Ok(())
 }
 
 /// `k` rows of a cloud of `n` rows read by `read(start, len, out)`: a wrapped window when
@@ -77,11 +89,7 @@ where
     }
     let mut rows = Vec::with_capacity(k);
     if k <= n {
-        for (start, len) in wrapped_window(n, k, rng) {
-            if len > 0 {
-                read(start, len, &mut rows)?;
-            }
-        }
+        read_wrapped(n, k, rng, |start, len| read(start, len, &mut rows))?;
     } else {
         read(0, n, &mut rows)?;
         for _ in n..k {
@@ -182,11 +190,7 @@ pub fn draw_queries(
         let c = u8::from(b < bust);
         window.clear();
         if e + p <= len {
-            for (start, l) in wrapped_window(len, e + p, rng) {
-                if l > 0 {
-                    src.read_queries(base + start, l, &mut window)?;
-                }
-            }
+            read_wrapped(len, e + p, rng, |start, l| src.read_queries(base + start, l, &mut window))?;
             push_rows(&mut out, &window, 0..e);
             push_rows(&mut pool, &window, e..e + p);
         } else {
@@ -249,11 +253,7 @@ pub fn hair_queries(src: &mut dyn RowSource, max: usize, rng: &mut ChaCha8Rng) -
     let sizes: Vec<usize> = (0..bust).map(|b| (offsets[b + 1] - offsets[b]) as usize).collect();
     for (b, k) in apportion(max, &sizes).into_iter().enumerate() {
         if k > 0 {
-            for (start, l) in wrapped_window(sizes[b], k, rng) {
-                if l > 0 {
-                    src.read_queries(offsets[b] as usize + start, l, &mut out)?;
-                }
-            }
+            read_wrapped(sizes[b], k, rng, |start, l| src.read_queries(offsets[b] as usize + start, l, &mut out))?;
         }
     }
     Ok(out)

@@ -524,6 +524,21 @@ fn evaluation_splits_curly_and_straight() {
     assert!(report.to_markdown().contains("| curly | 2 |"));
 }
 
+/// A CPU training of `data` with the configuration file `config` into `out`.
+fn flex_run(data: &Path, config: std::path::PathBuf, out: &Path) -> TrainRun {
+    TrainRun {
+        data: data.to_path_buf(),
+        config: Some(config),
+        out: out.to_path_buf(),
+        resume: false,
+        backend: BackendKind::Flex,
+        devices: vec![],
+        progress: false,
+        minutes: None,
+        skip_bad: false,
+    }
+}
+
 /// Writes `synthetic_tuple("h{i}", ...)` for every split given, with its manifest, into `data`.
 fn write_dataset(data: &Path, splits: &[Split]) {
     let mut manifest = Manifest {
@@ -557,17 +572,7 @@ fn hdf5_dataset_trains_and_evaluates_through_the_manifest() {
     let config_path = dir.path().join("train.json");
     config.save_json(&config_path).unwrap();
     let out = dir.path().join("run");
-    let run = TrainRun {
-        data: data.clone(),
-        config: Some(config_path),
-        out: out.clone(),
-        resume: false,
-        backend: BackendKind::Flex,
-        devices: vec![],
-        progress: false,
-        minutes: None,
-        skip_bad: false,
-    };
+    let run = flex_run(&data, config_path, &out);
     let report = run_train(&run).unwrap();
     assert!(report.finished && report.last_val.is_some());
     // A time budget ends the run early with a final checkpoint (mean latent included).
@@ -703,17 +708,7 @@ fn bad_tuples_are_listed_before_the_first_step_and_skip_bad_leaves_them_out() {
     std::fs::remove_file(data.join("tuples/h3.h5")).unwrap();
     let config_path = dir.path().join("train.json");
     test_config(2).save_json(&config_path).unwrap();
-    let run = TrainRun {
-        data: data.clone(),
-        config: Some(config_path),
-        out: dir.path().join("run"),
-        resume: false,
-        backend: BackendKind::Flex,
-        devices: vec![],
-        progress: false,
-        minutes: None,
-        skip_bad: false,
-    };
+    let run = flex_run(&data, config_path, &dir.path().join("run"));
     let e = run_train(&run).unwrap_err();
     assert!(matches!(e, hairtool_doae::DoaeError::BadTuples { count: 2, .. }), "{e}");
     let e = e.to_string();

@@ -9,8 +9,8 @@ use hairtool_strands::formats::{write_strands, WriteOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 
-use super::bust::load_bust;
 use super::generate::collider_for;
+use hairtool_geometry::bust_file::load_bust;
 
 /// Grow a collection of procedural hairstyles of mixed styles (cycling through every style,
 /// each with its own seed, strand count jitter and length scale) into a folder of .data files,

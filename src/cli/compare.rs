@@ -6,8 +6,9 @@ use anyhow::Context;
 use hairtool_strands::frames::{FramePreset, FrameSpec};
 use hairtool_strands::{read_strands, ReadOptions};
 
-use crate::infer::load_labels;
-use crate::infer::metrics::{image_agreement, strand_agreement};
+use hairtool_geometry::bust_file::load_bust;
+use hairtool_infer::agreement::{image_agreement, strand_agreement};
+use hairtool_reconstruct::Labels;
 
 /// Image agreement of strands with a strand map and mask under a camera (Table 2): render
 /// the strands' 2D orientation map and silhouette (occluded by the bust when given), then the
@@ -55,11 +56,8 @@ impl CompareCommand {
         let (mut hair, _) = read_strands(&self.strands, &ReadOptions::default())
             .with_context(|| format!("reading {}", self.strands.display()))?;
         FrameSpec::preset(self.frame).apply(&mut hair)?;
-        let labels = load_labels(&self.strand_map, self.mask.as_deref(), &self.camera)?;
-        let bust = match &self.bust {
-            Some(p) => Some(crate::cli::bust::load_bust(Some(p))?),
-            None => None,
-        };
+        let labels = Labels::load(&self.strand_map, self.mask.as_deref(), &self.camera)?;
+        let bust = self.bust.as_deref().map(|p| load_bust(Some(p))).transpose()?;
         let (a, rendered) =
             image_agreement(&hair, bust.as_ref(), &labels.camera, &labels.map, &labels.mask, self.line_px)?;
         if let Some(p) = &self.rendered_map {

@@ -802,6 +802,6 @@ mod tests {
         hairtool_synth::SynthConfig::load(&synth).unwrap().validate().unwrap();
         let infer = dir.path().join("infer.toml");
         std::fs::write(&infer, INFER_CONFIG).unwrap();
-        crate::infer::InferConfig::load(&infer).unwrap();
+        hairtool_reconstruct::InferConfig::load(&infer).unwrap();
     }
 }

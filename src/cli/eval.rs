@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use hairtool_dataset::Split;
 use hairtool_doae::run::{parse_split, run_eval, EvalRun};
-use hairtool_doae::{BackendKind, EvalOptions, EvalPoints, Predictor};
+use hairtool_doae::{EvalOptions, EvalPoints, Predictor};
+
+use super::BackendArgs;
 
 /// Field accuracy of a trained DOAE (paper Table 1): orientation MSE, mean and median angular
 /// error (degrees) at the held-out hair points of every hairstyle of a split, as mean ± std
@@ -35,12 +37,8 @@ pub struct EvalCommand {
     /// Seed of the encoder draw and of the point subset.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// flex (CPU, default), wgpu or cuda.
-    #[arg(long, default_value = "flex")]
-    pub backend: BackendKind,
-    /// GPU index.
-    #[arg(long, default_value_t = 0)]
-    pub device: usize,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// What predicts the field: the model, or a baseline — mean-latent (the decoder of the
     /// training set's mean latent code) or nearest-training (the ground-truth field of the
     /// training hairstyle whose hair occupancy overlaps most). Baselines write
@@ -73,8 +71,8 @@ impl EvalCommand {
             checkpoint: self.checkpoint.clone(),
             data: self.data.clone(),
             split: self.split,
-            backend: self.backend,
-            device: self.device,
+            backend: self.backend.backend,
+            device: self.backend.index()?,
             options: EvalOptions {
                 points: match self.points {
                     PointsArg::HairQueries => EvalPoints::HairQueries,

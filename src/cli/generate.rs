@@ -16,7 +16,7 @@ use hairtool_strands::Hairstyle;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 
-use super::bust::load_bust;
+use hairtool_geometry::bust_file::load_bust;
 
 /// Grow a procedural hairstyle: strands start on the scalp, follow gravity and the head shape,
 /// and stay outside the bust.

@@ -3,8 +3,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use hairtool_geometry::bust_file::load_bust;
+use hairtool_reconstruct::{
+    write_outputs, FitMode, InferConfig, InputFiles, OutputOptions, Reconstructor, TrainedModel,
+};
 
-use crate::infer::{run_infer, FitMode, InferConfig, InferInputs};
+use super::BackendArgs;
 
 /// Reconstruct strands from an LRM mesh plus 2D labels (SPEC §4): fit the mesh into the bust
 /// frame, lift the strand map onto it, optimise the latent code from the checkpoint's mean
@@ -47,7 +51,7 @@ pub struct InferCommand {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// auto (ICP, keep the frame if that fails and the mesh is around the bust), icp, none.
-    #[arg(long, value_enum)]
+    #[arg(long)]
     pub fit: Option<FitMode>,
     /// Latent optimisation steps per pass.
     #[arg(long)]
@@ -67,6 +71,8 @@ pub struct InferCommand {
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub backend: BackendArgs,
 }
 
 impl InferCommand {
@@ -87,25 +93,36 @@ impl InferCommand {
         config.refine &= !self.no_refine;
         config.correct &= !self.no_correct;
         config.use_labels &= !self.no_labels;
-        let inputs = InferInputs {
+        // The output folder first: an unwritable --out fails now, not after the work.
+        std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
+        let device = self.backend.device()?;
+        let files = InputFiles {
             mesh: self.mesh.clone(),
             strand_map: self.strand_map.clone(),
             mask: self.mask.clone(),
             camera: self.camera.clone(),
-            checkpoint: self.checkpoint.clone(),
-            out: self.out.clone(),
             strokes: self.strokes.clone(),
             landmarks: self.landmarks.clone(),
-            bust: self.bust.clone(),
             roots: self.roots.clone(),
-            config,
-            progress: !self.quiet,
         };
-        let report = run_infer(&inputs).with_context(|| format!("reconstructing {}", self.mesh.display()))?;
+        let inputs = files.load()?;
+        let bust = load_bust(self.bust.as_deref())?;
+        let model = TrainedModel::load(&self.checkpoint, &device)
+            .with_context(|| format!("loading the model of --checkpoint {}", self.checkpoint.display()))?;
+        let preview_px = config.preview_px;
+        let reconstructor = Reconstructor::new(model, &device, bust, config)?
+            .with_progress(!self.quiet)
+            .with_bust_path(self.bust.clone());
+        let result = reconstructor.run(&inputs).with_context(|| format!("reconstructing {}", self.mesh.display()))?;
+        let report = write_outputs(
+            &self.out,
+            &result,
+            &OutputOptions { labels: &inputs.labels, bust: reconstructor.bust(), preview_px },
+        )?;
         let a = &report.image_agreement;
         println!(
             "{} strands; IoU {:.3}, orientation error {} (Table 2, input view); {:.1} s",
-            report.refined.as_ref().unwrap_or(&report.first).strands,
+            report.strands,
             a.iou,
             a.orientation_error_deg.map(|e| format!("{e:.1}°")).unwrap_or_else(|| "–".into()),
             report.total_seconds

@@ -1,7 +1,6 @@
 //! The subcommands. Each module holds one command: its arguments (doc comments are the help
 //! text) and its `run`.
 
-pub(crate) mod bust;
 mod case;
 mod collection;
 mod compare;
@@ -53,6 +52,16 @@ pub enum Command {
 }
 
 impl Command {
+    /// The glibc arenas this command's work wants (see [`hairtool_dataset::alloc::Arenas`]).
+    pub fn arenas(&self) -> hairtool_dataset::alloc::Arenas {
+        use hairtool_dataset::alloc::Arenas;
+        match self {
+            // The demo synthesises first; its later stages keep what synthesis chose.
+            Command::Synth(_) | Command::Manifest(_) | Command::Demo(_) => Arenas::One,
+            _ => Arenas::PerThread,
+        }
+    }
+
     pub fn run(&self) -> anyhow::Result<()> {
         match self {
             Command::Info(c) => c.run(),
@@ -73,4 +82,53 @@ impl Command {
             Command::Demo(c) => c.run(),
         }
     }
+}
+
+/// `--backend` / `--devices` of the commands that run the model on one device.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BackendArgs {
+    /// flex (CPU, default), wgpu or cuda (the GPU ones need a build with --features wgpu|cuda).
+    #[arg(long, default_value = "flex")]
+    pub backend: hairtool_doae::BackendKind,
+    /// The device to run on: one index (GPU backends; flex has device 0 only).
+    #[arg(long, default_value = "0", alias = "device")]
+    pub devices: hairtool_doae::backend::DeviceList,
+}
+
+impl BackendArgs {
+    /// The one device index these flags name.
+    pub fn index(&self) -> anyhow::Result<usize> {
+        match self.devices.0.as_slice() {
+            [] => Ok(0),
+            [i] => Ok(*i),
+            many => anyhow::bail!(
+                "this command runs on one device, but --devices names {}; pick one, e.g. --devices {}",
+                many.len(),
+                many[0]
+            ),
+        }
+    }
+
+    /// The one plain device these flags name.
+    pub fn device(&self) -> anyhow::Result<hairtool_doae::burn::tensor::Device> {
+        let mut devices = hairtool_doae::backend::devices(self.backend, &[self.index()?])?;
+        Ok(devices.remove(0))
+    }
+}
+
+/// An error and its causes on one line, each message once: a cause whose text the message
+/// before it already holds (library errors often print their source inline) is left out.
+pub fn error_chain(err: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }

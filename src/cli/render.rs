@@ -9,7 +9,7 @@ use hairtool_render::{
 };
 use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
 
-use super::bust::load_bust;
+use hairtool_geometry::bust_file::load_bust;
 
 /// Render strands over the shaded bust: front, side and back views side by side (configurable),
 /// coloured by orientation, depth or a flat hair colour.

@@ -3,12 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_synth::inputs::{collect_inputs, shard};
 use hairtool_synth::run::{merge_manifests, run, RunOptions};
 use hairtool_synth::SynthConfig;
 
-use super::bust::load_bust;
+use hairtool_geometry::bust_file::load_bust;
 
 /// Turn strand hairstyles into training tuples (SPEC section 2): hair mesh ∪ bust, salient and
 /// uniform clouds, supervision queries with signed distance and orientation bins; one HDF5 file
@@ -58,7 +57,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 impl SynthCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        keep_freed_memory(Arenas::One); // before any thread allocates
         let mut cfg = match &self.config {
             Some(p) => SynthConfig::load(p)?,
             None => SynthConfig::default(),

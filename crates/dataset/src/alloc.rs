@@ -6,6 +6,8 @@
 //! they are freed, so the next buffer faults in freshly zeroed pages again: a quarter of a
 //! training step's time, and 330–400 k page faults (1.4 GB for a 0.9 GB peak, 0.9–1.0 s of
 //! kernel time) per wavy_10k tuple. [`keep_freed_memory`] keeps freed memory in the process.
+//! It is the program's policy: a program sets it once, first thing in `main` (hairtool does);
+//! the libraries never set it.
 
 /// How many glibc arenas serve the threads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

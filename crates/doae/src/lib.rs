@@ -6,7 +6,8 @@
 //!   decoder heads, chunked decoding); [`config::DoaeConfig`] builds it.
 //! - [`fps`]: farthest point sampling of the encoder tokens (CPU, O(N·K)).
 //! - [`sampling`]: the per-iteration draws, with even sampling over orientation bins.
-//! - [`loss`], [`latent`]: the training loss and the latent optimisation with a frozen decoder.
+//! - [`loss`], [`latent`], [`optimise`]: the training loss; the latent optimisation with a
+//!   frozen decoder, its targets and early stopping.
 //! - [`train`], [`checkpoint`], [`metrics`]: the training loop, crash-safe checkpoints and
 //!   resumption, metrics and the loss curve.
 //! - [`eval`]: Table 1 (orientation MSE, mean/median angular error, curly vs straight).
@@ -31,6 +32,7 @@ pub mod latent;
 pub mod loss;
 pub mod metrics;
 pub mod model;
+pub mod optimise;
 pub mod run;
 pub mod sampling;
 pub mod train;
@@ -43,6 +45,7 @@ pub use error::{DoaeError, Result};
 pub use eval::{evaluate, BaselineInputs, EvalOptions, EvalPoints, EvalReport, Predictor};
 pub use latent::LatentOptimizer;
 pub use model::{Cloud, Decoded, DecodedPoints, Doae};
+pub use optimise::{optimise_latent, EarlyStop, FitTargets, OptimiseConfig, OptimiseLog};
 pub use train::{train, TrainOptions, TrainReport, Trainer};
 
 /// burn, re-exported so the CLI and tests use the same version.

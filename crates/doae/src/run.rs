@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 
-use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::Split;
 
 use crate::backend::{self, BackendKind};
@@ -56,7 +55,6 @@ fn open_split(dir: &Path, split: Split, skip_bad: bool, progress: bool) -> Resul
 
 /// Runs a training from the dataset's train split (validating on its val split).
 pub fn run_train(run: &TrainRun) -> Result<TrainReport> {
-    keep_freed_memory(Arenas::PerThread);
     let config_path = match (&run.config, run.resume) {
         (Some(p), _) => p.clone(),
         (None, true) => run.out.join(checkpoint::CONFIG_FILE),
@@ -110,7 +108,6 @@ pub struct EvalRun {
 /// Evaluates a checkpoint on a split and writes `eval-<split>.json` and `.md`; returns the
 /// report and the two paths.
 pub fn run_eval(run: &EvalRun) -> Result<(EvalReport, PathBuf, PathBuf)> {
-    keep_freed_memory(Arenas::PerThread);
     let dir = checkpoint::latest_checkpoint(&run.checkpoint)?.ok_or_else(|| DoaeError::Checkpoint {
         what: "has no complete checkpoint".into(),
         path: run.checkpoint.clone(),

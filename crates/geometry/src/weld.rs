@@ -37,7 +37,7 @@ impl Default for WeldTolerance {
 }
 
 /// What [`weld`] changed.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct WeldReport {
     /// Vertices before welding.
     pub vertices_before: usize,

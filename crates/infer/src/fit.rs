@@ -51,13 +51,15 @@
 
 use std::fmt;
 
-use glam::{DQuat, DVec3, Mat3, Mat4, Quat, Vec3};
+use glam::{Affine3A, DQuat, DVec3, Mat3, Mat4, Quat, Vec3};
 use hairtool_geometry::bust::sample_roots;
 use hairtool_geometry::mesh::Mesh;
 use hairtool_geometry::sampling::SurfaceSampler;
 use hairtool_geometry::sdf::{MeshSdf, SdfError};
 use hairtool_geometry::topology::flip_faces;
 use hairtool_geometry::weld::{weld, WeldReport, WeldTolerance};
+use hairtool_strands::frames::apply_transform;
+use hairtool_strands::hairstyle::Hairstyle;
 use rand::seq::index::sample as sample_indices;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -117,6 +119,18 @@ impl Similarity {
             rotation: (other.rotation * self.rotation).normalize(),
             translation: other.apply(self.translation),
         }
+    }
+
+    /// `mesh` moved by the transform (faces kept).
+    pub fn apply_mesh(&self, mesh: &Mesh) -> Mesh {
+        Mesh::new(mesh.vertices.iter().map(|&p| self.apply(p)).collect(), mesh.faces.clone())
+    }
+
+    /// `hair` moved by the transform.
+    pub fn apply_hairstyle(&self, hair: &Hairstyle) -> Hairstyle {
+        let mut moved = hair.clone();
+        apply_transform(&mut moved, &Affine3A::from_mat4(self.to_mat4()));
+        moved
     }
 
     /// The 4×4 matrix (glam, column-major storage) of the transform.
@@ -648,7 +662,7 @@ pub enum IcpMetric {
 }
 
 /// How the transform was found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FitMethod {
     /// Multi-start region-aware ICP, no landmarks.
@@ -667,7 +681,7 @@ impl fmt::Display for FitMethod {
 }
 
 /// The result of [`fit_to_bust`] (goes into `report.json`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FitReport {
     /// Input → template (apply it to the input mesh and everything in its frame).
     pub transform: Similarity,
@@ -696,7 +710,7 @@ pub struct FitReport {
 }
 
 /// The landmark part of a [`FitReport`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LandmarkReport {
     pub count: usize,
     pub inliers: Vec<usize>,

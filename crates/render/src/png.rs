@@ -52,6 +52,19 @@ pub fn read_image(path: &Path) -> Result<DynamicImage, RenderError> {
     })
 }
 
+/// Images side by side, top-aligned on a white background (previews, interpolations).
+pub fn side_by_side(images: &[RgbImage]) -> RgbImage {
+    let w = images.iter().map(|i| i.width()).sum::<u32>().max(1);
+    let h = images.iter().map(|i| i.height()).max().unwrap_or(1).max(1);
+    let mut out = RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    let mut x = 0i64;
+    for i in images {
+        image::imageops::replace(&mut out, i, x, 0);
+        x += i.width() as i64;
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

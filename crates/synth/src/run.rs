@@ -17,7 +17,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use hairtool_dataset::alloc::{keep_freed_memory, Arenas};
 use hairtool_dataset::manifest::{Manifest, ManifestEntry, Split};
 use hairtool_dataset::{
     read_tuple, remove_stale_temporaries, tuple_schema_version, write_tuple, DatasetError, Parts, TupleWriter,
@@ -87,8 +86,6 @@ fn shard_file(out: &Path, folder: &str, shard: (usize, usize)) -> PathBuf {
 
 /// Synthesises every input not done yet; see the module docs.
 pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -> Result<RunSummary, RunError> {
-    // One arena; the CLI sets it before any thread allocates, this is for library callers.
-    keep_freed_memory(Arenas::One);
     let started = Instant::now();
     let preset: FramePreset = cfg.frame.parse().map_err(|_| RunError::Frame(cfg.frame.clone()))?;
     for sub in ["tuples", "manifests", "failures"] {

@@ -6,20 +6,43 @@
 //! pseudo-normal test puts inside, plus voxels the surface crosses, closed morphologically,
 //! then marching cubes — a closed, manifold surface at `close_voxel_mm` resolution.
 
-use anyhow::{bail, Context, Result};
-use hairtool_geometry::boolean::{mesh_boolean, BooleanOp};
+use hairtool_geometry::boolean::{mesh_boolean, BooleanError, BooleanOp};
 use hairtool_geometry::grid::GridSpec;
 use hairtool_geometry::morphology::VoxelGrid;
 use hairtool_geometry::sampling::sample_surface;
-use hairtool_geometry::sdf::MeshSdf;
+use hairtool_geometry::sdf::{MeshSdf, SdfError};
 use hairtool_geometry::topology::TopologyReport;
 use hairtool_geometry::Mesh;
+use hairtool_synth::hair_mesh::{solid_surface, solidify, HairMeshError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::omega::nodes_below;
+
+/// Why the surface could not be prepared.
+#[derive(Debug, thiserror::Error)]
+pub enum SurfaceError {
+    #[error("the input mesh has no vertices")]
+    Empty,
+    #[error(
+        "the input mesh spans {extent_m:?} m: {voxels} voxels of {voxel_mm} mm are too many to close it (wrong units?)"
+    )]
+    TooLarge { extent_m: [f32; 3], voxels: usize, voxel_mm: f32 },
+    #[error("indexing {what}: {source}")]
+    Index { what: &'static str, source: SdfError },
+    #[error("meshing the voxelised solid of the open input mesh: {0}")]
+    Close(#[from] HairMeshError),
+    #[error("uniting the input mesh with the bust: {0}")]
+    Union(#[from] BooleanError),
+}
+
+fn index(mesh: &Mesh, what: &'static str) -> Result<MeshSdf, SurfaceError> {
+    MeshSdf::new(mesh).map_err(|source| SurfaceError::Index { what, source })
+}
 
 /// What [`prepare_surface`] did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SurfaceReport {
     pub input_faces: usize,
     /// The input was closed, manifold and outward after welding.
@@ -42,18 +65,18 @@ pub struct Surface {
 }
 
 /// Closes `input` if needed and unites it with `bust`.
-pub fn prepare_surface(input: Mesh, bust: &Mesh, close_voxel_mm: f32) -> Result<Surface> {
+pub fn prepare_surface(input: Mesh, bust: &Mesh, close_voxel_mm: f32) -> Result<Surface, SurfaceError> {
     let input_faces = input.faces.len();
     let topo = TopologyReport::of(&input);
     let input_closed = topo.is_closed() && topo.is_manifold() && topo.is_oriented_outward();
     let (input, remeshed_voxel_mm) = if input_closed {
         (input, None)
     } else {
-        (close_by_voxels(&input, close_voxel_mm / 1000.0).context("closing the open input mesh")?, Some(close_voxel_mm))
+        (close_by_voxels(&input, close_voxel_mm / 1000.0)?, Some(close_voxel_mm))
     };
-    let surface = mesh_boolean(&input, bust, BooleanOp::Union).context("uniting the input mesh with the bust")?;
-    let input_sdf = MeshSdf::new(&input).context("indexing the input mesh")?;
-    let surface_sdf = MeshSdf::new(&surface).context("indexing the surface")?;
+    let surface = mesh_boolean(&input, bust, BooleanOp::Union)?;
+    let input_sdf = index(&input, "the input mesh")?;
+    let surface_sdf = index(&surface, "the surface")?;
     let report = SurfaceReport {
         input_faces,
         input_closed,
@@ -65,20 +88,19 @@ pub fn prepare_surface(input: Mesh, bust: &Mesh, close_voxel_mm: f32) -> Result<
 }
 
 /// A closed surface of an open mesh's solid (see the module docs).
-pub fn close_by_voxels(mesh: &Mesh, voxel_m: f32) -> Result<Mesh> {
-    let Some((lo, hi)) = mesh.bounds() else { bail!("the mesh has no vertices") };
-    let sdf = MeshSdf::new(mesh).context("indexing the mesh")?;
+pub fn close_by_voxels(mesh: &Mesh, voxel_m: f32) -> Result<Mesh, SurfaceError> {
+    let Some((lo, hi)) = mesh.bounds() else { return Err(SurfaceError::Empty) };
+    let sdf = index(mesh, "the open input mesh")?;
     let spec = GridSpec::covering(lo, hi, voxel_m, 3);
     if spec.len() > 40_000_000 {
-        bail!(
-            "the mesh spans {:?} m: {} voxels of {} mm are too many (wrong units?)",
-            (hi - lo).to_array(),
-            spec.len(),
-            voxel_m * 1000.0
-        );
+        return Err(SurfaceError::TooLarge {
+            extent_m: (hi - lo).to_array(),
+            voxels: spec.len(),
+            voxel_mm: voxel_m * 1000.0,
+        });
     }
     // Coarse to fine: exact tests only near the surface.
-    let inside = super::decode::nodes_below(&spec, &sdf, 0.0);
+    let inside = nodes_below(&spec, &sdf, 0.0);
     let mut grid = VoxelGrid::new(spec.origin, voxel_m, spec.dims);
     for (idx, &v) in inside.iter().enumerate() {
         if v {
@@ -94,7 +116,5 @@ pub fn close_by_voxels(mesh: &Mesh, voxel_m: f32) -> Result<Mesh> {
             grid.set(i, j, k, true);
         }
     }
-    let solid = hairtool_synth::hair_mesh::solidify(&grid, 1);
-    let closed = hairtool_synth::hair_mesh::solid_surface(&solid).context("meshing the voxelised solid")?;
-    Ok(closed)
+    Ok(solid_surface(&solidify(&grid, 1))?)
 }

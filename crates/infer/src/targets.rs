@@ -1,13 +1,11 @@
 //! What the latent optimisation fits (SPEC §4 step 3): the signed distance of the surface at
-//! random points, the lifted orientations `O_proj`, the labels `C_proj`.
+//! random points, the lifted orientations `O_proj`, the labels `C_proj` (all in the bust
+//! frame). The optimisation itself is `hairtool_doae::optimise`.
 
 use glam::Vec3;
-use hairtool_doae::burn::tensor::{Device, Tensor, TensorData};
-use hairtool_doae::loss::MaskedTargets;
 use hairtool_geometry::sampling::sample_surface;
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
-use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -72,67 +70,46 @@ impl Observations {
     }
 }
 
-/// How many queries of each kind one iteration draws.
-#[derive(Debug, Clone, Copy)]
-pub struct BatchSizes {
-    pub sdf: usize,
-    pub orientation: usize,
-    pub label: usize,
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hairtool_geometry::grid::{GridSpec, ScalarGrid};
+    use hairtool_geometry::marching_cubes::marching_cubes;
 
-/// One iteration's queries `[1, Q, 3]` and masked targets.
-pub fn draw_batch(
-    pool: &SdfPool,
-    obs: &Observations,
-    sizes: BatchSizes,
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> (Tensor<3>, MaskedTargets) {
-    let pick = |n: usize, k: usize, rng: &mut ChaCha8Rng| -> Vec<usize> {
-        if n == 0 || k == 0 {
-            Vec::new()
-        } else if k <= n {
-            sample(rng, n, k).into_vec()
-        } else {
-            (0..k).map(|_| rng.random_range(0..n)).collect()
+    /// The pool's distances are the mesh's signed distances (brute force on a sphere: |p − c| −
+    /// r within the meshing error); half the points lie near the surface.
+    #[test]
+    fn sdf_pool_matches_the_sphere() {
+        let c = Vec3::new(0.0, 1.7, 0.0);
+        let field =
+            ScalarGrid::from_fn(GridSpec::covering(c - Vec3::splat(0.12), c + Vec3::splat(0.12), 0.004, 2), |p| {
+                (p - c).length() - 0.1
+            });
+        let sphere = marching_cubes(&field, 0.0);
+        let sdf = MeshSdf::new(&sphere).expect("sdf");
+        let pool = SdfPool::new(&sphere, &sdf, 2000, 3);
+        assert_eq!((pool.points.len(), pool.sdf.len()), (2000, 2000));
+        for (p, d) in pool.points.iter().zip(&pool.sdf) {
+            assert!((d - ((*p - c).length() - 0.1)).abs() < 2e-3, "{p} {d}");
         }
-    };
-    let s = pick(pool.points.len(), sizes.sdf, rng);
-    let o = pick(obs.orientation_points.len(), sizes.orientation, rng);
-    let l = pick(obs.label_points.len(), sizes.label, rng);
-    let q = s.len() + o.len() + l.len();
-    let mut points = Vec::with_capacity(q * 3);
-    let mut sdf = Vec::with_capacity(q);
-    let mut ori = Vec::with_capacity(q * 3);
-    let mut class = Vec::with_capacity(q);
-    let (mut ws, mut wo, mut wc) = (Vec::with_capacity(q), Vec::with_capacity(q), Vec::with_capacity(q));
-    for &i in &s {
-        points.extend(pool.points[i].to_array());
-        sdf.push(pool.sdf[i]);
-        ori.extend([0.0; 3]);
-        class.push(0);
-        ws.push(1.0);
-        wo.push(0.0);
-        wc.push(0.0);
+        let near = pool.sdf.iter().filter(|d| d.abs() < 0.06).count();
+        assert!(near >= 1000, "{near}");
+        // Same seed, same pool.
+        assert_eq!(SdfPool::new(&sphere, &sdf, 2000, 3).sdf, pool.sdf);
     }
-    for &i in &o {
-        points.extend(obs.orientation_points[i].to_array());
-        sdf.push(0.0);
-        ori.extend(obs.orientations[i].to_array());
-        class.push(1);
-        ws.push(0.0);
-        wo.push(obs.orientation_weights[i]);
-        wc.push(0.0);
+
+    #[test]
+    fn observations_move_with_the_similarity() {
+        let obs = Observations {
+            orientation_points: vec![Vec3::X],
+            orientations: vec![Vec3::Y],
+            orientation_weights: vec![1.0],
+            label_points: vec![Vec3::Z],
+            label_is_hair: vec![true],
+        };
+        let moved = obs.transformed(|p| 2.0 * p + Vec3::X, |d| -d * 3.0);
+        assert_eq!(moved.orientation_points, vec![Vec3::new(3.0, 0.0, 0.0)]);
+        assert_eq!(moved.label_points, vec![Vec3::new(1.0, 0.0, 2.0)]);
+        assert_eq!(moved.orientations, vec![-Vec3::Y]);
     }
-    for &i in &l {
-        points.extend(obs.label_points[i].to_array());
-        sdf.push(0.0);
-        ori.extend([0.0; 3]);
-        class.push(u8::from(obs.label_is_hair[i]));
-        ws.push(0.0);
-        wo.push(0.0);
-        wc.push(1.0);
-    }
-    let queries = Tensor::from_data(TensorData::new(points, [1, q.max(1), 3]), device);
-    (queries, MaskedTargets::from_slices(&sdf, &ori, &class, &ws, &wo, &wc, device))
 }

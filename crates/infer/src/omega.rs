@@ -1,32 +1,15 @@
-//! The field (SPEC §4 step 4): decoded on a regular grid, only at the nodes inside the input
-//! mesh (Ω) and outside the bust, in chunks: `Õ = Ô ⊙ argmax(Ĉ) ⊙ Ω`.
+//! Ω (SPEC §4 step 4): the grid nodes where the field is decoded — inside the input mesh,
+//! near the scalp roots, not deep inside the bust.
 //!
-//! Ω is found coarse to fine: the signed distance at every other node decides the sign of the
-//! nodes around it when it is farther from the surface than they are from it; only nodes near
-//! the surface are tested themselves. Work is linear in the grid's nodes near the surface
+//! Inside tests run coarse to fine: the signed distance at every other node decides the sign of
+//! the nodes around it when it is farther from the surface than they are from it; only nodes
+//! near the surface are tested themselves. Work is linear in the grid's nodes near the surface
 //! plus one eighth of the others.
 
-use std::time::Instant;
-
 use glam::Vec3;
-use hairtool_doae::burn::tensor::Tensor;
-use hairtool_doae::Doae;
 use hairtool_geometry::grid::GridSpec;
 use hairtool_geometry::sdf::MeshSdf;
-use hairtool_infer::Field;
 use rayon::prelude::*;
-use serde::Serialize;
-
-/// What decoding did.
-#[derive(Debug, Clone, Serialize)]
-pub struct DecodeReport {
-    pub grid_dims: [usize; 3],
-    pub cell_mm: f32,
-    pub omega_nodes: usize,
-    pub hair_nodes: usize,
-    pub omega_seconds: f64,
-    pub decode_seconds: f64,
-}
 
 /// Per node of `spec`: `sdf(p) < −offset_m`, evaluated coarse to fine (see the module docs).
 pub fn nodes_below(spec: &GridSpec, sdf: &MeshSdf, offset_m: f32) -> Vec<bool> {
@@ -93,25 +76,6 @@ pub fn omega_nodes(
     }
     let deep = nodes_below(spec, bust, bust_margin_m);
     (0..spec.len() as u32).filter(|&n| inside[n as usize] && !deep[n as usize]).collect()
-}
-
-/// Decodes the field on `spec` at `nodes` with latent `z` (plain device).
-pub fn decode_field(model: &Doae, z: Tensor<3>, spec: GridSpec, nodes: Vec<u32>, chunk: usize) -> (Field, f64) {
-    let t = Instant::now();
-    let points: Vec<[f32; 3]> = nodes
-        .iter()
-        .map(|&n| {
-            let [i, j, k] = spec.unindex(n as usize);
-            spec.node_position(i, j, k).to_array()
-        })
-        .collect();
-    let decoded = model.decode_chunked(z, &points, chunk.max(1));
-    let samples = nodes
-        .iter()
-        .enumerate()
-        .map(|(s, &n)| (n, Vec3::from_array(decoded.orientation[s]), decoded.is_hair(s)))
-        .collect();
-    (Field::new(spec, samples), t.elapsed().as_secs_f64())
 }
 
 #[cfg(test)]

@@ -2,15 +2,14 @@
 //! IoU of the hair silhouette with the input mask, and the directed angular error between the
 //! rendered 2D orientation and the input map over the pixels both call hair.
 
-use anyhow::{Context, Result};
 use hairtool_geometry::Mesh;
 use hairtool_render::orientation::{line_orientation_error_deg, orientation_error_deg, render_orientation_map};
-use hairtool_render::{iou, Camera, Mask, OrientationMap};
+use hairtool_render::{iou, Camera, Mask, OrientationMap, RenderError};
 use hairtool_strands::hairstyle::Hairstyle;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Table 2's metrics of one view.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImageAgreement {
     pub iou: f64,
     /// Directed (root → tip matters), 0–180°: the paper's Ori-Err.
@@ -33,11 +32,11 @@ pub fn image_agreement(
     input_map: &OrientationMap,
     input_mask: &Mask,
     line_width_px: f32,
-) -> Result<(ImageAgreement, OrientationMap)> {
-    let rendered = render_orientation_map(hair, occluder, camera, line_width_px).context("rendering the strands")?;
-    let i = iou(&rendered.hair, input_mask).context("comparing silhouettes")?;
-    let directed = orientation_error_deg(&rendered, input_map, None).context("comparing orientations")?;
-    let line = line_orientation_error_deg(&rendered, input_map, None).context("comparing orientations")?;
+) -> Result<(ImageAgreement, OrientationMap), RenderError> {
+    let rendered = render_orientation_map(hair, occluder, camera, line_width_px)?;
+    let i = iou(&rendered.hair, input_mask)?;
+    let directed = orientation_error_deg(&rendered, input_map, None)?;
+    let line = line_orientation_error_deg(&rendered, input_map, None)?;
     Ok((
         ImageAgreement {
             iou: i,
@@ -53,7 +52,7 @@ pub fn image_agreement(
 }
 
 /// 3D orientation agreement of reconstructed strands with ground-truth strands.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StrandAgreement {
     /// Directed angle (0–180°) between each reconstructed segment and the nearest ground-truth
     /// segment within `radius_mm`: mean and median.

@@ -9,8 +9,8 @@ use hairtool_strands::formats::{write_strands, WriteOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 
-use super::generate::collider_for;
 use hairtool_geometry::bust_file::load_bust;
+use hairtool_procedural::collider_for;
 
 /// Grow a collection of procedural hairstyles of mixed styles (cycling through every style,
 /// each with its own seed, strand count jitter and length scale) into a folder of .data files,
@@ -40,7 +40,7 @@ impl CollectionCommand {
     pub fn run(&self) -> anyhow::Result<()> {
         std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
         let bust = load_bust(self.bust.as_deref())?;
-        let collider = collider_for(self.bust.is_some(), &bust)?;
+        let collider = collider_for(&bust, self.bust.is_none())?;
         let bar = ProgressBar::new(self.count as u64).with_style(
             ProgressStyle::with_template("{spinner} collection [{bar:30}] {pos}/{len} {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),

@@ -3,18 +3,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use glam::Vec3;
-use hairtool_geometry::bust::{bust_sdf, is_scalp, sample_roots, Roots};
-use hairtool_geometry::grid::GridSpec;
+use hairtool_geometry::bust::{is_scalp, sample_roots, Roots};
 use hairtool_geometry::mesh_io::read_mesh;
-use hairtool_geometry::sdf::MeshSdf;
-use hairtool_geometry::Mesh;
-use hairtool_procedural::{generate, AnalyticCollider, Collider, GenerateParams, GridCollider, Style};
+use hairtool_procedural::{collider_for, generate, roots_from_points, Collider, GenerateParams, Style};
 use hairtool_strands::formats::{write_strands, WriteOptions};
 use hairtool_strands::frames::{apply_transform, FramePreset};
 use hairtool_strands::Hairstyle;
-use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
 
 use hairtool_geometry::bust_file::load_bust;
 
@@ -64,7 +58,7 @@ pub fn parse_style(s: &str) -> Result<Style, String> {
 impl GenerateCommand {
     pub fn run(&self) -> anyhow::Result<()> {
         let bust = load_bust(self.bust.as_deref())?;
-        let collider = collider_for(self.bust.is_some(), &bust)?;
+        let collider = collider_for(&bust, self.bust.is_none())?;
         let roots = match &self.roots {
             Some(path) => roots_from_file(path, self.strands, self.seed, collider.as_ref())?,
             None => sample_roots(&bust, self.strands, self.seed, is_scalp),
@@ -94,44 +88,10 @@ impl GenerateCommand {
     }
 }
 
-/// The collider of a bust: the analytic SDF for the procedural bust, a narrow-band SDF grid
-/// (2 mm) for a mesh.
-pub fn collider_for(user_mesh: bool, bust: &Mesh) -> anyhow::Result<Box<dyn Collider>> {
-    if !user_mesh {
-        return Ok(Box::new(AnalyticCollider(bust_sdf)));
-    }
-    let sdf = MeshSdf::new(bust).context("indexing the bust for distance queries")?;
-    let (lo, hi) = bust.bounds().context("the bust has no vertices")?;
-    let spec = GridSpec::covering(lo - Vec3::splat(0.04), hi + Vec3::splat(0.04), 0.002, 1);
-    Ok(Box::new(GridCollider(sdf.to_grid_narrow_band(spec, 0.02))))
-}
-
-/// Roots from a point file: `n` of them (a seeded subset, or all plus jittered copies when the
-/// file has fewer), normals from the collider.
+/// Roots from a point file (its vertices), `n` of them; see [`roots_from_points`].
 fn roots_from_file(path: &Path, n: usize, seed: u64, collider: &dyn Collider) -> anyhow::Result<Roots> {
     let points = read_mesh(path).with_context(|| format!("reading roots from {}", path.display()))?.vertices;
-    if points.is_empty() {
-        bail!("no root positions (v lines / vertices), in {}", path.display());
-    }
-    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
-        bail!("root {i} is not finite, in {}", path.display());
-    }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
-    let mut order: Vec<usize> = (0..points.len()).collect();
-    order.shuffle(&mut rng);
-    let mut roots = Roots::default();
-    for k in 0..n {
-        let mut p = points[order[k % order.len()]];
-        if k >= order.len() {
-            // Extra roots: a jittered copy, moved back onto the surface.
-            p += Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
-                * 0.003;
-            p -= collider.normal(p) * collider.distance(p);
-        }
-        roots.positions.push(p);
-        roots.normals.push(collider.normal(p));
-    }
-    Ok(roots)
+    roots_from_points(&points, n, seed, collider).map_err(|e| anyhow::anyhow!("{e}, in {}", path.display()))
 }
 
 fn write(path: &Path, hair: &Hairstyle) -> anyhow::Result<()> {

@@ -6,7 +6,7 @@ use anyhow::Context;
 use glam::Vec3;
 use hairtool_dataset::{read_tuple, Parts, Tuple};
 use hairtool_geometry::Mesh;
-use hairtool_render::png::save_rgb_png;
+use hairtool_render::png::{save_rgb_png, side_by_side};
 use hairtool_render::points::{orientation_color, render_points, sdf_color};
 use hairtool_render::{render_gallery, Camera, Gallery, Lens, RenderStyle, View};
 
@@ -86,15 +86,6 @@ impl InspectCommand {
         println!("pictures: {}/{{surface,uniform,salient,queries_sdf_slab}}.png", out.display());
         Ok(())
     }
-}
-
-fn side_by_side(tiles: &[image::RgbImage]) -> image::RgbImage {
-    let (w, h) = tiles.first().map(|t| t.dimensions()).unwrap_or((1, 1));
-    let mut out = image::RgbImage::new(w * tiles.len() as u32, h);
-    for (i, t) in tiles.iter().enumerate() {
-        image::imageops::replace(&mut out, t, (i as u32 * w) as i64, 0);
-    }
-    out
 }
 
 fn print_counts(t: &Tuple) {

@@ -11,5 +11,5 @@
 pub mod collider;
 pub mod grow;
 
-pub use collider::{AnalyticCollider, Collider, GridCollider};
+pub use collider::{collider_for, roots_from_points, AnalyticCollider, Collider, ColliderError, GridCollider};
 pub use grow::{generate, GenerateParams, Style};

@@ -9,6 +9,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use hairtool_infer::agreement::Comparison;
+use hairtool_reconstruct::case::CaseTruth;
+use hairtool_reconstruct::InferReport;
+use hairtool_strands::{read_strands, ReadOptions};
+
 fn hairtool(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_hairtool")).args(args).output().expect("run hairtool")
 }
@@ -94,7 +99,7 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         "256",
     ]));
     let out = dir.path().join("out");
-    let text = ok(hairtool(&[
+    let infer_text = ok(hairtool(&[
         "infer",
         "--mesh",
         s(&case.join("lrm.obj")),
@@ -116,7 +121,7 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         "icp",
         "--quiet",
     ]));
-    assert!(text.contains("IoU"), "{text}");
+    assert!(infer_text.contains("IoU"), "{infer_text}");
     for f in [
         "strands.data",
         "strands.hair",
@@ -130,29 +135,28 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
     ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(case.join("truth.json")).unwrap()).unwrap();
-    let found = &report["transform"];
-    let want = &truth["bust_from_lrm"];
-    let scale = |v: &serde_json::Value| v["scale"].as_f64().unwrap();
-    assert!((scale(found) / scale(want) - 1.0).abs() < 0.02, "scale {found} vs {want}");
-    let q = |v: &serde_json::Value| -> [f64; 4] {
-        let a = v["rotation_wxyz"].as_array().unwrap();
-        [0, 1, 2, 3].map(|k| a[k].as_f64().unwrap())
-    };
-    let (a, b) = (q(found), q(want));
-    let dot = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]).abs().min(1.0);
-    let angle = 2.0 * dot.acos().to_degrees();
+    let text = std::fs::read_to_string(out.join("report.json")).unwrap();
+    let report: InferReport = serde_json::from_str(&text).unwrap();
+    let truth: CaseTruth = serde_json::from_str(&std::fs::read_to_string(case.join("truth.json")).unwrap()).unwrap();
+    let (found, want) = (report.transform, truth.bust_from_lrm);
+    assert!((found.scale / want.scale - 1.0).abs() < 0.02, "scale {} vs {}", found.scale, want.scale);
+    let angle = found.rotation_angle_deg_to(&want);
     assert!(angle < 2.0, "rotation off by {angle}°");
     // Every stage is timed; the refinement ran; Table 2 is reported.
-    let stages: Vec<&str> = report["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
-    for st in ["fit", "lift", "surface", "optimise", "field", "correct", "extract", "refine-optimise", "outputs"] {
+    let stages: Vec<&str> = report.stages.iter().map(|s| s.stage.as_str()).collect();
+    for st in
+        ["fit", "lift", "surface", "optimise", "field", "correct", "extract", "refine-optimise", "agreement", "outputs"]
+    {
         assert!(stages.contains(&st), "stage {st} missing from {stages:?}");
     }
-    assert!(report["image_agreement"]["iou"].as_f64().unwrap().is_finite());
-    assert!(report["lift"]["hair_points"].as_u64().unwrap() > 100);
+    assert!(report.image_agreement.iou.is_finite());
+    assert!(report.lift.hair_points > 100);
+    // The strand count reported (and printed) is the written strands', whichever pass won.
+    let (written, _) = read_strands(&out.join("strands.data"), &ReadOptions::default()).unwrap();
+    assert_eq!(report.strands, written.num_strands());
+    assert_eq!(report.output_pass().strands, written.num_strands());
+    assert!(report.refinement_kept.is_some());
+    assert!(stdout_first_line(&infer_text).starts_with(&format!("{} strands;", report.strands)), "{infer_text}");
     let field = hairtool_dataset::read_field(&out.join("field.h5")).unwrap();
     assert!(!field.points.is_empty());
 
@@ -179,10 +183,11 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         "--no-refine",
         "--quiet",
     ]));
-    let report: serde_json::Value =
+    let report: InferReport =
         serde_json::from_str(&std::fs::read_to_string(ablation.join("report.json")).unwrap()).unwrap();
-    assert!(report["refined"].is_null());
-    assert!(report["first"]["correction"].is_null());
+    assert!(report.refined.is_none() && report.refinement_kept.is_none());
+    assert!(report.first.correction.is_none());
+    assert!(!report.config.use_labels && report.lift.hair_points > 0);
 
     // Compare: the ground truth against its own labels agrees well.
     let cmp = ok(hairtool(&[
@@ -195,8 +200,9 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         s(&case.join("camera_bust.json")),
         "--json",
     ]));
-    let v: serde_json::Value = serde_json::from_str(&cmp).unwrap();
-    assert!(v["image"]["iou"].as_f64().unwrap() > 0.5, "{v}");
+    let v: Comparison = serde_json::from_str(&cmp).unwrap();
+    assert!(v.image.iou > 0.5, "{cmp}");
+    assert!(v.strands_3d.is_none());
 
     // Latent interpolation between two hairstyles writes every step and a picture.
     let interp = dir.path().join("interp");
@@ -231,4 +237,34 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
     ]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("nope.obj"));
+
+    // Backends: several devices, or a backend this build lacks, are refused up front.
+    let (mesh, map, camera) = (case.join("lrm.obj"), case.join("strand_map.png"), case.join("camera.json"));
+    let infer_on = |extra: &[&str]| {
+        let mut args = vec![
+            "infer",
+            "--mesh",
+            s(&mesh),
+            "--strand-map",
+            s(&map),
+            "--camera",
+            s(&camera),
+            "--checkpoint",
+            s(&run),
+            "--out",
+            s(&ablation),
+        ];
+        args.extend_from_slice(extra);
+        String::from_utf8_lossy(&hairtool(&args).stderr).into_owned()
+    };
+    let err = infer_on(&["--devices", "0,1"]);
+    assert!(err.contains("one device") && err.contains("--devices"), "{err}");
+    if !cfg!(feature = "cuda") {
+        let err = infer_on(&["--backend", "cuda"]);
+        assert!(err.contains("--features cuda"), "{err}");
+    }
+}
+
+fn stdout_first_line(text: &str) -> &str {
+    text.lines().next().unwrap_or_default()
 }

@@ -7,7 +7,7 @@ use hairtool_strands::frames::{FramePreset, FrameSpec};
 use hairtool_strands::{read_strands, ReadOptions};
 
 use hairtool_geometry::bust_file::load_bust;
-use hairtool_infer::agreement::{image_agreement, strand_agreement};
+use hairtool_infer::agreement::{image_agreement, strand_agreement, Comparison};
 use hairtool_reconstruct::Labels;
 
 /// Image agreement of strands with a strand map and mask under a camera (Table 2): render
@@ -73,7 +73,7 @@ impl CompareCommand {
             None => None,
         };
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&serde_json::json!({"image": a, "strands_3d": strands3d}))?);
+            println!("{}", serde_json::to_string_pretty(&Comparison { image: a, strands_3d: strands3d })?);
         } else {
             let deg = |v: Option<f64>| v.map(|e| format!("{e:.2}°")).unwrap_or_else(|| "–".into());
             println!("IoU                      {:.4}", a.iou);

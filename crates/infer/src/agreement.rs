@@ -65,6 +65,13 @@ pub struct StrandAgreement {
     pub radius_mm: f32,
 }
 
+/// `hairtool compare --json`: the image agreement, and the 3D one when ground truth is given.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    pub image: ImageAgreement,
+    pub strands_3d: Option<StrandAgreement>,
+}
+
 /// Segment midpoints and unit tangents of a hairstyle.
 fn segments(hair: &Hairstyle) -> Vec<(glam::Vec3, glam::Vec3)> {
     hair.strands()

@@ -51,7 +51,7 @@ fn in_memory_reconstruction_fits_writes_and_refuses_bad_inputs() {
     let moved = case.truth_record.lrm_from_bust;
     let mut inputs = case.inputs.clone();
     inputs.landmarks = Some(Landmarks { mesh: template.iter().map(|&p| moved.apply(p)).collect(), template });
-    let c = inputs.labels.camera.clone();
+    let c = inputs.labels.camera;
     inputs.strokes = Some(Strokes {
         strokes: vec![Stroke {
             camera: c,

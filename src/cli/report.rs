@@ -2,12 +2,20 @@
 //! from the files the stages left there (eval JSONs, the run's metrics, each case's
 //! `truth.json` and each reconstruction's `report.json`). Images are referenced by paths
 //! relative to the report, so the folder can be moved or zipped as a whole.
+//!
+//! The JSON files are read as the types that wrote them ([`EvalReport`], [`InferReport`],
+//! [`CaseTruth`]), so a renamed field is a compile error here rather than an empty cell.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use serde_json::Value;
+use hairtool_doae::eval::{GroupMetrics, MeanStd};
+use hairtool_doae::EvalReport;
+use hairtool_infer::fit::Similarity;
+use hairtool_reconstruct::case::CaseTruth;
+use hairtool_reconstruct::InferReport;
+use serde::de::DeserializeOwned;
 
 /// A file of the demo folder, relative to the report.
 #[derive(Debug, Clone)]
@@ -47,29 +55,13 @@ pub struct TrainingSummary {
     pub checkpoint: String,
 }
 
-/// Mean ± std of one metric over a group's hairstyles.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct MeanStd {
-    pub mean: Option<f64>,
-    pub std: Option<f64>,
-}
-
-/// One group (curly, straight or total) of an eval JSON.
-#[derive(Debug, Clone, Default)]
-pub struct EvalGroup {
-    pub hairstyles: usize,
-    pub mse: MeanStd,
-    pub mean_angle_deg: MeanStd,
-    pub median_angle_deg: MeanStd,
-}
-
 /// One predictor's row group of Table 1.
 #[derive(Debug, Clone)]
 pub struct EvalRow {
     pub predictor: String,
     pub file: String,
-    /// curly, straight, total.
-    pub groups: [EvalGroup; 3],
+    /// curly, straight, total (a group without hairstyles has NaN metrics).
+    pub groups: [GroupMetrics; 3],
 }
 
 /// Table 1: the model and the two baselines on one split.
@@ -89,7 +81,8 @@ pub struct CaseRow {
     pub line_orientation_error_deg: Option<f64>,
     pub iou_before_refinement: Option<f64>,
     pub orientation_error_before_refinement_deg: Option<f64>,
-    pub strands: Option<u64>,
+    /// Strands written (the refined pass's when the refinement was kept, else the first's).
+    pub strands: Option<usize>,
     pub seconds: Option<f64>,
     /// The fit against the case's known similarity: rotation (°), relative scale, translation (mm).
     pub fit_rotation_deg: Option<f64>,
@@ -101,6 +94,51 @@ pub struct CaseRow {
     pub reconstruction_views: String,
     pub truth_views: String,
     pub folder: String,
+}
+
+impl CaseRow {
+    /// Table 2's metrics of a reconstruction.
+    pub fn fill(&mut self, report: &InferReport) {
+        let a = &report.image_agreement;
+        self.iou = Some(a.iou);
+        self.orientation_error_deg = a.orientation_error_deg;
+        self.line_orientation_error_deg = a.line_orientation_error_deg;
+        let b = report.image_agreement_before_refinement.as_ref();
+        self.iou_before_refinement = b.map(|b| b.iou);
+        self.orientation_error_before_refinement_deg = b.and_then(|b| b.orientation_error_deg);
+        self.seconds = Some(report.total_seconds);
+        self.strands = Some(report.strands);
+        self.warnings = report.warnings.clone();
+    }
+
+    /// The fit error of infer's transform (input → bust) against the case's known one.
+    pub fn fill_fit(&mut self, transform: &Similarity, truth: &CaseTruth) {
+        let e = FitError::of(transform, &truth.bust_from_lrm);
+        self.fit_rotation_deg = Some(e.rotation_deg);
+        self.fit_scale_error = Some(e.scale_error);
+        self.fit_translation_mm = Some(e.translation_mm);
+    }
+}
+
+/// How far a found similarity is from the known one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitError {
+    /// Angle of the rotation between the two rotations, degrees.
+    pub rotation_deg: f64,
+    /// `s / s0 − 1` (signed: positive when the found scale is too large).
+    pub scale_error: f64,
+    /// Distance between the two translations, millimetres.
+    pub translation_mm: f64,
+}
+
+impl FitError {
+    pub fn of(found: &Similarity, truth: &Similarity) -> Self {
+        Self {
+            rotation_deg: f64::from(found.rotation_angle_deg_to(truth)),
+            scale_error: f64::from(found.scale) / f64::from(truth.scale) - 1.0,
+            translation_mm: (found.translation.as_dvec3() - truth.translation.as_dvec3()).length() * 1000.0,
+        }
+    }
 }
 
 /// Everything the report shows.
@@ -126,80 +164,157 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
-fn read_json(path: &Path) -> Result<Value> {
+/// Reads a JSON file the project wrote as the type `T` that wrote it.
+pub fn read_report<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    parse_report(&text, path)
 }
 
-fn mean_std(v: &Value) -> MeanStd {
-    MeanStd { mean: v["mean"].as_f64(), std: v["std"].as_f64() }
+/// Parses the text of `path` as `T`. serde_json writes a non-finite float (NaN: the mean of a
+/// group without hairstyles) as `null` but refuses `null` for an `f64` when reading, so the
+/// text goes through [`NullAsNan`], which reads it back as NaN.
+fn parse_report<T: DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
+    let value: serde_json::Value = serde_json::from_str(text).with_context(|| format!("parsing {}", path.display()))?;
+    let name = std::any::type_name::<T>().rsplit("::").next().unwrap_or("report");
+    T::deserialize(NullAsNan(value)).with_context(|| format!("reading the {name} in {}", path.display()))
 }
 
-/// Reads one `eval-<split>[-<predictor>].json` (groups without hairstyles have null metrics).
+/// A JSON value as a deserializer that gives NaN for `null` where a float is wanted (and
+/// `None` where an `Option` is); everything else reads as serde_json reads it.
+struct NullAsNan(serde_json::Value);
+
+mod null_as_nan {
+    use serde::de::value::{Error, MapAccessDeserializer, MapDeserializer, SeqDeserializer};
+    use serde::de::{Error as _, IntoDeserializer, Visitor};
+    use serde::{forward_to_deserialize_any, Deserializer};
+    use serde_json::Value;
+
+    use super::NullAsNan;
+
+    impl<'de> IntoDeserializer<'de, Error> for NullAsNan {
+        type Deserializer = Self;
+        fn into_deserializer(self) -> Self {
+            self
+        }
+    }
+
+    fn entries<'de>(
+        m: serde_json::Map<String, Value>,
+    ) -> MapDeserializer<'de, impl Iterator<Item = (String, NullAsNan)>, Error> {
+        MapDeserializer::new(m.into_iter().map(|(k, v)| (k, NullAsNan(v))))
+    }
+
+    impl<'de> Deserializer<'de> for NullAsNan {
+        type Error = Error;
+
+        fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            match self.0 {
+                Value::Null => visitor.visit_unit(),
+                Value::Bool(b) => visitor.visit_bool(b),
+                Value::Number(n) => match (n.as_u64(), n.as_i64(), n.as_f64()) {
+                    (Some(u), _, _) => visitor.visit_u64(u),
+                    (None, Some(i), _) => visitor.visit_i64(i),
+                    (None, None, Some(f)) => visitor.visit_f64(f),
+                    (None, None, None) => Err(Error::custom(format!("the number {n} does not fit an f64"))),
+                },
+                Value::String(s) => visitor.visit_string(s),
+                Value::Array(a) => {
+                    let mut seq = SeqDeserializer::new(a.into_iter().map(NullAsNan));
+                    let v = visitor.visit_seq(&mut seq)?;
+                    seq.end()?;
+                    Ok(v)
+                }
+                Value::Object(m) => {
+                    let mut map = entries(m);
+                    let v = visitor.visit_map(&mut map)?;
+                    map.end()?;
+                    Ok(v)
+                }
+            }
+        }
+
+        fn deserialize_f64<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            match self.0 {
+                Value::Null => visitor.visit_f64(f64::NAN),
+                v => NullAsNan(v).deserialize_any(visitor),
+            }
+        }
+
+        fn deserialize_f32<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            match self.0 {
+                Value::Null => visitor.visit_f32(f32::NAN),
+                v => NullAsNan(v).deserialize_any(visitor),
+            }
+        }
+
+        fn deserialize_option<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            match self.0 {
+                Value::Null => visitor.visit_none(),
+                v => visitor.visit_some(NullAsNan(v)),
+            }
+        }
+
+        fn deserialize_newtype_struct<V: Visitor<'de>>(self, _: &'static str, visitor: V) -> Result<V::Value, Error> {
+            visitor.visit_newtype_struct(self)
+        }
+
+        /// A unit variant is a string, any other variant a map of one entry (serde_json's form).
+        fn deserialize_enum<V: Visitor<'de>>(
+            self,
+            name: &'static str,
+            variants: &'static [&'static str],
+            visitor: V,
+        ) -> Result<V::Value, Error> {
+            match self.0 {
+                Value::String(s) => {
+                    IntoDeserializer::<Error>::into_deserializer(s).deserialize_enum(name, variants, visitor)
+                }
+                Value::Object(m) => MapAccessDeserializer::new(entries(m)).deserialize_enum(name, variants, visitor),
+                v => NullAsNan(v).deserialize_any(visitor),
+            }
+        }
+
+        forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 char str string bytes byte_buf unit
+            unit_struct seq tuple tuple_struct map struct identifier ignored_any
+        }
+    }
+}
+
+/// Reads one `eval-<split>[-<predictor>].json`.
 pub fn load_eval(path: &Path, predictor: &str, file: &str) -> Result<EvalRow> {
-    let v = read_json(path)?;
-    let group = |name: &str| {
-        let g = &v[name];
-        EvalGroup {
-            hairstyles: g["hairstyles"].as_u64().unwrap_or(0) as usize,
-            mse: mean_std(&g["mse"]),
-            mean_angle_deg: mean_std(&g["mean_angle_deg"]),
-            median_angle_deg: mean_std(&g["median_angle_deg"]),
-        }
+    let r: EvalReport = read_report(path)?;
+    Ok(EvalRow { predictor: predictor.to_string(), file: file.to_string(), groups: [r.curly, r.straight, r.total] })
+}
+
+/// Fills a case's row from the reconstruction's `report.json` and, for the fit error, the
+/// case's `truth.json`; returns the notes for the report. A report that cannot be read leaves
+/// the row empty; a truth file that cannot be read leaves the fit error empty, and one that is
+/// there but does not parse also gets a note.
+pub fn load_case_metrics(row: &mut CaseRow, infer_report: &Path, truth: &Path) -> Vec<String> {
+    let report: InferReport = match read_report(infer_report) {
+        Ok(r) => r,
+        Err(err) => return vec![format!("No Table 2 row for {}: {err:#}", row.name)],
     };
-    if v.get("total").is_none() {
-        anyhow::bail!("no \"total\" group: not an eval report, in {}", path.display());
-    }
-    Ok(EvalRow {
-        predictor: predictor.to_string(),
-        file: file.to_string(),
-        groups: [group("curly"), group("straight"), group("total")],
-    })
-}
-
-/// A similarity of `truth.json` / `report.json`: scale, unit quaternion (w, x, y, z), translation.
-fn similarity(v: &Value) -> Option<(f64, [f64; 4], [f64; 3])> {
-    let scale = v["scale"].as_f64()?;
-    let q: Vec<f64> = v["rotation_wxyz"].as_array()?.iter().filter_map(Value::as_f64).collect();
-    let t: Vec<f64> = v["translation"].as_array()?.iter().filter_map(Value::as_f64).collect();
-    (q.len() == 4 && t.len() == 3).then(|| (scale, [q[0], q[1], q[2], q[3]], [t[0], t[1], t[2]]))
-}
-
-/// Fills a case's metrics from the reconstruction's `report.json` and the case's `truth.json`.
-pub fn load_case_metrics(row: &mut CaseRow, infer_report: &Path, truth: &Path) -> Result<()> {
-    let r = read_json(infer_report)?;
-    let a = &r["image_agreement"];
-    row.iou = a["iou"].as_f64();
-    row.orientation_error_deg = a["orientation_error_deg"].as_f64();
-    row.line_orientation_error_deg = a["line_orientation_error_deg"].as_f64();
-    let b = &r["image_agreement_before_refinement"];
-    row.iou_before_refinement = b["iou"].as_f64();
-    row.orientation_error_before_refinement_deg = b["orientation_error_deg"].as_f64();
-    row.seconds = r["total_seconds"].as_f64();
-    row.strands = r["refined"]["strands"].as_u64().or_else(|| r["first"]["strands"].as_u64());
-    row.warnings = r["warnings"]
-        .as_array()
-        .map(|w| w.iter().filter_map(|s| s.as_str().map(String::from)).collect())
-        .unwrap_or_default();
-    // The fit against the known answer: infer's transform should be truth's bust_from_lrm.
-    if let (Some((s, q, t)), Ok(truth)) = (similarity(&r["transform"]), read_json(truth)) {
-        if let Some((s0, q0, t0)) = similarity(&truth["bust_from_lrm"]) {
-            let dot = (q[0] * q0[0] + q[1] * q0[1] + q[2] * q0[2] + q[3] * q0[3]).abs().min(1.0);
-            row.fit_rotation_deg = Some(2.0 * dot.acos().to_degrees());
-            row.fit_scale_error = Some(s / s0 - 1.0);
-            let d = [t[0] - t0[0], t[1] - t0[1], t[2] - t0[2]];
-            row.fit_translation_mm = Some((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * 1000.0);
+    row.fill(&report);
+    let Ok(text) = std::fs::read_to_string(truth) else { return Vec::new() };
+    match parse_report::<CaseTruth>(&text, truth) {
+        Ok(t) => {
+            row.fill_fit(&report.transform, &t);
+            Vec::new()
         }
+        Err(err) => vec![format!("No fit error for {}: {err:#}", row.name)],
     }
-    Ok(())
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.filter(|x| x.is_finite()).map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
 }
 
+/// `mean ± std`; "–" for the NaN of a group without hairstyles.
 fn pm(m: MeanStd, digits: usize) -> String {
-    match (m.mean.filter(|x| x.is_finite()), m.std.filter(|x| x.is_finite())) {
+    let finite = |x: f64| Some(x).filter(|x| x.is_finite());
+    match (finite(m.mean), finite(m.std)) {
         (Some(a), Some(s)) => format!("{a:.digits$} ± {s:.digits$}"),
         (Some(a), None) => format!("{a:.digits$}"),
         _ => "–".to_string(),
@@ -662,21 +777,225 @@ pub fn utc_now() -> String {
 mod tests {
     use super::*;
 
+    use glam::{Quat, Vec3};
+    use hairtool_doae::eval::{EvalPoints, HairstyleMetrics, Predictor};
+    use hairtool_doae::loss::LossValues;
+    use hairtool_doae::OptimiseLog;
+    use hairtool_infer::agreement::ImageAgreement;
+    use hairtool_infer::extract::ExtractReport;
+    use hairtool_infer::surface::SurfaceReport;
+    use hairtool_reconstruct::report::{DecodeReport, InputRecord, LiftCounts, PassReport};
+    use hairtool_reconstruct::InferConfig;
+
+    fn group(hairstyles: usize, mse: f64, mean_deg: f64, median_deg: f64) -> GroupMetrics {
+        let m = |mean| MeanStd {
+            mean,
+            std: if hairstyles > 1 {
+                0.1
+            } else if hairstyles == 1 {
+                0.0
+            } else {
+                f64::NAN
+            },
+        };
+        GroupMetrics { hairstyles, mse: m(mse), mean_angle_deg: m(mean_deg), median_angle_deg: m(median_deg) }
+    }
+
+    /// A split without curly hairstyles: eval writes the curly group's NaN metrics as `null`.
     #[test]
-    fn eval_json_with_null_groups_reads() {
+    fn an_eval_report_with_an_empty_group_reads_back() {
+        let report = EvalReport {
+            split: "test".into(),
+            checkpoint: "run/ckpt-00000010".into(),
+            points: EvalPoints::HairQueries,
+            predictor: Predictor::Model,
+            curly: group(0, f64::NAN, f64::NAN, f64::NAN),
+            straight: group(1, 0.2, 54.3, 50.6),
+            total: group(1, 0.2, 54.3, 50.6),
+            wavy_in_straight: 1,
+            hairstyles: vec![HairstyleMetrics {
+                name: "short_0005".into(),
+                curl: "wavy".into(),
+                curly: false,
+                points: 100,
+                mse: 0.2,
+                mean_angle_deg: 54.3,
+                median_angle_deg: 50.6,
+            }],
+        };
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("eval-test.json");
-        std::fs::write(
-            &p,
-            r#"{"split":"test","curly":{"hairstyles":0,"mse":{"mean":null,"std":null},"mean_angle_deg":{"mean":null,"std":null},"median_angle_deg":{"mean":null,"std":null}},
-               "straight":{"hairstyles":1,"mse":{"mean":0.2,"std":0.0},"mean_angle_deg":{"mean":54.3,"std":0.0},"median_angle_deg":{"mean":50.6,"std":0.0}},
-               "total":{"hairstyles":1,"mse":{"mean":0.2,"std":0.0},"mean_angle_deg":{"mean":54.3,"std":0.0},"median_angle_deg":{"mean":50.6,"std":0.0}}}"#,
-        )
-        .unwrap();
+        std::fs::write(&p, serde_json::to_string_pretty(&report).unwrap()).unwrap();
+        assert!(std::fs::read_to_string(&p).unwrap().contains("null"));
+        let read: EvalReport = read_report(&p).unwrap();
+        assert!(read.curly.mse.mean.is_nan());
+        assert_eq!(read.total, report.total);
+
         let row = load_eval(&p, "model", "eval/eval-test.json").unwrap();
-        assert_eq!(row.groups[0].hairstyles, 0);
-        assert_eq!(pm(row.groups[0].mse, 4), "–");
-        assert_eq!(pm(row.groups[2].mean_angle_deg, 2), "54.30 ± 0.00");
+        let table = Report { table1: Table1 { split: "test".into(), rows: vec![row] }, ..Report::default() }.table1();
+        assert_eq!(table.rows[0], ["model", "curly", "0", "–", "–", "–"]);
+        assert_eq!(table.rows[1], ["model", "straight", "1", "0.2000 ± 0.0000", "54.30 ± 0.00", "50.60 ± 0.00"]);
+        assert_eq!(table.rows[2], table.rows[1].iter().map(|c| c.replace("straight", "total")).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_file_that_is_not_the_report_says_so_with_its_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("eval-test.json");
+        std::fs::write(&p, r#"{"split": "test"}"#).unwrap();
+        let err = format!("{:#}", load_eval(&p, "model", "eval/eval-test.json").unwrap_err());
+        assert!(err.contains("EvalReport") && err.contains("eval-test.json") && err.contains("missing field"), "{err}");
+    }
+
+    fn pass(strands: usize) -> PassReport {
+        let loss = LossValues::default();
+        PassReport {
+            optimise: OptimiseLog {
+                steps: 1,
+                early_stopped: false,
+                seconds: 1.0,
+                first: loss,
+                last: loss,
+                losses: vec![loss],
+            },
+            field: DecodeReport {
+                grid_dims: [2, 2, 2],
+                cell_mm: 4.0,
+                omega_nodes: 8,
+                hair_nodes: 4,
+                omega_seconds: 0.1,
+                decode_seconds: 0.2,
+            },
+            correction: None,
+            extraction: ExtractReport::default(),
+            strands,
+            guide_strands: strands / 10,
+        }
+    }
+
+    fn agreement(iou: f64, orientation_error_deg: f64) -> ImageAgreement {
+        ImageAgreement {
+            iou,
+            orientation_error_deg: Some(orientation_error_deg),
+            orientation_median_deg: Some(orientation_error_deg),
+            line_orientation_error_deg: Some(orientation_error_deg - 1.0),
+            pixels_compared: 10,
+            rendered_hair_pixels: 12,
+            input_hair_pixels: 11,
+        }
+    }
+
+    fn similarity(scale: f32, angle_deg: f32, translation: [f32; 3]) -> Similarity {
+        Similarity {
+            scale,
+            rotation: Quat::from_axis_angle(Vec3::new(1.0, 2.0, 3.0).normalize(), angle_deg.to_radians()),
+            translation: Vec3::from_array(translation),
+        }
+    }
+
+    /// A reconstruction's `report.json` whose refinement was rejected (900 refined strands,
+    /// 800 written), assembled from typed parts as infer writes it (fields with a default left
+    /// out); its transform is 2° (about the same axis), 2 % and 5 mm off [`truth`].
+    fn infer_report_json() -> serde_json::Value {
+        serde_json::json!({
+            "hairtool_version": "0.1.0",
+            "inputs": InputRecord::default(),
+            "config": InferConfig::default(),
+            "fit": null,
+            "transform": similarity(1.1 * 1.02, 32.0, [0.013, 0.024, 0.03]),
+            "warnings": ["a warning"],
+            "lift": LiftCounts { hair_points: 10, label_points: 20, stroke_points: None },
+            "surface": SurfaceReport {
+                input_faces: 10,
+                input_closed: true,
+                remeshed_voxel_mm: None,
+                surface_faces: 10,
+                surface_volume_m3: 1e-3,
+            },
+            "first": pass(800),
+            "refined": pass(900),
+            "refinement_kept": false,
+            "strands": 800,
+            "image_agreement": agreement(0.4234, 20.94),
+            "image_agreement_before_refinement": agreement(0.4234, 20.94),
+            "stages": [],
+            "total_seconds": 13.8,
+            "outputs": ["strands.data"],
+        })
+    }
+
+    fn truth() -> CaseTruth {
+        let bust_from_lrm = similarity(1.1, 30.0, [0.01, 0.02, 0.03]);
+        CaseTruth {
+            lrm_from_bust: bust_from_lrm.inverse(),
+            bust_from_lrm,
+            strands: "s.data".into(),
+            tuple: "t.h5".into(),
+            view: "front".into(),
+        }
+    }
+
+    /// The old report showed the refined pass's strand count even when infer wrote the first
+    /// pass's strands.
+    #[test]
+    fn the_strand_count_is_the_written_one_when_the_refinement_is_rejected() {
+        let dir = tempfile::tempdir().unwrap();
+        let (report_path, truth_path) = (dir.path().join("report.json"), dir.path().join("truth.json"));
+        std::fs::write(&report_path, serde_json::to_string_pretty(&infer_report_json()).unwrap()).unwrap();
+        std::fs::write(&truth_path, serde_json::to_string_pretty(&truth()).unwrap()).unwrap();
+        let report: InferReport = read_report(&report_path).unwrap();
+        assert_eq!(report.output_pass().strands, 800);
+
+        let mut row = CaseRow { name: "short_0005".into(), curl: "wavy".into(), ..CaseRow::default() };
+        assert!(load_case_metrics(&mut row, &report_path, &truth_path).is_empty());
+        assert_eq!(row.warnings, ["a warning"]);
+        let table = Report { cases: vec![row], ..Report::default() }.table2();
+        let expected = [
+            "short_0005",
+            "wavy",
+            "0.423",
+            "20.9",
+            "19.9",
+            "0.423 / 20.9",
+            "2.00° / 2.00 % / 5.00 mm",
+            "800",
+            "13.8 s",
+        ];
+        assert_eq!(table.rows[0], expected);
+    }
+
+    #[test]
+    fn a_missing_truth_leaves_the_fit_empty_and_a_broken_one_is_a_note() {
+        let dir = tempfile::tempdir().unwrap();
+        let (report_path, truth_path) = (dir.path().join("report.json"), dir.path().join("truth.json"));
+        let mut row = CaseRow { name: "c".into(), ..CaseRow::default() };
+        let notes = load_case_metrics(&mut row, &report_path, &truth_path);
+        assert!(notes.len() == 1 && notes[0].starts_with("No Table 2 row for c: reading "), "{notes:?}");
+        assert_eq!(row.iou, None);
+
+        std::fs::write(&report_path, serde_json::to_string(&infer_report_json()).unwrap()).unwrap();
+        let mut row = CaseRow { name: "c".into(), ..CaseRow::default() };
+        assert!(load_case_metrics(&mut row, &report_path, &truth_path).is_empty());
+        assert_eq!((row.strands, row.fit_rotation_deg), (Some(800), None));
+
+        std::fs::write(&truth_path, r#"{"bust_from_lrm": {"scale": 1.0}}"#).unwrap();
+        let mut row = CaseRow { name: "c".into(), ..CaseRow::default() };
+        let notes = load_case_metrics(&mut row, &report_path, &truth_path);
+        assert!(notes.len() == 1 && notes[0].starts_with("No fit error for c: reading the CaseTruth in "), "{notes:?}");
+        assert!(notes[0].contains("truth.json"), "{notes:?}");
+        assert_eq!((row.strands, row.fit_rotation_deg), (Some(800), None));
+    }
+
+    /// The fit error is the angle between the two rotations, `2·acos(|q·q0|)`.
+    #[test]
+    fn the_fit_error_is_the_angle_between_the_rotations() {
+        let (a, b) = (similarity(1.0, 10.0, [0.0; 3]), similarity(2.0, -25.0, [0.0, 0.0, 0.001]));
+        let e = FitError::of(&a, &b);
+        let dot = f64::from(a.rotation.dot(b.rotation)).abs().min(1.0);
+        assert!((e.rotation_deg - 2.0 * dot.acos().to_degrees()).abs() < 1e-3);
+        assert!((e.rotation_deg - 35.0).abs() < 1e-3);
+        assert!((e.scale_error + 0.5).abs() < 1e-12);
+        assert!((e.translation_mm - 1.0).abs() < 1e-5);
     }
 
     #[test]

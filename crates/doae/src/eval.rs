@@ -108,16 +108,27 @@ pub struct HairstyleMetrics {
     pub curl: String,
     pub curly: bool,
     pub points: usize,
+    #[serde(deserialize_with = "null_as_nan")]
     pub mse: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub mean_angle_deg: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub median_angle_deg: f64,
 }
 
-/// Mean and standard deviation over hairstyles.
+/// Mean and standard deviation over hairstyles (NaN over none).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct MeanStd {
+    #[serde(deserialize_with = "null_as_nan")]
     pub mean: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub std: f64,
+}
+
+/// serde_json writes a NaN as `null`; this reads `null` back as NaN, so a report reads back
+/// what was written (a group without hairstyles has NaN metrics).
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl MeanStd {
@@ -460,6 +471,38 @@ mod tests {
         assert!(mse > 0.0);
         let s = MeanStd::of(&[1.0, 3.0]);
         assert_eq!((s.mean, s.std), (2.0, 2f64.sqrt()));
+    }
+
+    /// A report with an empty group (NaN metrics, written as null) reads back.
+    #[test]
+    fn reports_with_empty_groups_read_back() {
+        let h = HairstyleMetrics {
+            name: "a".into(),
+            curl: "straight".into(),
+            curly: false,
+            points: 0,
+            mse: f64::NAN,
+            mean_angle_deg: 1.5,
+            median_angle_deg: 1.0,
+        };
+        let g = GroupMetrics::of(&[&h]);
+        let report = EvalReport {
+            split: "test".into(),
+            checkpoint: "ckpt".into(),
+            points: EvalPoints::HairQueries,
+            predictor: Predictor::Model,
+            curly: GroupMetrics::of(&[]),
+            straight: g.clone(),
+            total: g,
+            wavy_in_straight: 0,
+            hairstyles: vec![h],
+        };
+        let text = serde_json::to_string(&report).expect("json");
+        assert!(text.contains("null"), "{text}");
+        let back: EvalReport = serde_json::from_str(&text).expect("reads back");
+        assert!(back.curly.mse.mean.is_nan() && back.curly.hairstyles == 0);
+        assert!(back.hairstyles[0].mse.is_nan());
+        assert_eq!(back.total.mean_angle_deg.mean, 1.5);
     }
 
     #[test]

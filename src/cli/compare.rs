@@ -94,6 +94,17 @@ impl CompareCommand {
                     100.0 * s.covered_fraction,
                     s.radius_mm
                 );
+                println!(
+                    "points within {} mm          {:.1} % of the truth's, {:.1} % of these strands'",
+                    s.radius_mm,
+                    100.0 * s.truth_points_near,
+                    100.0 * s.reconstructed_points_near
+                );
+                let q = |l: Option<hairtool_infer::agreement::LengthQuantiles>| {
+                    l.map(|l| format!("median {:.0} mm, p90 {:.0} mm ({} strands)", l.median, l.p90, l.strands))
+                        .unwrap_or_else(|| "–".into())
+                };
+                println!("strand lengths           {} (truth: {})", q(s.reconstructed_length_mm), q(s.truth_length_mm));
             }
         }
         Ok(())

@@ -68,6 +68,11 @@ pub struct InferCommand {
     /// Ablation: no 2D labels (the SDF term only).
     #[arg(long)]
     pub no_labels: bool,
+    /// Oracle ablation: ground-truth strands (a case's truth.data, bust frame) whose field
+    /// replaces the decoded one at the same nodes; correction, extraction and outputs as usual,
+    /// no optimisation and no refinement. Bounds what extraction reaches from a correct field.
+    #[arg(long)]
+    pub oracle_strands: Option<PathBuf>,
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
@@ -93,6 +98,7 @@ impl InferCommand {
         config.refine &= !self.no_refine;
         config.correct &= !self.no_correct;
         config.use_labels &= !self.no_labels;
+        config.refine &= self.oracle_strands.is_none();
         // The output folder first: an unwritable --out fails now, not after the work.
         std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
         let device = self.backend.device()?;
@@ -104,6 +110,7 @@ impl InferCommand {
             strokes: self.strokes.clone(),
             landmarks: self.landmarks.clone(),
             roots: self.roots.clone(),
+            oracle_strands: self.oracle_strands.clone(),
         };
         let inputs = files.load()?;
         let bust = load_bust(self.bust.as_deref())?;

@@ -63,6 +63,57 @@ pub struct StrandAgreement {
     /// Ground-truth segments with a reconstructed one within the radius (coverage).
     pub covered_fraction: f64,
     pub radius_mm: f32,
+    /// The truth's points within the radius of a reconstructed strand (the strand as a
+    /// polyline, densified every 1 mm: within 0.5 mm of the exact distance).
+    #[serde(default)]
+    pub truth_points_near: f64,
+    /// The reconstructed strands' points within the radius of a truth strand.
+    #[serde(default)]
+    pub reconstructed_points_near: f64,
+    /// Strand arc lengths, millimetres.
+    #[serde(default)]
+    pub reconstructed_length_mm: Option<LengthQuantiles>,
+    #[serde(default)]
+    pub truth_length_mm: Option<LengthQuantiles>,
+}
+
+/// Median and 90th percentile of strand lengths.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LengthQuantiles {
+    pub median: f64,
+    pub p90: f64,
+    pub strands: usize,
+}
+
+impl LengthQuantiles {
+    /// Of `hair`'s strands with at least two points; `None` without any.
+    pub fn of(hair: &Hairstyle) -> Option<Self> {
+        let mut l: Vec<f64> =
+            hair.strands().filter(|s| s.len() >= 2).map(|s| 1000.0 * hairtool_strands::stats::arc_length(s)).collect();
+        if l.is_empty() {
+            return None;
+        }
+        l.sort_by(f64::total_cmp);
+        let at = |q: f64| l[((q * (l.len() - 1) as f64).round() as usize).min(l.len() - 1)];
+        Some(Self { median: at(0.5), p90: at(0.9), strands: l.len() })
+    }
+}
+
+/// The share of `points` within `radius_m` of `strands` (densified every 1 mm).
+pub fn points_near_strands(points: &[glam::Vec3], strands: &Hairstyle, radius_m: f32) -> f64 {
+    use rayon::prelude::*;
+    if points.is_empty() {
+        return 0.0;
+    }
+    let dense = hairtool_synth::densify::densify(strands, 0.001);
+    if dense.positions.is_empty() {
+        return 0.0;
+    }
+    let cloud: Vec<[f32; 3]> = dense.positions.iter().map(|p| p.to_array()).collect();
+    let tree = hairtool_synth::labels::PointTree::new(&cloud);
+    let r2 = radius_m * radius_m;
+    let near = points.par_iter().filter(|p| tree.nearest(p.to_array()).is_some_and(|(_, d2)| d2 <= r2)).count();
+    near as f64 / points.len() as f64
 }
 
 /// `hairtool compare --json`: the image agreement, and the 3D one when ground truth is given.
@@ -144,6 +195,10 @@ pub fn strand_agreement(reconstructed: &Hairstyle, truth: &Hairstyle, radius_mm:
         matched_fraction,
         covered_fraction,
         radius_mm,
+        truth_points_near: points_near_strands(truth.points(), reconstructed, r),
+        reconstructed_points_near: points_near_strands(reconstructed.points(), truth, r),
+        reconstructed_length_mm: LengthQuantiles::of(reconstructed),
+        truth_length_mm: LengthQuantiles::of(truth),
     }
 }
 
@@ -169,5 +224,15 @@ mod tests {
         assert!((flipped.mean_deg.unwrap() - 180.0).abs() < 1e-2);
         let far = strand_agreement(&Hairstyle::from_strands([straight(0.5, false)]), &truth, 5.0);
         assert!(far.mean_deg.is_none() && far.matched_fraction == 0.0 && far.covered_fraction == 0.0);
+        assert_eq!((same.truth_points_near, same.reconstructed_points_near), (1.0, 1.0));
+        assert_eq!((far.truth_points_near, far.reconstructed_points_near), (0.0, 0.0));
+        // The root half: all of it lies on the truth; of the truth's 20 points (5 mm apart) the
+        // first 10 and the 11th (5 mm past the half's end) are within 6 mm of it.
+        let half = Hairstyle::from_strands([straight(0.0, false)[..10].to_vec()]);
+        let h = strand_agreement(&half, &truth, 6.0);
+        assert_eq!(h.reconstructed_points_near, 1.0);
+        assert!((h.truth_points_near - 11.0 / 20.0).abs() < 1e-9, "{}", h.truth_points_near);
+        let (lr, lt) = (h.reconstructed_length_mm.unwrap(), h.truth_length_mm.unwrap());
+        assert!((lr.median - 45.0).abs() < 1e-3 && (lt.median - 95.0).abs() < 1e-3, "{lr:?} {lt:?}");
     }
 }

@@ -9,7 +9,8 @@
 //! - [`surface`]: the input mesh closed if open and united with the bust (the SDF target).
 //! - [`targets`]: the SDF pool and the lifted observations the latent optimisation fits.
 //! - [`omega`]: Ω, the grid nodes the field is decoded at.
-//! - [`field`]: the sparse orientation field decoded inside the mesh (Ω).
+//! - [`field`]: the sparse orientation field decoded inside the mesh (Ω); [`oracle`]: the
+//!   field of ground-truth strands at the same nodes (the extraction's upper bound).
 //! - [`correct`]: surface-guided correction (paper Algorithm 1).
 //! - [`extract`]: hybrid strand extraction (mean-shift, tracing, guided growing, advection).
 //! - [`agreement`]: the paper's Table 2 (image agreement) and the 3D orientation error.
@@ -22,6 +23,7 @@ pub mod fit;
 pub mod hairstep;
 pub mod lift;
 pub mod omega;
+pub mod oracle;
 pub mod surface;
 pub mod targets;
 

@@ -181,6 +181,9 @@ pub struct Inputs {
     pub landmarks: Option<Landmarks>,
     /// Scalp roots in the bust frame (default: sampled on the bust's scalp).
     pub roots: Option<Vec<Vec3>>,
+    /// Ground-truth strands (bust frame) for the oracle ablation: their field replaces the
+    /// decoded one (see [`hairtool_infer::oracle`]); no optimisation, no refinement.
+    pub oracle_strands: Option<hairtool_strands::hairstyle::Hairstyle>,
     /// Where the inputs came from, for the report (`None` for inputs made in memory).
     pub files: Option<InputFiles>,
 }
@@ -188,7 +191,7 @@ pub struct Inputs {
 impl Inputs {
     /// A mesh and its labels, nothing optional.
     pub fn new(mesh: Mesh, labels: Labels) -> Self {
-        Self { mesh, labels, strokes: None, landmarks: None, roots: None, files: None }
+        Self { mesh, labels, strokes: None, landmarks: None, roots: None, oracle_strands: None, files: None }
     }
 }
 
@@ -209,6 +212,9 @@ pub struct InputFiles {
     pub landmarks: Option<PathBuf>,
     /// Scalp roots (OBJ/PLY vertices), e.g. HairStep's `roots10k.obj`.
     pub roots: Option<PathBuf>,
+    /// Ground-truth strands for the oracle ablation (any strand format, bust frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle_strands: Option<PathBuf>,
 }
 
 impl InputFiles {
@@ -227,7 +233,18 @@ impl InputFiles {
         };
         let landmarks = self.landmarks.as_deref().map(Landmarks::load).transpose()?;
         let roots = self.roots.as_deref().map(read_points).transpose()?;
-        Ok(Inputs { mesh, labels, strokes, landmarks, roots, files: Some(self.clone()) })
+        let oracle_strands = match &self.oracle_strands {
+            Some(p) => {
+                let (hair, _) = hairtool_strands::read_strands(p, &hairtool_strands::ReadOptions::default())
+                    .map_err(|e| ReconstructError::BadFile { what: format!("reading the oracle strands: {e}"), path: p.clone() })?;
+                if hair.is_empty() {
+                    return Err(ReconstructError::BadFile { what: "the oracle strands file has no strands".into(), path: p.clone() });
+                }
+                Some(hair)
+            }
+            None => None,
+        };
+        Ok(Inputs { mesh, labels, strokes, landmarks, roots, oracle_strands, files: Some(self.clone()) })
     }
 }
 

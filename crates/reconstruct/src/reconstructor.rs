@@ -30,6 +30,7 @@ use hairtool_infer::correct::correct_field;
 use hairtool_infer::extract::extract_strands;
 use hairtool_infer::fit::{fit_to_bust, Similarity};
 use hairtool_infer::omega::omega_nodes;
+use hairtool_infer::oracle::oracle_field;
 use hairtool_infer::surface::prepare_surface;
 use hairtool_infer::targets::{Observations, SdfPool};
 use hairtool_infer::Field;
@@ -383,11 +384,17 @@ impl Reconstructor {
             omega_seconds,
             roots: &roots,
         };
-        let mean_latent = self.trained.mean_latent.clone().to_device(&self.device);
-        let first = self.pass(&ctx, mean_latent, &mut stages, "")?;
+        let oracle = inputs.oracle_strands.as_ref();
+        let first = match oracle {
+            Some(truth) => self.oracle_pass(&ctx, truth, &mut stages)?,
+            None => {
+                let mean_latent = self.trained.mean_latent.clone().to_device(&self.device);
+                self.pass(&ctx, mean_latent, &mut stages, "")?
+            }
+        };
 
-        // Refinement.
-        let refined = if cfg.refine && !first.strands.is_empty() {
+        // Refinement (not of the oracle: its field is already the truth's).
+        let refined = if cfg.refine && oracle.is_none() && !first.strands.is_empty() {
             let shared = stages.run("refine-prep", |_| self.shared())?;
             let z_star = stages.run("encode", |_| {
                 encode_strands(
@@ -432,6 +439,7 @@ impl Reconstructor {
             fit,
             transform,
             warnings,
+            oracle_field: oracle.is_some(),
             lift,
             surface: surface.report.clone(),
             strands: settled.strands.num_strands(),
@@ -463,6 +471,32 @@ impl Reconstructor {
         Ok(self.shared.get_or_init(|| made))
     }
 
+    /// The oracle field of `truth` at Ω, then correct → extract as in a pass.
+    fn oracle_pass(&self, ctx: &PassContext<'_>, truth: &Hairstyle, stages: &mut Stages) -> Result<Pass> {
+        let cfg = &self.config;
+        let (field, seconds) = stages.run("oracle-field", |bar| {
+            bar.set_message(format!("{} nodes", ctx.omega.len()));
+            let t = Instant::now();
+            let f = oracle_field(
+                ctx.spec,
+                ctx.omega,
+                truth,
+                cfg.synth.densify_step_mm / 1000.0,
+                cfg.synth.keep_dist_mm / 1000.0,
+            );
+            Ok((f, t.elapsed().as_secs_f64()))
+        })?;
+        let log = OptimiseLog {
+            steps: 0,
+            early_stopped: false,
+            seconds: 0.0,
+            first: LossValues::default(),
+            last: LossValues::default(),
+            losses: Vec::new(),
+        };
+        self.finish_pass(ctx, field, seconds, log, stages, "")
+    }
+
     /// optimise → field → correct → extract, from `z0` (plain device).
     fn pass(&self, ctx: &PassContext<'_>, z0: Tensor<3>, stages: &mut Stages, label: &str) -> Result<Pass> {
         let cfg = &self.config;
@@ -485,10 +519,24 @@ impl Reconstructor {
             }))
         })?;
         let z = z.to_device(&self.device);
-        let (mut field, decode_seconds) = stages.run(&format!("{label}field"), |bar| {
+        let (field, decode_seconds) = stages.run(&format!("{label}field"), |bar| {
             bar.set_message(format!("{} nodes", ctx.omega.len()));
             Ok(decode_field(&self.plain, z, ctx.spec, ctx.omega.to_vec(), cfg.decode_chunk))
         })?;
+        self.finish_pass(ctx, field, decode_seconds, log, stages, label)
+    }
+
+    /// correct → extract on a field, and the pass's report.
+    fn finish_pass(
+        &self,
+        ctx: &PassContext<'_>,
+        mut field: Field,
+        decode_seconds: f64,
+        log: OptimiseLog,
+        stages: &mut Stages,
+        label: &str,
+    ) -> Result<Pass> {
+        let cfg = &self.config;
         let field_report = DecodeReport {
             grid_dims: ctx.spec.dims,
             cell_mm: cfg.field_cell_mm,

@@ -67,6 +67,8 @@ pub struct InputRecord {
     pub landmarks: Option<PathBuf>,
     pub bust: Option<PathBuf>,
     pub roots: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle_strands: Option<PathBuf>,
 }
 
 impl InputRecord {
@@ -83,6 +85,7 @@ impl InputRecord {
             landmarks: f.landmarks,
             bust,
             roots: f.roots,
+            oracle_strands: f.oracle_strands,
         }
     }
 }
@@ -97,6 +100,9 @@ pub struct InferReport {
     /// Input frame → bust frame.
     pub transform: Similarity,
     pub warnings: Vec<String>,
+    /// The field was the ground truth's (the oracle ablation), not decoded.
+    #[serde(default)]
+    pub oracle_field: bool,
     pub lift: LiftCounts,
     pub surface: SurfaceReport,
     pub first: PassReport,

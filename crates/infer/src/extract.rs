@@ -40,10 +40,11 @@
 //!
 //! **Advection** (both for growing and for the extra strands) is a midpoint (RK2) step of
 //! `step_mm` in the line field aligned with the current heading (trilinear, see
-//! [`Field::orientation_near`]), and stops when the next point leaves the hair volume (its
-//! nearest node is not a hair sample), when the new direction turns from the current one by
-//! more than `acos(min_dot)` (MonoHair's 0.8), when the next point is inside the bust
-//! (`bust_sdf < 0`), where the field is absent, or at `max_points`. Tracing towards the tip,
+//! [`Field::orientation_near`]; straight on across a gap where no hair node is near), and
+//! stops when the new direction turns from the current one by more than `acos(min_dot)`
+//! (MonoHair's 0.8), when it has been outside the hair volume (the nearest node is not a hair
+//! sample) for more than `max_gap_mm` (the part outside is then dropped), when the next point
+//! is inside the bust (`bust_sdf < 0`), where the field is absent, or at `max_points`. Tracing towards the tip,
 //! a next point less than half a voxel inside the bust is pushed back onto its surface
 //! (along the gradient of `bust_sdf`) instead: near the scalp the corrected field is
 //! tangent to it and a straight step is a chord, so hair lying on the head glides along it;
@@ -112,6 +113,11 @@ pub struct ExtractConfig {
     pub scalp_snap_mm: f32,
     /// Scalp roots this close to a guide's root get no extra strand.
     pub coverage_radius_mm: f32,
+    /// A trace crosses gaps of the hair volume up to this long (0: it stops where it leaves
+    /// the hair). Thin hair (a layer on the scalp, a ponytail) is hair at only some nodes of a
+    /// 4 mm grid; 8 mm (two such cells) raised the demo model's short case from IoU 0.46 to
+    /// 0.57 and the truth covered within 5 mm from 47 % to 63 %.
+    pub max_gap_mm: f32,
     /// Seed of the segment seeding order.
     pub seed: u64,
 }
@@ -134,6 +140,7 @@ impl Default for ExtractConfig {
             connect_max_angle_deg: 30.0,
             scalp_snap_mm: 4.0,
             coverage_radius_mm: 2.0,
+            max_gap_mm: 8.0,
             seed: 0,
         }
     }
@@ -298,6 +305,10 @@ struct Tracer<'a> {
     min_dot: f32,
     /// Penetrations of the bust up to this deep are pushed back onto its surface.
     glide_m: f32,
+    /// Outside the hair volume a trace goes on for up to this far (straight where no field is
+    /// near), so a gap between hair nodes does not end a strand; what it has traced outside
+    /// the hair when it stops is dropped.
+    gap_m: f32,
 }
 
 impl Tracer<'_> {
@@ -321,21 +332,28 @@ impl Tracer<'_> {
         let mut p = start;
         let mut clearance = 0.0f32;
         let in_grace = |q: Vec3| grace.is_some_and(|(root, r)| (q - root).length() <= r);
+        // Points traced since the trace last was in the hair (dropped if it ends out there).
+        let mut outside = 0usize;
+        let gap_steps = (self.gap_m / h).floor() as usize;
+        let stop = |points: &mut Vec<Vec3>, outside: usize, why: StopReason| {
+            points.truncate(points.len() - outside);
+            why
+        };
         loop {
             if points.len() >= max_len {
-                return StopReason::MaxPoints;
+                return stop(points, outside, StopReason::MaxPoints);
             }
             let dir = match self.lines.aligned(p, t) {
                 Some(o1) => {
                     let mid = p + 0.5 * h * o1;
                     let o2 = self.lines.aligned(mid, o1).unwrap_or(o1);
                     if t != Vec3::ZERO && (o1.dot(t) < self.min_dot || o2.dot(t) < self.min_dot) {
-                        return StopReason::Turned;
+                        return stop(points, outside, StopReason::Turned);
                     }
                     o2
                 }
-                None if in_grace(p) && t != Vec3::ZERO => t,
-                None => return StopReason::NoField,
+                None if (in_grace(p) || (outside > 0 && outside < gap_steps)) && t != Vec3::ZERO => t,
+                None => return stop(points, outside, StopReason::NoField),
             };
             let mut next = p + h * dir;
             // The bust is only asked where the strand may have come within reach of it:
@@ -347,20 +365,24 @@ impl Tracer<'_> {
                     // Hair lying on the scalp glides along it: shallow penetrations (the field
                     // is tangent there, the step is a chord) are pushed back onto the surface.
                     if !glide || -sdf > self.glide_m {
-                        return StopReason::Bust;
+                        return stop(points, outside, StopReason::Bust);
                     }
                     let n = bust_normal(self.bust_sdf, next, 0.25 * self.glide_m.max(1e-4));
                     next += n * (1e-5 - sdf);
                     if (self.bust_sdf)(next) < 0.0 {
-                        return StopReason::Bust;
+                        return stop(points, outside, StopReason::Bust);
                     }
                     clearance = 0.0;
                 } else {
                     clearance = SDF_SAFETY * sdf;
                 }
             }
-            if !self.lines.field.is_hair_at(next) && !in_grace(next) {
-                return StopReason::LeftHair;
+            if self.lines.field.is_hair_at(next) || in_grace(next) {
+                outside = 0;
+            } else if outside < gap_steps {
+                outside += 1;
+            } else {
+                return stop(points, outside, StopReason::LeftHair);
             }
             points.push(next);
             p = next;
@@ -591,7 +613,7 @@ fn guides(
     let mut covered = vec![false; roots.len()];
     let step_m = cfg.step_mm / 1000.0;
     let lines = LineField { field, orientation: ms_orient };
-    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m };
+    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m, gap_m: cfg.max_gap_mm / 1000.0 };
     let t = Instant::now();
 
     // Segment tracing.
@@ -834,7 +856,7 @@ pub fn extract_strands(
 
     let t = Instant::now();
     let lines = LineField { field, orientation: &field.orientation };
-    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m };
+    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m, gap_m: cfg.max_gap_mm / 1000.0 };
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);
     let extra: Vec<Option<(Vec<Vec3>, StopReason)>> = roots

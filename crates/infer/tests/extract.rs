@@ -442,3 +442,39 @@ fn linked_segments_bridge_a_band_of_noise_that_stops_advection() {
     eprintln!("strands across the band: advection only {a}, hybrid {h} (links {})", hybrid.report.links);
     assert!(h > 2 * a.max(10), "advection {a}, hybrid {h}");
 }
+
+/// A vertical bundle of hair (a 12 mm square column, 120 mm tall) cut by a 4 mm layer of
+/// non-hair halfway down: with `max_gap_mm` 8 the advected strands cross the gap and reach the
+/// bottom; with 0 they stop at it; a gap wider than the allowance stops them, without a tail
+/// left in the gap.
+#[test]
+fn traces_cross_gaps_up_to_max_gap() {
+    let cell = 0.004;
+    let spec = GridSpec::covering(Vec3::new(-0.02, 1.6, -0.02), Vec3::new(0.02, 1.76, 0.02), cell, 1);
+    let field_with_gap = |gap_m: f32| {
+        let mut samples = Vec::new();
+        for idx in 0..spec.len() {
+            let [i, j, k] = spec.unindex(idx);
+            let p = spec.node_position(i, j, k);
+            let in_column = p.x.abs() <= 0.006 && p.z.abs() <= 0.006 && (1.62..=1.74).contains(&p.y);
+            let in_gap = (p.y - 1.68).abs() < 0.5 * gap_m;
+            samples.push((idx as u32, Vec3::NEG_Y, in_column && !in_gap));
+        }
+        Field::new(spec, samples)
+    };
+    let roots = vec![Vec3::new(0.0, 1.74, 0.0), Vec3::new(0.004, 1.74, 0.0)];
+    let no_bust = |_: Vec3| 1.0f32;
+    let cfg = |gap_mm: f32| ExtractConfig { guide_strands: false, max_gap_mm: gap_mm, ..ExtractConfig::default() };
+    let lowest =
+        |r: &ExtractResult| r.hairstyle.strands().map(|s| s.last().map_or(f32::MAX, |p| p.y)).fold(f32::MAX, f32::min);
+    let highest_end =
+        |r: &ExtractResult| r.hairstyle.strands().map(|s| s.last().map_or(f32::MIN, |p| p.y)).fold(f32::MIN, f32::max);
+    let crossed = extract_strands(&field_with_gap(0.004), &roots, &no_bust, &cfg(8.0));
+    assert_eq!(crossed.hairstyle.num_strands(), 2);
+    assert!(highest_end(&crossed) < 1.63, "every strand reaches the bottom: {}", highest_end(&crossed));
+    let stopped = extract_strands(&field_with_gap(0.004), &roots, &no_bust, &cfg(0.0));
+    assert!(lowest(&stopped) > 1.675, "stopped at the gap: {}", lowest(&stopped));
+    let wide = extract_strands(&field_with_gap(0.02), &roots, &no_bust, &cfg(8.0));
+    // The gap spans 1.67..1.69: strands end above it, nothing traced into it is kept.
+    assert!(lowest(&wide) > 1.69 - 1e-3, "{}", lowest(&wide));
+}

@@ -69,8 +69,10 @@ pub struct InferCommand {
     #[arg(long)]
     pub no_labels: bool,
     /// Oracle ablation: ground-truth strands (a case's truth.data, bust frame) whose field
-    /// replaces the decoded one at the same nodes; correction, extraction and outputs as usual,
-    /// no optimisation and no refinement. Bounds what extraction reaches from a correct field.
+    /// replaces the decoded one at the same nodes (nearest strand tangent; hair within the synth
+    /// keep distance, at least half a grid cell's diagonal); correction, extraction and outputs
+    /// as usual, no optimisation and no refinement. Bounds what extraction reaches from a
+    /// correct field.
     #[arg(long)]
     pub oracle_strands: Option<PathBuf>,
     /// No progress display.

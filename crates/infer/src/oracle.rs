@@ -2,7 +2,10 @@
 //! the same nodes — orientation = the tangent of the nearest point of the densified strands,
 //! hair where that point is within the synthesis keep distance (what the model is trained to
 //! predict; see `hairtool_synth::uniform`). Reconstructing from it bounds what correction and
-//! strand extraction can reach from a correct field.
+//! strand extraction can reach from a correct field. The reconstruction passes a keep distance
+//! of at least half a cell diagonal, so that on a grid coarser than twice the keep distance a
+//! strand through a cell still marks its nearest node (a 4 mm grid and a 3 mm keep distance
+//! would otherwise leave a thin layer of hair with holes no model's smooth field has).
 
 use glam::Vec3;
 use hairtool_geometry::grid::GridSpec;

@@ -477,13 +477,10 @@ impl Reconstructor {
         let (field, seconds) = stages.run("oracle-field", |bar| {
             bar.set_message(format!("{} nodes", ctx.omega.len()));
             let t = Instant::now();
-            let f = oracle_field(
-                ctx.spec,
-                ctx.omega,
-                truth,
-                cfg.synth.densify_step_mm / 1000.0,
-                cfg.synth.keep_dist_mm / 1000.0,
-            );
+            // A strand through a cell marks its nearest node even on grids coarser than twice
+            // the keep distance (half a cell diagonal: 3.5 mm at 4 mm).
+            let keep_m = (cfg.synth.keep_dist_mm / 1000.0).max(0.5 * 3f32.sqrt() * ctx.spec.cell_m);
+            let f = oracle_field(ctx.spec, ctx.omega, truth, cfg.synth.densify_step_mm / 1000.0, keep_m);
             Ok((f, t.elapsed().as_secs_f64()))
         })?;
         let log = OptimiseLog {

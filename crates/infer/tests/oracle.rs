@@ -1,0 +1,170 @@
+//! Strand extraction from oracle fields of strands whose right answer is known (a straight
+//! sheet, a ponytail through a tie, a bundle of helices): the field of the truth at the grid's
+//! nodes ([`oracle_field`]), strands extracted from the truth's roots, then the figures of the
+//! reconstruction benchmark asserted against the truth.
+
+use glam::Vec3;
+use hairtool_geometry::grid::GridSpec;
+use hairtool_infer::agreement::strand_agreement;
+use hairtool_infer::extract::{extract_strands, ExtractConfig};
+use hairtool_infer::oracle::oracle_field;
+use hairtool_strands::Hairstyle;
+
+const STEP_M: f32 = 0.001;
+
+/// Strands extracted from the oracle field of `truth` on a `cell_m` grid over its box.
+fn reconstruct(truth: &Hairstyle, cell_m: f32, keep_m: f32) -> Hairstyle {
+    let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+    for p in truth.points() {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let spec = GridSpec::covering(lo - Vec3::splat(0.01), hi + Vec3::splat(0.01), cell_m, 1);
+    let nodes: Vec<u32> = (0..spec.len() as u32).collect();
+    let field = oracle_field(spec, &nodes, truth, STEP_M, keep_m);
+    let roots: Vec<Vec3> = truth.strands().filter_map(|s| s.first().copied()).collect();
+    let no_bust = |_: Vec3| 1.0f32;
+    let cfg = ExtractConfig { roots: roots.len(), ..ExtractConfig::default() };
+    extract_strands(&field, &roots, &no_bust, &cfg).hairstyle
+}
+
+/// The benchmark's figures: at least 90 % of the truth within 5 mm, mean orientation error at
+/// most 10°, median length within 15 %.
+fn assert_bound(name: &str, rec: &Hairstyle, truth: &Hairstyle) {
+    let a = strand_agreement(rec, truth, 5.0);
+    let (lr, lt) = (a.reconstructed_length_mm.expect("strands"), a.truth_length_mm.expect("truth"));
+    assert!(a.truth_points_near >= 0.9, "{name}: {:.1} % of the truth within 5 mm", 100.0 * a.truth_points_near);
+    assert!(a.mean_deg.is_some_and(|d| d <= 10.0), "{name}: orientation error {:?}°", a.mean_deg);
+    assert!((lr.median / lt.median - 1.0).abs() <= 0.15, "{name}: median length {} mm vs {} mm", lr.median, lt.median);
+}
+
+fn polyline(from: Vec3, to: Vec3, step: f32) -> Vec<Vec3> {
+    let n = ((to - from).length() / step).ceil().max(1.0) as usize;
+    (0..=n).map(|k| from.lerp(to, k as f32 / n as f32)).collect()
+}
+
+#[test]
+fn straight_sheet() {
+    // 60 strands side by side (1 mm apart) in two layers, 200 mm straight down.
+    let mut strands = Vec::new();
+    for layer in 0..2 {
+        for i in 0..60 {
+            let root = Vec3::new(-0.03 + i as f32 * 0.001, 1.8, layer as f32 * 0.002);
+            strands.push(polyline(root, root - Vec3::Y * 0.2, 0.002));
+        }
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let rec = reconstruct(&truth, 0.004, 0.0035);
+    assert_bound("sheet", &rec, &truth);
+}
+
+#[test]
+fn ponytail_through_a_tie() {
+    // Roots on an arc of the "scalp" gather at a tie, then hang 150 mm below it.
+    let tie = Vec3::new(0.0, 1.75, -0.12);
+    let mut strands = Vec::new();
+    for i in 0..80 {
+        let a = (i as f32 / 79.0 - 0.5) * 2.0; // −1 … 1
+        let root = Vec3::new(0.07 * a, 1.84 - 0.02 * a * a, -0.05);
+        let at_tie = tie + Vec3::new(0.004 * a, 0.0, 0.001 * (i % 3) as f32);
+        let mut s = polyline(root, at_tie, 0.002);
+        let hang = polyline(at_tie, at_tie - Vec3::Y * 0.15 + Vec3::new(0.01 * a, 0.0, 0.0), 0.002);
+        s.extend_from_slice(&hang[1..]);
+        strands.push(s);
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let rec = reconstruct(&truth, 0.004, 0.0035);
+    assert_bound("ponytail", &rec, &truth);
+    // Strands run from the scalp through the tie to the ends.
+    let through = rec
+        .strands()
+        .filter(|s| s.iter().any(|p| (*p - tie).length() < 0.01) && s.last().is_some_and(|p| p.y < tie.y - 0.13))
+        .count();
+    assert!(through as f32 >= 0.8 * rec.num_strands() as f32, "{through} of {} through the tie", rec.num_strands());
+}
+
+/// Radius and vertical pitch of a strand that winds about a vertical axis: the circle fitted
+/// (least squares, Kåsa) to its points seen from above, and the rise per turn about its centre.
+fn helix_of(points: &[Vec3]) -> Option<(f32, f32)> {
+    let n = points.len() as f64;
+    if n < 10.0 {
+        return None;
+    }
+    // Solve x² + z² + D x + E z + F = 0 in the least-squares sense (3×3 normal equations).
+    let mut m = [[0f64; 4]; 3];
+    for p in points {
+        let (x, z) = (p.x as f64, p.z as f64);
+        let row = [x, z, 1.0];
+        let rhs = -(x * x + z * z);
+        for i in 0..3 {
+            for j in 0..3 {
+                m[i][j] += row[i] * row[j];
+            }
+            m[i][3] += row[i] * rhs;
+        }
+    }
+    for c in 0..3 {
+        let pivot = (c..3).max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs()))?;
+        m.swap(c, pivot);
+        if m[c][c].abs() < 1e-18 {
+            return None;
+        }
+        for r in 0..3 {
+            if r != c {
+                let f = m[r][c] / m[c][c];
+                for k in c..4 {
+                    m[r][k] -= f * m[c][k];
+                }
+            }
+        }
+    }
+    let (d, e, f) = (m[0][3] / m[0][0], m[1][3] / m[1][1], m[2][3] / m[2][2]);
+    let (cx, cz) = (-d / 2.0, -e / 2.0);
+    let radius = (cx * cx + cz * cz - f).sqrt() as f32;
+    let mut turn = 0.0f64;
+    let angle = |p: &Vec3| (p.z as f64 - cz).atan2(p.x as f64 - cx);
+    for w in points.windows(2) {
+        let mut d = angle(&w[1]) - angle(&w[0]);
+        while d > std::f64::consts::PI {
+            d -= std::f64::consts::TAU;
+        }
+        while d < -std::f64::consts::PI {
+            d += std::f64::consts::TAU;
+        }
+        turn += d;
+    }
+    let rise = (points[points.len() - 1].y - points[0].y).abs() as f64;
+    (turn.abs() > 1.0).then(|| (radius, (rise * std::f64::consts::TAU / turn.abs()) as f32))
+}
+
+#[test]
+fn helix_bundle_radius_and_pitch() {
+    // A clump of 25 helices in phase (radius 11 mm, 28 mm rise per turn), axes 1.5 mm apart.
+    let (radius, pitch) = (0.011f32, 0.028f32);
+    let mut strands = Vec::new();
+    for i in 0..5 {
+        for j in 0..5 {
+            let axis = Vec3::new(i as f32 * 0.0015, 0.0, j as f32 * 0.0015);
+            let s: Vec<Vec3> = (0..=400)
+                .map(|k| {
+                    let t = k as f32 / 400.0 * 6.0 * std::f32::consts::TAU; // six turns
+                    axis + Vec3::new(radius * t.cos(), 1.8 - pitch * t / std::f32::consts::TAU, radius * t.sin())
+                })
+                .collect();
+            strands.push(s);
+        }
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let rec = reconstruct(&truth, 0.002, 0.0025);
+    assert_bound("helices", &rec, &truth);
+    let fits: Vec<(f32, f32)> = rec.strands().filter_map(helix_of).collect();
+    assert!(fits.len() * 2 >= rec.num_strands(), "{} of {} strands wind", fits.len(), rec.num_strands());
+    let median = |mut v: Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let r = median(fits.iter().map(|f| f.0).collect());
+    let p = median(fits.iter().map(|f| f.1).collect());
+    assert!((r / radius - 1.0).abs() <= 0.1, "curl radius {} mm vs {} mm", r * 1000.0, radius * 1000.0);
+    assert!((p / pitch - 1.0).abs() <= 0.1, "pitch {} mm vs {} mm", p * 1000.0, pitch * 1000.0);
+}

@@ -29,9 +29,10 @@ pub struct InferCommand {
     /// Camera JSON (see docs/conventions.md) or HairStep's param.npy.
     #[arg(long)]
     pub camera: PathBuf,
-    /// A training run folder (its final checkpoint, with the mean latent).
-    #[arg(long)]
-    pub checkpoint: PathBuf,
+    /// A training run folder (its final checkpoint, with the mean latent). Not needed with
+    /// --oracle-strands, which runs no model.
+    #[arg(long, required_unless_present = "oracle_strands")]
+    pub checkpoint: Option<PathBuf>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -116,8 +117,12 @@ impl InferCommand {
         };
         let inputs = files.load()?;
         let bust = load_bust(self.bust.as_deref())?;
-        let model = TrainedModel::load(&self.checkpoint, &device)
-            .with_context(|| format!("loading the model of --checkpoint {}", self.checkpoint.display()))?;
+        let model = match &self.checkpoint {
+            Some(c) => TrainedModel::load(c, &device)
+                .with_context(|| format!("loading the model of --checkpoint {}", c.display()))?,
+            // The oracle decodes nothing: a tiny untrained model stands in.
+            None => TrainedModel::untrained(hairtool_doae::DoaeConfig::tiny(), &device, 0),
+        };
         let preview_px = config.preview_px;
         let reconstructor = Reconstructor::new(model, &device, bust, config)?
             .with_progress(!self.quiet)

@@ -65,7 +65,9 @@ pub struct InferConfig {
     pub correct: bool,
     pub correction: CorrectionConfig,
     pub extract: ExtractConfig,
-    /// Scalp roots sampled on the bust when no roots are given.
+    /// Scalp roots sampled on the bust when no roots are given (as many as HairStep's
+    /// `roots10k.obj`: on the oracle fields of 10 000-strand hairstyles, 10 000 roots gave an
+    /// IoU 0.03–0.07 above 4 000's).
     pub roots: usize,
     /// The refinement loop (false: ablation).
     pub refine: bool,
@@ -102,8 +104,8 @@ impl Default for InferConfig {
             decode_chunk: 8192,
             correct: true,
             correction: CorrectionConfig::default(),
-            extract: ExtractConfig { roots: 4000, ..ExtractConfig::default() },
-            roots: 4000,
+            extract: ExtractConfig::default(),
+            roots: 10_000,
             refine: true,
             synth,
             preview_px: 512,

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The extraction's upper bound (issue 18): procedural hairstyles of every style made into cases,
+# each reconstructed from its oracle field (`infer --oracle-strands`: the ground truth's field at
+# the same nodes; no model), then compared with the truth.
+#   scripts/bench-oracle.sh OUT [PER_STYLE] [STRANDS] [EXTRA INFER FLAGS...]
+# PER_STYLE hairstyles of each of the six styles (default 2), STRANDS strands each (default
+# 10000); synthesis with configs/synth-small.toml, cases with `hairtool case --seed 1`. Prints,
+# and writes to OUT/report.md with the pictures, per case: Table 2 (IoU, Ori-Err, input view,
+# occluded by the bust), the 3D orientation error, the truth's points within 5 mm of ours and the
+# reverse, strand-length median and p90 against the truth's, and whether the case meets the
+# bound (IoU >= 0.90, Ori-Err <= 10 deg, truth within 5 mm >= 90 %, median length within 15 %).
+set -euo pipefail
+HAIRTOOL="${HAIRTOOL:-${CARGO_TARGET_DIR:-target}/release/hairtool}"
+OUT="$1"; PER="${2:-2}"; STRANDS="${3:-10000}"; shift $(( $# < 3 ? $# : 3 ))
+cd "$(dirname "$0")/.."
+mkdir -p "$OUT"
+count=$((6 * PER))
+[ -f "$OUT/collection/.done" ] || { "$HAIRTOOL" collection --count "$count" --strands "$STRANDS" --seed 7 --out "$OUT/collection" > /dev/null && touch "$OUT/collection/.done"; }
+"$HAIRTOOL" synth "$OUT/collection" --out "$OUT/synth" --config configs/synth-small.toml --jobs 2 > /dev/null
+names=$(cd "$OUT/collection" && ls *.data | sed 's/\.data$//')
+for n in $names; do
+  c="$OUT/$n/case"
+  [ -f "$c/truth.json" ] || "$HAIRTOOL" case --strands "$OUT/collection/$n.data" --tuple "$OUT/synth/tuples/$n.h5" --out "$c" --seed 1 > /dev/null
+  [ -f "$OUT/$n/truth_views.png" ] || "$HAIRTOOL" render "$c/truth.data" -o "$OUT/$n/truth_views.png" --size 256 > /dev/null
+  o="$OUT/$n/oracle"
+  if [ ! -f "$o/report.json" ]; then
+    "$HAIRTOOL" infer --mesh "$c/lrm.obj" --strand-map "$c/strand_map.png" --mask "$c/mask.png" --camera "$c/camera.json" \
+      --oracle-strands "$c/truth.data" --out "$o" --quiet "$@" > "$o.log" 2>&1 || { echo "infer failed: $o.log"; continue; }
+  fi
+  "$HAIRTOOL" compare --strands "$o/strands.data" --truth "$c/truth.data" --strand-map "$c/strand_map.png" \
+    --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json"
+done
+python3 - "$OUT" $names <<'PY'
+import json, sys, os
+out, names = sys.argv[1], sys.argv[2:]
+head = ("| case | IoU | Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+lines, met = [head], 0
+for n in names:
+    d = os.path.join(out, n, "oracle")
+    try:
+        a = json.load(open(os.path.join(d, "report.json")))["image_agreement"]
+        s = json.load(open(os.path.join(d, "compare.json")))["strands_3d"]
+    except Exception:
+        lines.append(f"| {n} | failed |"); continue
+    rl, tl = s["reconstructed_length_mm"] or {}, s["truth_length_mm"] or {}
+    ori = a["orientation_error_deg"]
+    ok = (a["iou"] >= 0.9 and ori is not None and ori <= 10 and s["truth_points_near"] >= 0.9
+          and rl and tl and abs(rl["median"] / tl["median"] - 1) <= 0.15)
+    met += ok
+    f = lambda v, k=1: "–" if v is None else f"{v:.{k}f}"
+    lines.append(f"| {n} | {a['iou']:.3f} | {f(ori)} | {f(s['mean_deg'])} | {100*s['truth_points_near']:.1f} | {100*s['reconstructed_points_near']:.1f} | "
+                 f"{f(rl.get('median'),0)} | {f(tl.get('median'),0)} | {f(rl.get('p90'),0)} | {f(tl.get('p90'),0)} | {rl.get('strands', 0)} | {'met' if ok else 'not met'} |")
+lines.append(f"\n{met} of {len(names)} cases meet the bound.")
+print("\n".join(lines))
+md = ["# The extraction's upper bound (oracle field)", ""] + lines
+for n in names:
+    md += ["", f"## {n}", "", "The truth (front, side, back), then the reconstruction from its oracle field (front, left, back, right):", "",
+           f"![truth]({n}/truth_views.png)", "", f"![oracle]({n}/oracle/preview_views.png)"]
+open(os.path.join(out, "report.md"), "w").write("\n".join(md) + "\n")
+print(f"report: {os.path.join(out, 'report.md')}")
+PY

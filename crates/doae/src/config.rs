@@ -319,6 +319,10 @@ pub struct TrainConfig {
     pub val_hairstyles: usize,
     /// Write a checkpoint every this many iterations (the last iteration always writes one).
     pub checkpoint_every: usize,
+    /// Also write one when this many minutes have passed since the last (or since the start),
+    /// so a killed run loses at most this much work however slow its iterations are.
+    #[serde(default = "five")]
+    pub checkpoint_minutes: f64,
     /// Write a train metrics line every this many iterations.
     #[serde(default = "one")]
     pub log_every: usize,
@@ -352,6 +356,9 @@ fn two() -> usize {
 fn four() -> usize {
     4
 }
+fn five() -> f64 {
+    5.0
+}
 
 impl TrainConfig {
     /// Reads a training configuration (`.toml` or `.json`) and resolves a model path relative
@@ -379,6 +386,7 @@ impl TrainConfig {
             val_every: 0,
             val_hairstyles: 0,
             checkpoint_every: iterations.max(1),
+            checkpoint_minutes: 5.0,
             log_every: 1,
             optimizer: AdamSettings::default(),
             loss: LossWeights::default(),
@@ -417,6 +425,11 @@ impl TrainConfig {
                 what: "`batch_size`, `iterations`, `checkpoint_every`, `log_every`, `loader_threads` and \
                        `prefetch_batches` must be positive"
                     .into(),
+            });
+        }
+        if self.checkpoint_minutes.is_nan() || self.checkpoint_minutes <= 0.0 {
+            return Err(DoaeError::Config {
+                what: format!("`checkpoint_minutes` must be positive, not {}", self.checkpoint_minutes),
             });
         }
         if self.optimizer.learning_rate.is_nan() || self.optimizer.learning_rate <= 0.0 {

@@ -529,19 +529,62 @@ pub fn mean_latent(
     Ok(checkpoint::latent_tensor(mean, m.latent_tokens(), m.latent_channels, device))
 }
 
-/// Whether two configurations may share a run (everything that shapes the trajectory is
-/// equal; `iterations`, `val_every`, `checkpoint_every`, `log_every` may change on resume).
-fn resumable_with(saved: &TrainConfig, given: &TrainConfig) -> bool {
-    let mut a = saved.clone();
-    a.iterations = given.iterations;
-    a.val_every = given.val_every;
-    a.checkpoint_every = given.checkpoint_every;
-    a.log_every = given.log_every;
-    a.val_hairstyles = given.val_hairstyles;
-    a.cache_tuples = given.cache_tuples;
-    a.loader_threads = given.loader_threads;
-    a.prefetch_batches = given.prefetch_batches;
-    &a == given
+/// Fields that may change when a run is resumed: they do not shape the trajectory.
+pub const RESUMABLE_FIELDS: [&str; 9] = [
+    "iterations",
+    "val_every",
+    "val_hairstyles",
+    "checkpoint_every",
+    "checkpoint_minutes",
+    "log_every",
+    "cache_tuples",
+    "loader_threads",
+    "prefetch_batches",
+];
+
+/// The fields (dotted paths) in which `given` differs from `saved`, leaving out those that
+/// may change on resume ([`RESUMABLE_FIELDS`]); empty when the run may go on with `given`.
+pub fn fields_changed(saved: &TrainConfig, given: &TrainConfig) -> Vec<String> {
+    fn walk(a: &serde_json::Value, b: &serde_json::Value, path: &str, out: &mut Vec<String>) {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    match (x.get(k), y.get(k)) {
+                        (Some(u), Some(v)) => walk(u, v, &p, out),
+                        _ => out.push(p),
+                    }
+                }
+            }
+            _ if a != b => out.push(path.to_string()),
+            _ => {}
+        }
+    }
+    let (Ok(a), Ok(b)) = (serde_json::to_value(saved), serde_json::to_value(given)) else {
+        return vec!["(unreadable configuration)".into()];
+    };
+    let mut out = Vec::new();
+    walk(&a, &b, "", &mut out);
+    out.retain(|f| !RESUMABLE_FIELDS.contains(&f.as_str()));
+    out
+}
+
+/// Refuses to resume `run` with `given` when it changes a field that shapes the trajectory.
+fn check_resumable(saved: &TrainConfig, given: &TrainConfig, path: &Path) -> Result<()> {
+    let changed = fields_changed(saved, given);
+    if changed.is_empty() {
+        return Ok(());
+    }
+    Err(DoaeError::Checkpoint {
+        what: format!(
+            "was written with another configuration (changed: {}); resume with the run's own config.json, or \
+             change only {}",
+            changed.join(", "),
+            RESUMABLE_FIELDS.join(", ")
+        ),
+        path: path.to_path_buf(),
+    })
 }
 
 fn progress_bar(enabled: bool, total: usize, start: usize) -> indicatif::ProgressBar {
@@ -590,12 +633,7 @@ pub fn train(
     match (&existing, options.resume) {
         (Some(dir), true) => {
             let (saved, _) = checkpoint::read_state(dir)?;
-            if !resumable_with(&saved, config) {
-                return Err(DoaeError::Checkpoint {
-                    what: "was written with another configuration (model, seed, batch, sampling, loss or optimiser differ); resume with the run's own config.json".into(),
-                    path: dir.clone(),
-                });
-            }
+            check_resumable(&saved, config, dir)?;
             let state = trainer.restore(dir)?;
             start = state.iteration;
             metrics_keep = state.metrics_lines;
@@ -607,7 +645,14 @@ pub fn train(
                 path: dir.clone(),
             });
         }
-        (None, _) => {}
+        (None, true) => {
+            // Killed before its first checkpoint: it starts again, but with the run's settings.
+            let saved_path = run.join(checkpoint::CONFIG_FILE);
+            if saved_path.is_file() {
+                check_resumable(&TrainConfig::load(&saved_path)?, config, &saved_path)?;
+            }
+        }
+        (None, false) => {}
     }
     config.save_json(&run.join(checkpoint::CONFIG_FILE))?;
     let metrics_path = run.join("metrics.jsonl");
@@ -667,6 +712,7 @@ pub fn train(
             scope.spawn(|| prefetch.read(train, config, &train_skips));
         }
         let _stop = StopOnDrop(&prefetch);
+        let mut last_checkpoint = Instant::now();
         for (session, iteration) in (start..config.iterations).enumerate() {
             if session > 0 && options.time_budget.is_some_and(|b| started.elapsed() >= b) {
                 last = iteration;
@@ -716,8 +762,11 @@ pub fn train(
             }
             bar.set_position(done as u64);
             bar.set_message(loss_message(&values, report.last_val.as_ref()));
-            if done % config.checkpoint_every == 0 && done != config.iterations && !out_of_time {
+            let due = done % config.checkpoint_every == 0
+                || last_checkpoint.elapsed().as_secs_f64() >= 60.0 * config.checkpoint_minutes;
+            if due && done != config.iterations && !out_of_time {
                 report.checkpoint = Some(save(&trainer, done, log.lines(), None)?);
+                last_checkpoint = Instant::now();
                 plot_loss_curve(&read_metrics(&metrics_path)?, &run.join("loss.png"))?;
             }
         }

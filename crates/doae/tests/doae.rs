@@ -424,10 +424,48 @@ fn killed_and_resumed_run_repeats_the_uninterrupted_loss_curve() {
     assert_eq!(za.len(), 32 * 8);
     assert_eq!(za, zb);
     assert!(whole.path().join("loss.png").exists());
-    // A resumed finished run with a different model is refused.
+    // A resumed finished run with a different model is refused, naming what changed.
     let mut other = config.clone();
     other.seed = 8;
-    assert!(train(&other, &source, Some(&val), &options(split.path(), true, None)).is_err());
+    let e = train(&other, &source, Some(&val), &options(split.path(), true, None)).err().unwrap().to_string();
+    assert!(e.contains("changed: seed") && e.contains("iterations"), "{e}");
+}
+
+/// A checkpoint is written when `checkpoint_minutes` have passed, whatever `checkpoint_every`
+/// says; a run killed before its first checkpoint resumes only with its own settings.
+#[test]
+fn checkpoints_come_by_time_too_and_a_run_resumes_with_its_own_settings() {
+    let mut config = test_config(6);
+    config.checkpoint_every = 1000;
+    config.checkpoint_minutes = 1e-9; // every iteration
+    let source = MemorySource::new(dataset(2)).unwrap();
+    let options = |out: &Path, resume: bool, stop_after: Option<usize>| TrainOptions {
+        out: out.to_path_buf(),
+        resume,
+        devices: vec![autodiff()],
+        progress: false,
+        stop_after,
+        time_budget: None,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let stopped = train(&config, &source, None, &options(dir.path(), false, Some(4))).unwrap();
+    assert!(!stopped.finished);
+    assert_eq!(checkpoint::latest_checkpoint(dir.path()).unwrap().unwrap().file_name().unwrap(), "ckpt-00000004");
+
+    // Killed before any checkpoint (a long interval): resuming with other settings is refused.
+    let early = tempfile::tempdir().unwrap();
+    let mut slow = config.clone();
+    slow.checkpoint_minutes = 60.0;
+    train(&slow, &source, None, &options(early.path(), false, Some(2))).unwrap();
+    assert!(checkpoint::latest_checkpoint(early.path()).unwrap().is_none());
+    let mut other = slow.clone();
+    other.batch_size += 1;
+    let e = train(&other, &source, None, &options(early.path(), true, None)).err().unwrap().to_string();
+    assert!(e.contains("changed: batch_size") && e.contains("config.json"), "{e}");
+    // The iteration count may change.
+    let mut longer = slow.clone();
+    longer.iterations = 7;
+    assert!(train(&longer, &source, None, &options(early.path(), true, None)).unwrap().finished);
 }
 
 #[test]

@@ -26,7 +26,8 @@ pub struct Labels {
 }
 
 impl Labels {
-    /// Checks that the map, the mask and the camera have one image size.
+    /// Checks that the map, the mask and the camera have one image size, and that the mask and
+    /// the strand map hold hair (a black mask would reconstruct nothing, slowly).
     pub fn check(&self) -> Result<()> {
         let (w, h) = (self.map.width, self.map.height);
         if (self.mask.width, self.mask.height) != (w, h) {
@@ -40,6 +41,12 @@ impl Labels {
                 "the camera is {}×{} but the strand map is {w}×{h}",
                 self.camera.width, self.camera.height
             )));
+        }
+        if self.mask.count() == 0 {
+            return Err(ReconstructError::Invalid("the mask has no hair pixel".into()));
+        }
+        if self.map.hair.count() == 0 {
+            return Err(ReconstructError::Invalid("the strand map has no hair pixel".into()));
         }
         Ok(())
     }
@@ -235,10 +242,15 @@ impl InputFiles {
         let roots = self.roots.as_deref().map(read_points).transpose()?;
         let oracle_strands = match &self.oracle_strands {
             Some(p) => {
-                let (hair, _) = hairtool_strands::read_strands(p, &hairtool_strands::ReadOptions::default())
-                    .map_err(|e| ReconstructError::BadFile { what: format!("reading the oracle strands: {e}"), path: p.clone() })?;
+                let (hair, _) =
+                    hairtool_strands::read_strands(p, &hairtool_strands::ReadOptions::default()).map_err(|e| {
+                        ReconstructError::BadFile { what: format!("reading the oracle strands: {e}"), path: p.clone() }
+                    })?;
                 if hair.is_empty() {
-                    return Err(ReconstructError::BadFile { what: "the oracle strands file has no strands".into(), path: p.clone() });
+                    return Err(ReconstructError::BadFile {
+                        what: "the oracle strands file has no strands".into(),
+                        path: p.clone(),
+                    });
                 }
                 Some(hair)
             }

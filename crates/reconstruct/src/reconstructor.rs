@@ -183,6 +183,23 @@ fn settle(first: Pass, refined: Option<Pass>) -> Settled {
     }
 }
 
+/// Refuses a camera that sees none of the mesh (both in the input's frame): a wrong camera
+/// file or frame would otherwise lift nothing and reconstruct from the mesh alone.
+fn check_in_view(mesh: &Mesh, labels: &Labels) -> Result<()> {
+    let (w, h) = (labels.camera.width as f32, labels.camera.height as f32);
+    let seen = mesh
+        .vertices
+        .iter()
+        .any(|&v| labels.camera.project(v).is_some_and(|(px, _)| px.x >= 0.0 && px.y >= 0.0 && px.x < w && px.y < h));
+    if seen {
+        Ok(())
+    } else {
+        Err(ReconstructError::Invalid(
+            "the camera sees none of the mesh: is the camera in the mesh's frame (and units)?".into(),
+        ))
+    }
+}
+
 /// Whether `mesh`'s box overlaps the bust's (it is plausibly in the bust frame already).
 fn in_bust_box(mesh: &Mesh, bust: &Mesh) -> bool {
     match (mesh.bounds(), bust.bounds()) {
@@ -267,6 +284,7 @@ impl Reconstructor {
         let labels = &inputs.labels;
         let mut mesh = inputs.mesh.clone();
         weld(&mut mesh, WeldTolerance::default());
+        check_in_view(&mesh, labels)?;
 
         // 1. Fit.
         let (fit, transform) = stages.run("fit", |_| {
@@ -319,6 +337,13 @@ impl Reconstructor {
                 obs.orientation_points.extend(&s.hair_points);
                 obs.orientations.extend(&s.hair_orientations);
                 obs.orientation_weights.extend(std::iter::repeat_n(cfg.stroke_weight, s.hair_points.len()));
+            }
+            if cfg.use_labels && obs.orientation_points.is_empty() {
+                warnings.push(
+                    "no hair pixel of the mask lies on the mesh under the camera: no orientation is lifted, the \
+                     reconstruction follows the mesh alone"
+                        .into(),
+                );
             }
             if !cfg.use_labels {
                 obs = Observations::default();

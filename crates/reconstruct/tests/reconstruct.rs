@@ -110,6 +110,29 @@ fn in_memory_reconstruction_fits_writes_and_refuses_bad_inputs() {
     let e = rec.run(&bad).err().unwrap().to_string();
     assert!(e.contains("the mask is 64×64 but the strand map is 128×128"), "{e}");
     let mut bad = case.inputs.clone();
+    bad.labels.mask = hairtool_render::Mask::new(128, 128);
+    let e = rec.run(&bad).err().unwrap().to_string();
+    assert!(e.contains("the mask has no hair pixel"), "{e}");
+    let mut bad = case.inputs.clone();
+    bad.labels.map.hair = hairtool_render::Mask::new(128, 128);
+    let e = rec.run(&bad).err().unwrap().to_string();
+    assert!(e.contains("the strand map has no hair pixel"), "{e}");
+    let mut bad = case.inputs.clone();
+    for v in &mut bad.mesh.vertices {
+        *v += Vec3::new(5.0, 0.0, 0.0); // five metres to the side of what the camera sees
+    }
+    let e = rec.run(&bad).err().unwrap().to_string();
+    assert!(e.contains("the camera sees none of the mesh"), "{e}");
+    // A mask whose only hair pixel is off the mesh: reconstructed, with a warning.
+    let mut corner = case.inputs.clone();
+    corner.labels.mask = hairtool_render::Mask::from_fn(128, 128, |x, y| x == 0 && y == 0);
+    let warned = rec.run(&corner).unwrap();
+    assert!(
+        warned.report.warnings.iter().any(|w| w.contains("no hair pixel of the mask")),
+        "{:?}",
+        warned.report.warnings
+    );
+    let mut bad = case.inputs.clone();
     bad.roots = Some(Vec::new());
     assert!(rec.run(&bad).err().unwrap().to_string().contains("no scalp roots"));
     let mut bad = case.inputs.clone();

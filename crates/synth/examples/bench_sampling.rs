@@ -1,12 +1,13 @@
-//! Times the sampling stages of `hairtool synth` on one hairstyle (default
-//! `/work/shared/bench/wavy_10k.data`): salient strands (k-means), the uniform hair cloud and
-//! query labelling, with the default config; prints counts and peak RSS.
+//! Times the sampling stages of `hairtool synth` on one hairstyle (a strand file given as the
+//! argument, or in `HAIRTOOL_BENCH_STRANDS`; e.g. a 10 000-strand wavy hairstyle): salient
+//! strands (k-means), the uniform hair cloud and query labelling, with the default config;
+//! prints counts and peak RSS.
 //!
 //! ```text
-//! cargo run --release -p hairtool-synth --example bench_sampling [-- STRANDS [--oracle]]
+//! cargo run --release -p hairtool-synth --example bench_sampling -- STRANDS [--oracle]
 //! ```
 //! `--oracle` also runs the kiddo-query version of the uniform cloud
-//! (`uniform_hair_points_kdtree`, the peer's algorithm) and kiddo nearest-neighbour queries for
+//! (`uniform_hair_points_by_candidates` with a kiddo tree, the peer's algorithm) and kiddo nearest-neighbour queries for
 //! the labels, and checks that both agree with ours.
 
 use std::time::Instant;
@@ -17,7 +18,7 @@ use hairtool_synth::densify::densify;
 use hairtool_synth::fibonacci::fibonacci_sphere;
 use hairtool_synth::labels::{bins, Labeller};
 use hairtool_synth::salient::{cluster_strands, salient_points};
-use hairtool_synth::uniform::{uniform_hair_points, uniform_hair_points_kdtree};
+use hairtool_synth::uniform::{uniform_hair_points, uniform_hair_points_by_candidates};
 use hairtool_synth::SynthConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,13 +48,17 @@ fn random_in(rng: &mut ChaCha8Rng, lo: Vec3, hi: Vec3) -> Vec3 {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let oracle = args.iter().any(|a| a == "--oracle");
-    let path = args.iter().find(|a| !a.starts_with("--")).map_or("/work/shared/bench/wavy_10k.data", String::as_str);
+    let path = match args.iter().find(|a| !a.starts_with("--")) {
+        Some(p) => p.clone(),
+        None => std::env::var("HAIRTOOL_BENCH_STRANDS")
+            .context("give the strand file to time as the argument or in HAIRTOOL_BENCH_STRANDS")?,
+    };
+    let path = path.as_str();
     let cfg = SynthConfig::default();
     println!("threads: {}", rayon::current_num_threads());
 
     let t = Instant::now();
-    let (hair, _) = hairtool_strands::read_strands(std::path::Path::new(path), &Default::default())
-        .with_context(|| format!("reading strands from {path:?}"))?;
+    let (hair, _) = hairtool_strands::read_strands(std::path::Path::new(path), &Default::default())?;
     let t_load = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let dense = densify(&hair, cfg.densify_step_mm / 1000.0);
@@ -139,7 +144,12 @@ fn main() -> anyhow::Result<()> {
 
     if oracle {
         let t = Instant::now();
-        let slow = uniform_hair_points_kdtree(&dense, box_min, box_max, cell_m, keep_m);
+        let pts: Vec<[f32; 3]> = dense.positions.iter().map(|p| p.to_array()).collect();
+        let kd = kiddo::ImmutableKdTree::<f32, 3>::new_from_slice(&pts)?;
+        let nearest = |q: Vec3| {
+            Some(kd.query(&q.to_array()).nearest_one::<kiddo::SquaredEuclidean<f32>>().execute().item as usize)
+        };
+        let slow = uniform_hair_points_by_candidates(&dense, box_min, box_max, cell_m, keep_m, &nearest);
         let t_slow = t.elapsed().as_secs_f64();
         let same_cells = slow.len() == uniform.len() && slow.iter().zip(&uniform).all(|(a, b)| a[..3] == b[..3]);
         let same_rows = slow.iter().zip(&uniform).filter(|(a, b)| a == b).count();

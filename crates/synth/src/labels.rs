@@ -22,8 +22,8 @@
 //! answer, a close upper bound. On `wavy_10k` + 100 k bust points, 2 cores (shared, load
 //! ≈ 1.2): build 0.23 s (kiddo 0.34 s), 500 k box-uniform queries 0.41 s (kiddo 10.2 s),
 //! 500 k queries mixed like the pipeline's 0.45 s (kiddo 2.4 s), with identical distances.
-//! (Tried and dropped: batching nearby queries into one traversal — Morton jumps make the
-//! batch boxes large, 20× slower; 4- or 16-wide nodes; AVX2 code generation — all slower.)
+//! Slower on the same data, and so not used: one traversal for a batch of nearby queries
+//! (Morton jumps make the batch boxes large: 20×), 4- or 16-wide nodes, AVX2 code generation.
 //!
 //! Most of the pipeline's queries lie among the points (jittered hair points, near-surface
 //! points), where the tree's descent is most of the cost. The tree therefore also records

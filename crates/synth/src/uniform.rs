@@ -30,16 +30,15 @@
 //! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
 //! without a sort.
 //!
-//! [`uniform_hair_points_kdtree`] is the literal peer algorithm (sparse candidate set,
-//! dilation, kiddo `ImmutableKdTree` nearest-neighbour queries): the test oracle and the
-//! benchmark baseline. On `wavy_10k` (4 M dense points, 3.2 M kept cells, 2 shared cores):
-//! scatter 0.3–0.4 s, the same 3 196 319 rows as the kiddo version (5.2 s: 6 M candidate
-//! queries) and as the peer within 0.01 % (its densify differs slightly); now
-//! 0.21–0.24 s (the z offsets once per point, each cell row one slice, parallel bucketing).
-//! Peak memory of the scatter is the output (90 MB) plus ~80 MB of temporaries.
+//! [`uniform_hair_points_by_candidates`] is the literal peer algorithm (sparse candidate set,
+//! dilation, nearest-neighbour queries; tests and the benchmark give it a kiddo
+//! `ImmutableKdTree`): the test oracle and the benchmark baseline. On `wavy_10k` (4 M dense
+//! points, 3.2 M kept cells, 2 shared cores) the scatter takes 0.21–0.24 s against 5.2 s for the
+//! kd-tree version (6 M candidate queries), with the same 3 196 319 rows, and matches the peer
+//! within 0.01 % (its densify differs slightly) (`examples/bench_sampling.rs`). Peak memory of
+//! the scatter is the output (90 MB) plus ~80 MB of temporaries.
 
 use glam::{DVec3, Vec3};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -371,35 +370,30 @@ pub fn candidate_cells(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<[
     cells
 }
 
-/// The literal peer algorithm with kiddo: [`candidate_cells`], nearest dense point of every
-/// candidate centre from an `ImmutableKdTree`, kept when [`centre_distance2`] `< keep²`. Same
-/// rows as [`uniform_hair_points`] (up to the tangent on exact distance ties); the oracle and
-/// the baseline of the benchmark.
-pub fn uniform_hair_points_kdtree(
+/// The literal peer algorithm: [`candidate_cells`], then the nearest dense point of every
+/// candidate centre by `nearest` (the index of the nearest finite point of
+/// `dense.positions`; tests and the benchmark pass a kiddo `ImmutableKdTree`, a
+/// dev-dependency), kept when [`centre_distance2`] `< keep²`. Same rows as
+/// [`uniform_hair_points`] (up to the tangent on exact distance ties); the oracle and the
+/// baseline of the benchmark.
+pub fn uniform_hair_points_by_candidates(
     dense: &DensePoints,
     box_min: Vec3,
     box_max: Vec3,
     cell_m: f32,
     keep_m: f32,
+    nearest: &(dyn Fn(Vec3) -> Option<usize> + Sync),
 ) -> Vec<[f32; 7]> {
     let Some(grid) = UniformGrid::new(box_min, box_max, cell_m) else { return Vec::new() };
     if keep_m <= 0.0 || !keep_m.is_finite() || dense.is_empty() {
         return Vec::new();
     }
-    let n = dense.len();
-    let finite: Vec<u32> = (0..n as u32).filter(|&i| dense.positions[i as usize].is_finite()).collect();
-    let pts: Vec<[f32; 3]> = finite.iter().map(|&i| dense.positions[i as usize].to_array()).collect();
-    if pts.is_empty() {
-        return Vec::new();
-    }
-    let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(&pts) else { return Vec::new() };
     let keep2 = keep_m * keep_m;
-    candidate_cells(&dense.positions[..n], &grid, keep_m)
+    candidate_cells(&dense.positions, &grid, keep_m)
         .par_iter()
         .filter_map(|&c| {
             let q = grid.centre(c);
-            let nn = tree.query(&q.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute();
-            let i = finite[nn.item as usize] as usize;
+            let i = nearest(q)?;
             (centre_distance2(q, dense.positions[i]) < keep2).then(|| row(&grid, c, dense.tangent(i)))
         })
         .collect()
@@ -408,6 +402,7 @@ pub fn uniform_hair_points_kdtree(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use kiddo::{ImmutableKdTree, SquaredEuclidean};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -488,12 +483,26 @@ mod tests {
         assert_eq!(uniform_cloud(&dense, lo, hi, 0.0, 0.002, &bust).0.len(), 2);
     }
 
+    /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.
+    fn kdtree_rows(dense: &DensePoints, lo: Vec3, hi: Vec3, cell_m: f32, keep_m: f32) -> Vec<[f32; 7]> {
+        let finite: Vec<usize> = (0..dense.len()).filter(|&i| dense.positions[i].is_finite()).collect();
+        if finite.is_empty() {
+            return Vec::new();
+        }
+        let pts: Vec<[f32; 3]> = finite.iter().map(|&i| dense.positions[i].to_array()).collect();
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).expect("tree");
+        let nearest = |q: Vec3| {
+            Some(finite[tree.query(&q.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute().item as usize])
+        };
+        uniform_hair_points_by_candidates(dense, lo, hi, cell_m, keep_m, &nearest)
+    }
+
     #[test]
     fn scatter_and_kdtree_give_the_same_rows_and_candidates_cover_them() {
         let (lo, hi) = (Vec3::new(-0.05, 1.0, -0.05), Vec3::new(0.05, 1.1, 0.06));
         let dense = random_dense(20_000, lo + 0.01, hi - 0.01, 4);
         let fast = uniform_hair_points(&dense, lo, hi, 0.002, 0.002);
-        let slow = uniform_hair_points_kdtree(&dense, lo, hi, 0.002, 0.002);
+        let slow = kdtree_rows(&dense, lo, hi, 0.002, 0.002);
         assert!(!fast.is_empty());
         assert_eq!(fast, slow);
         let grid = UniformGrid::new(lo, hi, 0.002).unwrap();
@@ -521,7 +530,7 @@ mod tests {
             let rows = uniform_hair_points(&dense, lo, hi, 0.001, keep);
             assert_eq!(rows.len(), 20 * per_x, "keep {keep}");
             assert!(rows.iter().all(|r| r[3..7] == [1.0, 0.0, 0.0, 1.0]));
-            assert_eq!(uniform_hair_points_kdtree(&dense, lo, hi, 0.001, keep).len(), 20 * per_x);
+            assert_eq!(kdtree_rows(&dense, lo, hi, 0.001, keep).len(), 20 * per_x);
         }
     }
 
@@ -539,7 +548,7 @@ mod tests {
         assert!(uniform_hair_points(&dense, Vec3::ZERO, Vec3::ONE, 0.1, 0.0).is_empty());
         assert!(uniform_hair_points(&DensePoints::default(), Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
         let nan = DensePoints::with_tangents(vec![Vec3::NAN; 3], vec![Vec3::X; 3]);
-        assert!(uniform_hair_points_kdtree(&nan, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
+        assert!(kdtree_rows(&nan, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).is_empty());
         // A position without a tangent is left out rather than read past the tangents.
         let short = DensePoints::with_tangents(vec![Vec3::splat(0.5); 2], vec![Vec3::Y]);
         assert_eq!(uniform_hair_points(&short, Vec3::ZERO, Vec3::ONE, 0.1, 0.1).len(), 8);

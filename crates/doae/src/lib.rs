@@ -17,6 +17,7 @@
 //! `--features cuda` add GPU backends (`cargo check --release --features wgpu`); they are
 //! never in the default build or CI (burn-wgpu alone compiles for about an hour on 2 cores).
 
+pub mod attention;
 pub mod backend;
 pub mod batch;
 pub mod checkpoint;

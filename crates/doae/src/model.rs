@@ -58,11 +58,8 @@ impl Attention {
         let h = self.heads;
         let q = self.query.forward(queries); // [batch, nq, width]
         let kv = self.key_value.forward(context); // [batch, nk, 2·width]: keys, then values
-        if let Some(o) = crate::fused::attention(&q, &kv, h) {
-            // flex: one fused node (no score matrix kept for the backward).
-            return self.out.forward(o);
-        }
-        self.out.forward(attend_reference(q, kv, h))
+                                                  // Fused on flex, else chunked over the queries: no score matrix kept for the backward.
+        self.out.forward(crate::attention::multi_head(&q, &kv, h))
     }
 }
 
@@ -76,8 +73,9 @@ fn norm<const D: usize>(ln: &LayerNorm, eps: f64, x: Tensor<D>) -> Tensor<D> {
     ln.forward(x)
 }
 
-/// Multi-head attention from burn's own operations, for backends without a fused kernel
-/// (and the reference [`crate::fused::attention`] is tested against).
+/// Multi-head attention from burn's own operations, unchunked: the reference that
+/// [`crate::fused::attention`] and [`crate::attention::memory_bounded`] are tested against
+/// (the model itself runs [`crate::attention::multi_head`]).
 ///
 /// # Shapes
 /// - `q`: `[batch, nq, width]`, `kv`: `[batch, nk, 2·width]` (keys, then values) → `[batch, nq, width]`

@@ -315,14 +315,19 @@ mod tests {
 
     use super::*;
 
-    /// On flex with autodiff the attention is our single node, not the op-by-op chunks.
+    /// On flex with autodiff the attention is our single node, not the op-by-op chunks, with
+    /// either checkpointing strategy.
     #[test]
     fn attention_is_one_node_on_flex_autodiff() {
-        let device = Device::flex().autodiff();
         let values = |n: usize| (0..n).map(|i| ((i * 37 % 101) as f32 / 101.0 - 0.5) * 2.0).collect::<Vec<_>>();
-        let q = Tensor::<3>::from_data(TensorData::new(values(2 * 9 * 8), [2, 9, 8]), &device).require_grad();
-        let kv = Tensor::<3>::from_data(TensorData::new(values(2 * 5 * 16), [2, 5, 16]), &device);
+        let inputs = |device: &Device| {
+            let q = Tensor::<3>::from_data(TensorData::new(values(2 * 9 * 8), [2, 9, 8]), device).require_grad();
+            (q, Tensor::<3>::from_data(TensorData::new(values(2 * 5 * 16), [2, 5, 16]), device))
+        };
+        let (q, kv) = inputs(&Device::flex().autodiff());
         assert!(tracked::<Flex, NoCheckpointing>(&q, &kv, 2, 4).is_some());
         assert!(tracked::<Flex, BalancedCheckpointing>(&q, &kv, 2, 4).is_none());
+        let (q, kv) = inputs(&Device::flex().autodiff().gradient_checkpointing());
+        assert!(tracked::<Flex, BalancedCheckpointing>(&q, &kv, 2, 4).is_some());
     }
 }

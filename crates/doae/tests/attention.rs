@@ -55,8 +55,17 @@ enum Path {
 /// Output and the gradients of queries (when tracked) and keys/values of `sum(out ⊙ w)`,
 /// with operations before the attention so the gradients flow on through the graph.
 fn attention_run(path: Path, track_queries: bool, shape: (usize, usize, usize, usize, usize)) -> [Option<Vec<f32>>; 3] {
+    attention_run_on(&Device::flex().autodiff(), path, track_queries, shape)
+}
+
+fn attention_run_on(
+    device: &Device,
+    path: Path,
+    track_queries: bool,
+    shape: (usize, usize, usize, usize, usize),
+) -> [Option<Vec<f32>>; 3] {
     let (batch, nq, nk, width, heads) = shape;
-    let device = Device::flex().autodiff();
+    let device = device.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let q = tensor(random(batch * nq * width, 2.0, &mut rng), [batch, nq, width], &device);
     let q = if track_queries { q.require_grad() } else { q };
@@ -114,6 +123,19 @@ fn model_attention_on_flex_is_the_fused_kernel() {
     assert_eq!(with_memory_bounded_attention(4, || bits(multi_head(&q, &kv, 2))), chunked);
     assert_ne!(chunked, fused, "the two paths sum in different orders");
     assert_eq!(bits(multi_head(&q, &kv, 2)), fused, "the override ends with its closure");
+}
+
+/// Under burn's gradient checkpointing (another autodiff strategy) the chunked node gives
+/// the same values and gradients as burn's unchunked attention.
+#[test]
+fn chunked_attention_under_gradient_checkpointing_equals_unchunked() {
+    let device = Device::flex().autodiff().gradient_checkpointing();
+    let shape = (2, 23, 11, 16, 2);
+    let reference = attention_run_on(&device, Path::Reference, true, shape);
+    let chunked = attention_run_on(&device, Path::Chunked(5), true, shape);
+    for (i, (c, r)) in chunked.iter().zip(&reference).enumerate() {
+        assert_close(c.as_ref().unwrap(), r.as_ref().unwrap(), 1e-5, &format!("output/dq/dkv {i}"));
+    }
 }
 
 /// Without autodiff (inference) the chunked forward equals the unchunked one.

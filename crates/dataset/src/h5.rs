@@ -7,18 +7,19 @@ use hdf5_metno as hdf5;
 
 use crate::tuple::{Queries, Tuple, TupleInfo};
 
-/// What went wrong with a tuple file. The path comes last.
+/// What went wrong with a tuple file. The path comes last; a cause is printed in the message and
+/// is not also the error's `source`, so a chain of messages says it once.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("HDF5 {action} failed: {message}, in {path}")]
     Hdf5 { action: String, message: String, path: PathBuf },
     #[error("{what}, in {path}")]
     Invalid { what: String, path: PathBuf },
-    #[error("{action} failed: {source}, in {path}")]
-    Io { action: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("{action} failed: {cause}, in {path}")]
+    Io { action: &'static str, cause: std::io::Error, path: PathBuf },
     #[error(
         "the tuple is in layout {found}, training reads layout {}: rerun `hairtool synth` with the same inputs \
-         and --out (it makes tuples of older layouts again), in {path}",
+         and output folder (it makes tuples of older layouts again), in {path}",
         crate::layout::SCHEMA_VERSION
     )]
     OldLayout { found: u32, path: PathBuf },
@@ -136,7 +137,7 @@ const DIRECT_ALIGN: usize = 4096;
 #[cfg(not(unix))]
 fn write_raw(path: &Path, raw: &[Raw<'_>], _parallel: bool) -> Result<(), DatasetError> {
     use std::io::{Seek, SeekFrom, Write};
-    let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
+    let io = |action: &'static str| move |cause| DatasetError::Io { action, cause, path: path.to_path_buf() };
     let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
     for r in raw {
         file.seek(SeekFrom::Start(r.offset)).map_err(io("writing the arrays"))?;
@@ -168,7 +169,7 @@ fn write_raw(path: &Path, raw: &[Raw<'_>], parallel: bool) -> Result<(), Dataset
     if raw.is_empty() {
         return Ok(());
     }
-    let io = |action: &'static str| move |source| DatasetError::Io { action, source, path: path.to_path_buf() };
+    let io = |action: &'static str| move |cause| DatasetError::Io { action, cause, path: path.to_path_buf() };
     let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io("reopening the file"))?;
     #[cfg(target_os = "linux")]
     let direct = std::fs::OpenOptions::new().write(true).custom_flags(libc::O_DIRECT).open(path).ok();
@@ -227,9 +228,9 @@ fn read_str_attr(loc: &hdf5::Location, name: &str, path: &Path) -> Result<String
 /// Creates the folder `path` goes into.
 fn create_parent(path: &Path) -> Result<(), DatasetError> {
     match path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        Some(dir) => std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+        Some(dir) => std::fs::create_dir_all(dir).map_err(|cause| DatasetError::Io {
             action: "creating the output folder",
-            source,
+            cause,
             path: dir.to_path_buf(),
         }),
         None => Ok(()),
@@ -265,9 +266,9 @@ fn writer_alive(_pid: u32) -> bool {
 /// with SIGKILL cannot remove its own — and returns them; files of live writers (this process
 /// or another, e.g. another shard writing into the same folder) are left alone.
 pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let io = |source| DatasetError::Io {
+    let io = |cause| DatasetError::Io {
         action: "listing the folder for stale temporary files",
-        source,
+        cause,
         path: dir.to_path_buf(),
     };
     let entries = match std::fs::read_dir(dir) {
@@ -287,7 +288,7 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, DatasetError
         match std::fs::remove_file(&path) {
             Ok(()) => removed.push(path),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(source) => return Err(DatasetError::Io { action: "removing a stale temporary file", source, path }),
+            Err(cause) => return Err(DatasetError::Io { action: "removing a stale temporary file", cause, path }),
         }
     }
     removed.sort();
@@ -451,9 +452,9 @@ impl TupleWriter {
         let file = self.file.take().ok_or_else(|| self.closed())?;
         write_rest(file, t, compression, &mut raw, &self.tmp)?;
         write_raw(&self.tmp, &raw, true)?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| DatasetError::Io {
+        std::fs::rename(&self.tmp, &self.path).map_err(|cause| DatasetError::Io {
             action: "renaming the finished tuple",
-            source,
+            cause,
             path: self.path.clone(),
         })?;
         self.done = true;
@@ -517,9 +518,9 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
         file.flush().map_err(h5err("flushing", &tmp))?;
         file.close().map_err(h5err("closing", &tmp))?;
         write_raw(&tmp, &raw, true)?;
-        std::fs::rename(&tmp, path).map_err(|source| DatasetError::Io {
+        std::fs::rename(&tmp, path).map_err(|cause| DatasetError::Io {
             action: "renaming the finished field",
-            source,
+            cause,
             path: path.to_path_buf(),
         })
     })();
@@ -589,7 +590,7 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
     if !path.is_file() {
         return Err(DatasetError::Io {
             action: "opening the tuple",
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+            cause: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
             path: path.to_path_buf(),
         });
     }

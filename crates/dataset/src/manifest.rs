@@ -82,7 +82,7 @@ impl Manifest {
     pub fn load(path: &Path) -> Result<Self, crate::DatasetError> {
         let text = std::fs::read_to_string(path).map_err(|source| crate::DatasetError::Io {
             action: "reading the manifest",
-            source,
+            cause: source,
             path: path.to_path_buf(),
         })?;
         serde_json::from_str(&text).map_err(|e| crate::DatasetError::Invalid {
@@ -99,7 +99,7 @@ impl Manifest {
         })?;
         let tmp = crate::h5::temp_path(path);
         std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)).map_err(|source| {
-            crate::DatasetError::Io { action: "writing the manifest", source, path: path.to_path_buf() }
+            crate::DatasetError::Io { action: "writing the manifest", cause: source, path: path.to_path_buf() }
         })
     }
 

@@ -158,7 +158,11 @@ impl TupleIndex {
     /// an older layout are refused with how to make new ones.
     pub fn open(path: &Path) -> Result<Self, DatasetError> {
         let len = std::fs::metadata(path)
-            .map_err(|source| DatasetError::Io { action: "opening the tuple", source, path: path.to_path_buf() })?
+            .map_err(|source| DatasetError::Io {
+                action: "opening the tuple",
+                cause: source,
+                path: path.to_path_buf(),
+            })?
             .len();
         let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
         let version = schema_version(&file, path)?;
@@ -244,7 +248,7 @@ impl TupleIndex {
     pub fn reader(&self) -> Result<WindowReader<'_>, DatasetError> {
         let file = std::fs::File::open(&self.path).map_err(|source| DatasetError::Io {
             action: "opening the tuple",
-            source,
+            cause: source,
             path: self.path.clone(),
         })?;
         // Windows are random: no read-ahead past them.
@@ -295,8 +299,9 @@ impl WindowReader<'_> {
                 let at = out.len();
                 out.resize(at + len * per_row, T::zeroed());
                 let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut out[at..]);
-                read_exact_at(&self.file, bytes, offset + start as u64 * column.row_bytes)
-                    .map_err(|source| DatasetError::Io { action: "reading a window", source, path: path.clone() })?;
+                read_exact_at(&self.file, bytes, offset + start as u64 * column.row_bytes).map_err(|source| {
+                    DatasetError::Io { action: "reading a window", cause: source, path: path.clone() }
+                })?;
                 BYTES_READ.fetch_add(bytes.len() as u64, Ordering::Relaxed);
             }
             None => {

@@ -28,8 +28,9 @@ pub enum DoaeError {
     #[error("burn record {action} failed: {message}, in {path}")]
     Record { action: &'static str, message: String, path: PathBuf },
     /// A file system operation failed.
-    #[error("{action} failed: {source}, in {path}")]
-    Io { action: &'static str, source: std::io::Error, path: PathBuf },
+    /// A file system operation failed (the cause is in the message, not also the `source`).
+    #[error("{action} failed: {cause}, in {path}")]
+    Io { action: &'static str, cause: std::io::Error, path: PathBuf },
     /// The backend named is not compiled into this build.
     #[error("backend `{name}` is not compiled in: rebuild with `--features {name}`")]
     BackendMissing { name: &'static str },
@@ -41,5 +42,5 @@ pub type Result<T, E = DoaeError> = std::result::Result<T, E>;
 /// Wraps an `std::io::Error` with what was being done and the path.
 pub(crate) fn io_err(action: &'static str, path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> DoaeError {
     let path = path.into();
-    move |source| DoaeError::Io { action, source, path }
+    move |cause| DoaeError::Io { action, cause, path }
 }

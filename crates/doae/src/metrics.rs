@@ -82,7 +82,7 @@ pub fn plot_loss_curve(lines: &[MetricsLine], path: &Path) -> Result<()> {
     let img = render_loss_curve(lines);
     img.save(path).map_err(|e| DoaeError::Io {
         action: "writing the loss curve",
-        source: std::io::Error::other(e),
+        cause: std::io::Error::other(e),
         path: path.to_path_buf(),
     })
 }

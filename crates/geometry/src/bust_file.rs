@@ -16,12 +16,21 @@ pub const PROCEDURAL_BUST_CELL_MM: f32 = 4.0;
 /// Why a bust file cannot be used. The path comes last.
 #[derive(Debug, thiserror::Error)]
 pub enum BustError {
+    /// The mesh file cannot be read (the inner error says why, and names the path).
     #[error("reading the bust: {0}")]
-    Read(#[from] MeshError),
+    Read(MeshError),
     #[error("the bust has no faces, in {path}")]
     NoFaces { path: PathBuf },
     #[error("the bust is not a closed manifold after welding ({summary}), in {path}")]
     NotClosed { summary: String, path: PathBuf },
+}
+
+// By hand, not `#[from]`: that would also make the mesh error the `source`, and it is already in
+// the message.
+impl From<MeshError> for BustError {
+    fn from(e: MeshError) -> Self {
+        BustError::Read(e)
+    }
 }
 
 /// The bust at `path`, welded, checked closed and manifold, oriented outward; or the

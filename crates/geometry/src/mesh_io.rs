@@ -63,18 +63,19 @@ impl MeshFormat {
     }
 }
 
-/// Everything that can go wrong reading or writing a mesh file. The path comes last.
+/// Everything that can go wrong reading or writing a mesh file. The path comes last; a cause
+/// (`cause`) is printed in the message and is not also the error's `source`.
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
     /// The file could not be read (missing, no permission, …).
-    #[error("reading mesh failed: {source}, in {path}")]
-    Read { source: std::io::Error, path: PathBuf },
+    #[error("reading mesh failed: {cause}, in {path}")]
+    Read { cause: std::io::Error, path: PathBuf },
     /// The file could not be written; no partial file is left behind.
-    #[error("writing mesh failed: {source}, in {path}")]
-    Write { source: std::io::Error, path: PathBuf },
+    #[error("writing mesh failed: {cause}, in {path}")]
+    Write { cause: std::io::Error, path: PathBuf },
     /// The bytes do not follow the format; the message names the byte (and line for OBJ).
-    #[error("{} mesh is malformed: {source}, in {path}", format.name())]
-    Malformed { format: MeshFormat, source: ParseError, path: PathBuf },
+    #[error("{} mesh is malformed: {cause}, in {path}", format.name())]
+    Malformed { format: MeshFormat, cause: ParseError, path: PathBuf },
     /// Neither the first bytes nor the extension tell the format; rename the file to
     /// `.obj`, `.ply` or `.stl`.
     #[error("unknown mesh format ({reason}); supported: .obj .ply .stl, in {path}")]
@@ -108,7 +109,7 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<MeshFormat, MeshError> {
 
 /// Reads a mesh file (OBJ, PLY or STL, see [`detect`]).
 pub fn read_mesh(path: &Path) -> Result<Mesh, MeshError> {
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Read { source, path: path.to_path_buf() })?;
+    let bytes = std::fs::read(path).map_err(|cause| MeshError::Read { cause, path: path.to_path_buf() })?;
     read_mesh_from_bytes(&bytes, path)
 }
 
@@ -116,7 +117,7 @@ pub fn read_mesh(path: &Path) -> Result<Mesh, MeshError> {
 /// gives the extension.
 pub fn read_mesh_from_bytes(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     let format = detect(bytes, path)?;
-    let malformed = |source| MeshError::Malformed { format, source, path: path.to_path_buf() };
+    let malformed = |cause| MeshError::Malformed { format, cause, path: path.to_path_buf() };
     if bytes.is_empty() {
         return Err(malformed(ParseError::new(0, "mesh file", "some content (the file is empty)")));
     }
@@ -530,7 +531,7 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<MeshFormat, MeshError> {
 
 fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), MeshError> {
     hairtool_strands::atomic::write_atomic(path, bytes)
-        .map_err(|source| MeshError::Write { source, path: path.to_path_buf() })
+        .map_err(|cause| MeshError::Write { cause, path: path.to_path_buf() })
 }
 
 /// Test support shared by this crate's mesh tests.

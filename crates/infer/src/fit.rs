@@ -723,7 +723,7 @@ pub struct LandmarkReport {
 pub enum FitError {
     #[error("nothing to fit: {why}, in the {what} mesh")]
     EmptyMesh { what: &'static str, why: String },
-    #[error("the closest-point index cannot be built: {source}, in the {what} mesh")]
+    #[error("the closest-point index of the {what} mesh cannot be built")]
     Index { what: &'static str, source: SdfError },
     #[error(
         "the template has no surface in the body region below the head ({got} of {wanted} sample points): raise \
@@ -748,8 +748,8 @@ pub enum FitError {
     )]
     LandmarkConsensus { inliers: usize, total: usize, needed_fraction: f32, inlier_mm: f32 },
     #[error(
-        "the mesh does not fit the template bust ({problems}); {hint}, or skip fitting (--fit none) if the mesh is \
-         already in the bust frame"
+        "the mesh does not fit the template bust ({problems}); {hint}, or skip fitting if the mesh is already in \
+         the bust frame"
     )]
     PoorFit {
         rms_mm: f32,
@@ -1614,7 +1614,7 @@ pub fn fit_to_bust(
             hint: if landmarks.is_some() {
                 "check the landmarks (the same points, in the same order, on the input and on the template)"
             } else {
-                "pass facial landmarks (--landmarks) for the coarse alignment"
+                "give facial landmarks for the coarse alignment"
             },
             report: Box::new(report),
         });

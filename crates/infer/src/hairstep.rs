@@ -100,7 +100,7 @@ pub enum HairStepError {
     Value { message: String, path: PathBuf },
 
     /// The parameters do not make a valid camera (zero scale, singular `R`, …).
-    #[error("HairStep camera parameters do not make a camera: {source}")]
+    #[error("HairStep camera parameters do not make a camera")]
     Camera {
         #[source]
         source: RenderError,

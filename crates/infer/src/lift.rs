@@ -205,7 +205,7 @@ pub enum LiftError {
     SizeMismatch { what: &'static str, expected: (u32, u32), found: (u32, u32) },
 
     /// Rasterising the mesh failed (a face names a missing vertex, or an invalid camera).
-    #[error("rasterising the mesh: {0}")]
+    #[error("rasterising the mesh")]
     Render(#[from] RenderError),
 
     /// A strokes file could not be read.

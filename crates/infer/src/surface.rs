@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::omega::nodes_below;
 
-/// Why the surface could not be prepared.
+/// Why the surface could not be prepared. A cause is the error's `source`, not repeated in the
+/// message.
 #[derive(Debug, thiserror::Error)]
 pub enum SurfaceError {
     #[error("the input mesh has no vertices")]
@@ -29,11 +30,11 @@ pub enum SurfaceError {
         "the input mesh spans {extent_m:?} m: {voxels} voxels of {voxel_mm} mm are too many to close it (wrong units?)"
     )]
     TooLarge { extent_m: [f32; 3], voxels: usize, voxel_mm: f32 },
-    #[error("indexing {what}: {source}")]
+    #[error("indexing {what}")]
     Index { what: &'static str, source: SdfError },
-    #[error("meshing the voxelised solid of the open input mesh: {0}")]
+    #[error("meshing the voxelised solid of the open input mesh")]
     Close(#[from] HairMeshError),
-    #[error("uniting the input mesh with the bust: {0}")]
+    #[error("uniting the input mesh with the bust")]
     Union(#[from] BooleanError),
 }
 

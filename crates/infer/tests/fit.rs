@@ -440,7 +440,9 @@ fn a_mesh_that_is_no_bust_is_a_poor_fit_with_a_hint() {
     let FitError::PoorFit { rms_mm, overlap_fraction, report, .. } = err else { panic!("{message}") };
     assert!(rms_mm > 6.0 || overlap_fraction < 0.5);
     assert_eq!((report.rms_mm, report.overlap_fraction), (rms_mm, overlap_fraction));
-    assert!(message.contains("--landmarks") && message.contains("--fit none"), "{message}");
+    // The library says what is wrong and what to try; the command-line flags are the CLI's to add.
+    assert!(message.contains("landmarks") && message.contains("skip fitting"), "{message}");
+    assert!(!message.contains("--"), "{message}");
 }
 
 #[test]

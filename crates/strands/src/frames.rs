@@ -103,8 +103,8 @@ pub enum FrameError {
     BadScale(f32),
     #[error("matrix JSON must be 16 numbers, 4 rows of 4, or {{\"matrix\": …}} of either: {reason}, in {path}")]
     Json { reason: String, path: String },
-    #[error("reading a matrix failed: {source}, in {path}")]
-    Io { source: std::io::Error, path: String },
+    #[error("reading a matrix failed: {cause}, in {path}")]
+    Io { cause: std::io::Error, path: String },
 }
 
 /// A preset, scale and matrix, applied as `matrix · preset · scale`.
@@ -202,7 +202,7 @@ pub fn matrix_from_json(text: &str, path: &str) -> Result<Affine3A, FrameError> 
 /// Reads a JSON matrix file (see [`matrix_from_json`]).
 pub fn read_matrix_json(path: &Path) -> Result<Affine3A, FrameError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| FrameError::Io { source, path: shown.clone() })?;
+    let text = std::fs::read_to_string(path).map_err(|cause| FrameError::Io { cause, path: shown.clone() })?;
     matrix_from_json(&text, &shown)
 }
 

@@ -94,8 +94,8 @@ impl Default for SynthConfig {
 /// Why a configuration is unusable.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read the config: {source}, in {path}")]
-    Read { source: std::io::Error, path: std::path::PathBuf },
+    #[error("cannot read the config: {cause}, in {path}")]
+    Read { cause: std::io::Error, path: std::path::PathBuf },
     #[error("the config is not valid TOML for hairtool synth: {message}, in {path}")]
     Parse { message: String, path: std::path::PathBuf },
     #[error("{field} = {value} is out of range: {why}")]
@@ -106,7 +106,7 @@ impl SynthConfig {
     /// Reads a TOML file; fields not given keep their defaults.
     pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
         let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { source, path: path.to_path_buf() })?;
+            std::fs::read_to_string(path).map_err(|cause| ConfigError::Read { cause, path: path.to_path_buf() })?;
         let cfg: Self = toml::from_str(&text)
             .map_err(|e| ConfigError::Parse { message: e.to_string(), path: path.to_path_buf() })?;
         cfg.validate()?;

@@ -19,8 +19,8 @@ pub struct Input {
 pub enum InputError {
     #[error("input does not exist: {0}")]
     Missing(PathBuf),
-    #[error("cannot read {what}: {source}, in {path}")]
-    Io { what: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("cannot read {what}: {cause}, in {path}")]
+    Io { what: &'static str, cause: std::io::Error, path: PathBuf },
     #[error("two inputs have the same name {name:?}: {a} and {b}; give them distinct file names")]
     Duplicate { name: String, a: PathBuf, b: PathBuf },
 }
@@ -35,11 +35,8 @@ fn name_of(rel: &Path) -> String {
 }
 
 fn walk(root: &Path, dir: &Path, out: &mut Vec<Input>) -> Result<(), InputError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| InputError::Io {
-        what: "a folder",
-        source,
-        path: dir.to_path_buf(),
-    })?;
+    let rd =
+        std::fs::read_dir(dir).map_err(|cause| InputError::Io { what: "a folder", cause, path: dir.to_path_buf() })?;
     let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
@@ -65,9 +62,9 @@ pub fn collect_inputs(args: &[PathBuf]) -> Result<Vec<Input>, InputError> {
         if a.is_dir() {
             walk(a, a, &mut out)?;
         } else if a.is_file() && is_list_file(a) {
-            let text = std::fs::read_to_string(a).map_err(|source| InputError::Io {
+            let text = std::fs::read_to_string(a).map_err(|cause| InputError::Io {
                 what: "a list file",
-                source,
+                cause,
                 path: a.clone(),
             })?;
             let base = a.parent().unwrap_or(Path::new("."));

@@ -34,7 +34,15 @@ pub enum SynthError {
     #[error("signed distance: {0}")]
     Sdf(String),
     #[error("tuple layout: {0}")]
-    Layout(#[from] hairtool_dataset::LayoutError),
+    Layout(hairtool_dataset::LayoutError),
+}
+
+// By hand, not `#[from]`: that would also make the layout error the `source`, and it is already
+// in the message.
+impl From<hairtool_dataset::LayoutError> for SynthError {
+    fn from(e: hairtool_dataset::LayoutError) -> Self {
+        SynthError::Layout(e)
+    }
 }
 
 /// What every hairstyle of a run shares: the bust, its signed distance, its interior samples

@@ -135,23 +135,25 @@ pub struct WriteOptions {
     pub ply_encoding: PlyEncoding,
 }
 
-/// Everything that can go wrong reading or writing a strand file. The path comes last.
+/// Everything that can go wrong reading or writing a strand file. The path comes last; a cause
+/// (`cause`) is printed in the message and is not also the error's `source`, so a chain of
+/// messages says it once.
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
     /// The bytes do not follow the format.
-    #[error("{format:?} file is malformed: {source}, in {path}")]
-    Malformed { format: StrandFormat, source: ParseError, path: PathBuf },
+    #[error("{format:?} file is malformed: {cause}, in {path}")]
+    Malformed { format: StrandFormat, cause: ParseError, path: PathBuf },
     /// Neither magic bytes nor extension say which format this is.
     #[error("unknown strand format ({reason}); supported: .data .hair .bin .ply .obj .npz, in {path}")]
     Unknown { reason: String, path: PathBuf },
-    /// A coordinate is NaN or infinite.
-    #[error("strand {strand} has a non-finite coordinate at point {point} (use --drop-non-finite to drop such strands), in {path}")]
+    /// A coordinate is NaN or infinite: read with [`NonFinitePolicy::Drop`] to drop such strands.
+    #[error("strand {strand} has a non-finite coordinate at point {point}, in {path}")]
     NonFinite { strand: usize, point: usize, path: PathBuf },
     /// The format cannot be written (or read), or cannot hold this hairstyle.
     #[error("{format:?} cannot {what}, in {path}")]
     Unsupported { format: StrandFormat, what: String, path: PathBuf },
-    #[error("{action} failed: {source}, in {path}")]
-    Io { action: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("{action} failed: {cause}, in {path}")]
+    Io { action: &'static str, cause: std::io::Error, path: PathBuf },
 }
 
 /// Guesses the format from the first bytes and the extension.
@@ -195,9 +197,9 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<StrandFormat, FormatError> {
 
 /// Reads a strand file of any supported format, detected from its bytes and extension.
 pub fn read_strands(path: &Path, opts: &ReadOptions) -> Result<(Hairstyle, ReadReport), FormatError> {
-    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
+    let bytes = std::fs::read(path).map_err(|cause| FormatError::Io {
         action: "reading strands",
-        source,
+        cause,
         path: path.to_path_buf(),
     })?;
     read_strands_from_bytes(&bytes, path, opts)
@@ -211,7 +213,7 @@ pub fn read_strands_from_bytes(
     opts: &ReadOptions,
 ) -> Result<(Hairstyle, ReadReport), FormatError> {
     let format = detect(bytes, path)?;
-    let malformed = |source: ParseError| FormatError::Malformed { format, source, path: path.to_path_buf() };
+    let malformed = |cause: ParseError| FormatError::Malformed { format, cause, path: path.to_path_buf() };
     let hair = match format {
         StrandFormat::UscData => usc::read(bytes).map_err(malformed)?,
         StrandFormat::CyHair | StrandFormat::CyHairLowercase => cyhair::read(bytes).map_err(malformed)?,
@@ -288,9 +290,9 @@ pub fn write_strands(path: &Path, hair: &Hairstyle, opts: &WriteOptions) -> Resu
         what,
         path: path.to_path_buf(),
     })?;
-    crate::atomic::write_atomic(path, &bytes).map_err(|source| FormatError::Io {
+    crate::atomic::write_atomic(path, &bytes).map_err(|cause| FormatError::Io {
         action: "writing strands",
-        source,
+        cause,
         path: path.to_path_buf(),
     })?;
     Ok(format)

@@ -154,3 +154,159 @@ fn an_open_bust_is_refused_with_what_is_open() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("not a closed") && err.contains("boundary") && err.contains("mesh.obj"), "{err}");
 }
+
+/// A small procedural hairstyle (no fixture needed) at `dir/NAME.data`.
+fn procedural(dir: &Path, name: &str, strands: &str) -> std::path::PathBuf {
+    let path = dir.join(format!("{name}.data"));
+    ok(&["generate", "--style", "short", "--strands", strands, "--seed", "1", "-o", s(&path)]);
+    path
+}
+
+/// A strand file cut short: its header promises more than it holds.
+fn truncated(dir: &Path, from: &Path, name: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, &std::fs::read(from).unwrap()[..300]).unwrap();
+    path
+}
+
+#[test]
+fn exit_status_0_success_1_error_2_usage() {
+    let dir = tempfile::tempdir().unwrap();
+    let hair = procedural(dir.path(), "h", "20");
+    assert_eq!(hairtool(&["info", s(&hair)]).status.code(), Some(0));
+    assert_eq!(hairtool(&["info", s(&dir.path().join("missing.data"))]).status.code(), Some(1));
+    assert_eq!(hairtool(&["info"]).status.code(), Some(2), "a missing argument is a usage error");
+    assert_eq!(hairtool(&["info", "--no-such-flag", s(&hair)]).status.code(), Some(2));
+    assert_eq!(hairtool(&["completions", "tcsh"]).status.code(), Some(2));
+}
+
+#[test]
+fn synth_with_some_failed_hairstyles_exits_3_and_reports_them_in_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let inputs = dir.path().join("in");
+    std::fs::create_dir(&inputs).unwrap();
+    let good = procedural(&inputs, "good", "200");
+    truncated(&inputs, &good, "bad.data");
+    let out = dir.path().join("synth");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/synth-small.toml");
+    let run = hairtool(&["synth", s(&inputs), "--out", s(&out), "--config", config, "--json"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(3), "{stderr}");
+    // stdout holds the summary alone; what failed is also said on stderr.
+    let v: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!((v["written_count"].as_u64(), v["failed_count"].as_u64()), (Some(1), Some(1)), "{v}");
+    assert_eq!(v["failed"][0]["name"], "bad");
+    assert_eq!(v["written"][0], "good");
+    assert!(v["manifest"].as_str().unwrap().ends_with("manifest.json"), "{v}");
+    assert!(stderr.contains("warning: failed bad") && stderr.contains("1 of 2 hairstyles failed"), "{stderr}");
+
+    // A bad tuple is a partial failure of `manifest --check` too.
+    ok(&["manifest", "--check", s(&out)]);
+    let tuple = out.join("tuples/good.h5");
+    let bytes = std::fs::read(&tuple).unwrap();
+    std::fs::write(&tuple, &bytes[..bytes.len() / 2]).unwrap();
+    let check = hairtool(&["manifest", "--check", s(&out)]);
+    assert_eq!(check.status.code(), Some(3), "{}", String::from_utf8_lossy(&check.stderr));
+    assert!(String::from_utf8_lossy(&check.stdout).contains("1 bad"));
+}
+
+#[test]
+fn a_closed_pipe_ends_the_command_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let hair = procedural(dir.path(), "h", "20");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hairtool"))
+        .args(["info", "--json", s(&hair)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader is gone before the first write
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+}
+
+#[test]
+fn global_verbosity_flags_go_before_or_after_the_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let hair = procedural(dir.path(), "h", "20");
+    for args in [["-q", "info"], ["-v", "info"], ["info", "--quiet"], ["info", "-vv"]] {
+        let out = hairtool(&[args[0], args[1], s(&hair)]);
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("strands"));
+    }
+    assert_eq!(hairtool(&["-q", "-v", "info", s(&hair)]).status.code(), Some(2), "-q and -v conflict");
+    // -q keeps the results and drops the info lines.
+    let collection = dir.path().join("c");
+    let out = hairtool(&["-q", "collection", "--count", "1", "--strands", "10", "--out", s(&collection)]);
+    assert!(out.status.success() && out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn completions_for_each_shell() {
+    for shell in ["bash", "zsh", "fish"] {
+        let text = ok(&["completions", shell]);
+        assert!(text.contains("hairtool") && text.contains("synth"), "{shell}");
+    }
+}
+
+/// Runs a command that must fail and returns its error text (stderr).
+fn failure(args: &[&str]) -> String {
+    let out = hairtool(args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "hairtool {args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn errors_name_each_path_and_each_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let hair = procedural(dir.path(), "h", "20");
+    let short = truncated(dir.path(), &hair, "short.data");
+    let missing = dir.path().join("missing.hair");
+    let missing_mesh = dir.path().join("missing.obj");
+    let camera = dir.path().join("camera.json");
+    std::fs::write(&camera, r#"{"width": 3}"#).unwrap();
+    let png = dir.path().join("out.png");
+    let (synth_out, tuple, made) = (dir.path().join("synth"), dir.path().join("none.h5"), dir.path().join("made.data"));
+    let ply = dir.path().join("x.ply");
+    let cases: Vec<(Vec<&str>, Vec<&Path>)> = vec![
+        (vec!["info", s(&missing)], vec![&missing]),
+        (vec!["info", s(&short)], vec![&short]),
+        (vec!["convert", s(&short), s(&ply)], vec![&short]),
+        (vec!["mesh", s(&missing_mesh)], vec![&missing_mesh]),
+        (vec!["render", s(&hair), "-o", s(&png), "--camera", s(&camera)], vec![&camera]),
+        (vec!["render", s(&missing), "-o", s(&png)], vec![&missing]),
+        (vec!["synth", s(&missing), "--out", s(&synth_out)], vec![&missing]),
+        (vec!["inspect", s(&tuple)], vec![&tuple]),
+        (vec!["generate", "--style", "short", "--bust", s(&missing_mesh), "-o", s(&made)], vec![&missing_mesh]),
+    ];
+    for (args, paths) in cases {
+        let err = failure(&args);
+        for p in paths {
+            assert_eq!(err.matches(s(p)).count(), 1, "{} named more than once: {err}", p.display());
+        }
+        // No part of the chain said twice (the OS's "No such file" included).
+        let parts: Vec<&str> = err.trim().split(": ").filter(|p| p.len() > 12).collect();
+        for (i, a) in parts.iter().enumerate() {
+            assert!(!parts[i + 1..].iter().any(|b| b.contains(a) || a.contains(b)), "{a:?} repeats: {err}");
+        }
+    }
+}
+
+#[test]
+fn a_non_finite_coordinate_gets_the_flag_that_drops_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan.data");
+    // USC .data: strand count, then per strand a point count and xyz floats.
+    let mut bytes = 1i32.to_le_bytes().to_vec();
+    bytes.extend(2i32.to_le_bytes());
+    for v in [0.0f32, 0.0, 0.0, f32::NAN, 0.0, 0.0] {
+        bytes.extend(v.to_le_bytes());
+    }
+    std::fs::write(&path, bytes).unwrap();
+    let err = failure(&["info", s(&path)]);
+    assert!(err.contains("non-finite") && err.contains("--drop-non-finite"), "{err}");
+    ok(&["info", s(&path), "--drop-non-finite"]);
+}

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use hairtool_doae::EvalReport;
 use hairtool_infer::agreement::Comparison;
 use hairtool_reconstruct::case::CaseTruth;
 use hairtool_reconstruct::InferReport;
@@ -73,7 +74,11 @@ queries_per_iter = 512
     )
     .unwrap();
     let run = dir.join("run");
-    ok(hairtool(&["train", "--data", s(&data), "--config", s(&train_cfg), "--out", s(&run), "--quiet"]));
+    let summary =
+        ok(hairtool(&["train", "--data", s(&data), "--config", s(&train_cfg), "--out", s(&run), "--quiet", "--json"]));
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!((summary["iterations"].as_u64(), summary["finished"].as_bool()), (Some(12), Some(true)), "{summary}");
+    assert!(summary["last_train"]["total"].as_f64().is_some_and(f64::is_finite), "{summary}");
     (data, run)
 }
 
@@ -160,9 +165,10 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
     let field = hairtool_dataset::read_field(&out.join("field.h5")).unwrap();
     assert!(!field.points.is_empty());
 
-    // The same case again without labels, correction and refinement (the ablations run).
+    // The same case again without labels, correction and refinement (the ablations run); --json
+    // prints the report it writes.
     let ablation = dir.path().join("ablation");
-    ok(hairtool(&[
+    let printed = ok(hairtool(&[
         "infer",
         "--mesh",
         s(&case.join("lrm.obj")),
@@ -182,12 +188,33 @@ fn infer_recovers_the_similarity_and_writes_every_output() {
         "--no-correct",
         "--no-refine",
         "--quiet",
+        "--json",
     ]));
     let report: InferReport =
         serde_json::from_str(&std::fs::read_to_string(ablation.join("report.json")).unwrap()).unwrap();
+    assert_eq!(serde_json::from_str::<InferReport>(&printed).unwrap(), report);
     assert!(report.refined.is_none() && report.refinement_kept.is_none());
     assert!(report.first.correction.is_none());
     assert!(!report.config.use_labels && report.lift.hair_points > 0);
+
+    // Eval --json prints the report it writes.
+    let printed = ok(hairtool(&[
+        "eval",
+        "--checkpoint",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "train",
+        "--max-points",
+        "2000",
+        "--out",
+        s(&dir.path().join("eval")),
+        "--json",
+    ]));
+    let written = std::fs::read_to_string(dir.path().join("eval/eval-train.json")).unwrap();
+    let printed: EvalReport = serde_json::from_str(&printed).unwrap();
+    assert_eq!(printed.to_markdown(), serde_json::from_str::<EvalReport>(&written).unwrap().to_markdown());
 
     // Compare: the ground truth against its own labels agrees well.
     let cmp = ok(hairtool(&[

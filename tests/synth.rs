@@ -26,10 +26,12 @@ fn same_seed_same_tuples_and_reruns_resume() {
     let run = |o: &Path| hairtool(&["synth", s(&input), "--out", s(o), "--config", s(&cfg)]);
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     let ra = run(&a);
-    // One hairstyle is broken: reported, exit status 2, the other one written.
-    assert_eq!(ra.status.code(), Some(2), "{}", String::from_utf8_lossy(&ra.stderr));
+    // One hairstyle is broken: reported on stderr, exit status 3 (partial failure), the other
+    // one written.
+    assert_eq!(ra.status.code(), Some(3), "{}", String::from_utf8_lossy(&ra.stderr));
     let text = String::from_utf8_lossy(&ra.stdout);
-    assert!(text.contains("1 written") && text.contains("broken"), "{text}");
+    assert!(text.contains("1 written"), "{text}");
+    assert!(String::from_utf8_lossy(&ra.stderr).contains("failed broken"));
     run(&b);
     let ta = hairtool_dataset::read_tuple(&a.join("tuples/c.h5"), hairtool_dataset::Parts::ALL).unwrap();
     let tb = hairtool_dataset::read_tuple(&b.join("tuples/c.h5"), hairtool_dataset::Parts::ALL).unwrap();
@@ -98,7 +100,7 @@ fn stale_temporaries_old_layouts_and_bad_tuples() {
     let before = std::fs::read(&b).unwrap();
     drop(hdf5_metno::File::open_rw(&b).unwrap().delete_attr("schema_version"));
     let check = hairtool(&["manifest", "--check", s(&out)]);
-    assert_eq!(check.status.code(), Some(2));
+    assert_eq!(check.status.code(), Some(3));
     let text = String::from_utf8_lossy(&check.stdout);
     assert!(
         text.contains("1 good, 1 bad") && text.contains(&format!("bad {victim}:")) && text.contains("layout 1"),
@@ -127,10 +129,9 @@ fn stale_temporaries_old_layouts_and_bad_tuples() {
     let again = run();
     assert!(again.status.success());
     let text = String::from_utf8_lossy(&again.stdout);
-    assert!(
-        text.contains("1 written") && text.contains("1 already there") && text.contains("removed 1 temporary"),
-        "{text}"
-    );
+    assert!(text.contains("1 written") && text.contains("1 already there"), "{text}");
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(err.contains("removed 1 temporary"), "{err}");
     assert!(!stale.exists() && live.exists());
     assert_eq!(std::fs::read(&b).unwrap(), before);
     let check = hairtool(&["manifest", "--check", s(&out)]);

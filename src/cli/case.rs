@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use glam::Vec3;
 use hairtool_dataset::{read_tuple, Parts};
 use hairtool_geometry::bust_file::load_bust;
@@ -53,10 +53,8 @@ pub struct CaseCommand {
 
 impl CaseCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        let (hair, _) = read_strands(&self.strands, &ReadOptions::default())
-            .with_context(|| format!("reading {}", self.strands.display()))?;
-        let tuple = read_tuple(&self.tuple, Parts { clouds: false, queries: false, mesh: true })
-            .with_context(|| format!("reading {}", self.tuple.display()))?;
+        let (hair, _) = read_strands(&self.strands, &ReadOptions::default())?;
+        let tuple = read_tuple(&self.tuple, Parts { clouds: false, queries: false, mesh: true })?;
         if tuple.mesh_faces.is_empty() {
             bail!("the tuple has no surface mesh, in {}", self.tuple.display());
         }

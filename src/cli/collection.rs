@@ -6,7 +6,7 @@ use anyhow::Context;
 use hairtool_geometry::bust::{is_scalp, sample_roots};
 use hairtool_procedural::{generate, GenerateParams, Style};
 use hairtool_strands::formats::{write_strands, WriteOptions};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 use rand::{Rng, SeedableRng};
 
 use hairtool_geometry::bust_file::load_bust;
@@ -41,7 +41,7 @@ impl CollectionCommand {
         std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
         let bust = load_bust(self.bust.as_deref())?;
         let collider = collider_for(&bust, self.bust.is_none())?;
-        let bar = ProgressBar::new(self.count as u64).with_style(
+        let bar = super::log::progress_bar(self.count as u64).with_style(
             ProgressStyle::with_template("{spinner} collection [{bar:30}] {pos}/{len} {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
@@ -60,8 +60,7 @@ impl CollectionCommand {
             let hair = generate(&params, &roots, collider.as_ref());
             let path = self.out.join(format!("{}_{i:04}.data", style.name()));
             bar.set_message(path.display().to_string());
-            write_strands(&path, &hair, &WriteOptions::default())
-                .with_context(|| format!("writing {}", path.display()))?;
+            write_strands(&path, &hair, &WriteOptions::default())?;
             bar.inc(1);
         }
         bar.finish_and_clear();

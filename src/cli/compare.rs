@@ -53,8 +53,7 @@ pub struct CompareCommand {
 
 impl CompareCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        let (mut hair, _) = read_strands(&self.strands, &ReadOptions::default())
-            .with_context(|| format!("reading {}", self.strands.display()))?;
+        let (mut hair, _) = read_strands(&self.strands, &ReadOptions::default())?;
         FrameSpec::preset(self.frame).apply(&mut hair)?;
         let labels = Labels::load(&self.strand_map, self.mask.as_deref(), &self.camera)?;
         let bust = self.bust.as_deref().map(|p| load_bust(Some(p))).transpose()?;
@@ -65,8 +64,7 @@ impl CompareCommand {
         }
         let strands3d = match &self.truth {
             Some(p) => {
-                let (mut truth, _) =
-                    read_strands(p, &ReadOptions::default()).with_context(|| format!("reading {}", p.display()))?;
+                let (mut truth, _) = read_strands(p, &ReadOptions::default()).context("reading the truth")?;
                 FrameSpec::preset(self.frame).apply(&mut truth)?;
                 Some(strand_agreement(&hair, &truth, self.radius_mm))
             }

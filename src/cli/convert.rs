@@ -3,9 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use hairtool_strands::formats::{
-    read_strands, write_strands, NonFinitePolicy, PlyEncoding, PlyLayout, ReadOptions, WriteOptions,
-};
+use hairtool_strands::formats::{write_strands, NonFinitePolicy, PlyEncoding, PlyLayout, ReadOptions, WriteOptions};
 use hairtool_strands::frames::{parse_matrix, read_matrix_json, FramePreset, FrameSpec};
 
 /// Convert a strand file to another format (chosen by OUT's extension: .data .hair .bin .ply
@@ -45,8 +43,7 @@ impl ConvertCommand {
         let opts = ReadOptions {
             non_finite: if self.drop_non_finite { NonFinitePolicy::Drop } else { NonFinitePolicy::Error },
         };
-        let (mut hair, report) = read_strands(&self.input, &opts)
-            .with_context(|| format!("reading strands from {}", self.input.display()))?;
+        let (mut hair, report) = super::read_strands_or_hint(&self.input, &opts)?;
         let matrix = match &self.matrix {
             None => None,
             Some(m) if std::path::Path::new(m).is_file() => Some(read_matrix_json(std::path::Path::new(m))?),
@@ -59,8 +56,7 @@ impl ConvertCommand {
             ply_layout: if self.ply_layout == "lineset" { PlyLayout::LineSet } else { PlyLayout::Hairutil },
             ply_encoding: if self.ascii { PlyEncoding::Ascii } else { PlyEncoding::BinaryLittleEndian },
         };
-        let written = write_strands(&self.output, &hair, &wopts)
-            .with_context(|| format!("writing strands to {}", self.output.display()))?;
+        let written = write_strands(&self.output, &hair, &wopts)?;
         println!(
             "{} ({}) → {} ({}): {} strands, {} points{}",
             self.input.display(),

@@ -2,10 +2,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use hairtool_dataset::Split;
 use hairtool_doae::run::{parse_split, run_eval, EvalRun};
 use hairtool_doae::{EvalOptions, EvalPoints, Predictor};
+use tracing::info;
 
 use super::BackendArgs;
 
@@ -48,6 +48,10 @@ pub struct EvalCommand {
     /// Output folder (default: the checkpoint folder).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Print the report as one JSON object on stdout (the eval-<split>.json written) instead of
+    /// its Markdown table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// What `hairtool eval` scores.
@@ -89,9 +93,14 @@ impl EvalCommand {
             },
             out: self.out.clone(),
         };
-        let (report, json, md) = run_eval(&run).with_context(|| format!("evaluating {}", self.checkpoint.display()))?;
-        print!("{}", report.to_markdown());
-        println!("\nwritten: {} and {}", json.display(), md.display());
+        let (report, json, md) = run_eval(&run)?;
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            info!("written: {} and {}", json.display(), md.display());
+        } else {
+            print!("{}", report.to_markdown());
+            println!("\nwritten: {} and {}", json.display(), md.display());
+        }
         Ok(())
     }
 }

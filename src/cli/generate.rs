@@ -90,12 +90,11 @@ impl GenerateCommand {
 
 /// Roots from a point file (its vertices), `n` of them; see [`roots_from_points`].
 fn roots_from_file(path: &Path, n: usize, seed: u64, collider: &dyn Collider) -> anyhow::Result<Roots> {
-    let points = read_mesh(path).with_context(|| format!("reading roots from {}", path.display()))?.vertices;
+    let points = read_mesh(path).context("reading the roots")?.vertices;
     roots_from_points(&points, n, seed, collider).map_err(|e| anyhow::anyhow!("{e}, in {}", path.display()))
 }
 
 fn write(path: &Path, hair: &Hairstyle) -> anyhow::Result<()> {
-    write_strands(path, hair, &WriteOptions::default())
-        .with_context(|| format!("writing strands to {}", path.display()))?;
+    write_strands(path, hair, &WriteOptions::default())?;
     Ok(())
 }

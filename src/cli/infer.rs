@@ -4,9 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use hairtool_geometry::bust_file::load_bust;
+use hairtool_infer::fit::FitError;
 use hairtool_reconstruct::{
     write_outputs, FitMode, InferConfig, InputFiles, OutputOptions, Reconstructor, TrainedModel,
 };
+use tracing::{info, warn};
 
 use super::BackendArgs;
 
@@ -76,9 +78,10 @@ pub struct InferCommand {
     /// correct field.
     #[arg(long)]
     pub oracle_strands: Option<PathBuf>,
-    /// No progress display.
+    /// Print the report as one JSON object on stdout (the report.json written) instead of a
+    /// summary line.
     #[arg(long)]
-    pub quiet: bool,
+    pub json: bool,
     #[command(flatten)]
     pub backend: BackendArgs,
 }
@@ -118,21 +121,43 @@ impl InferCommand {
         let inputs = files.load()?;
         let bust = load_bust(self.bust.as_deref())?;
         let model = match &self.checkpoint {
-            Some(c) => TrainedModel::load(c, &device)
-                .with_context(|| format!("loading the model of --checkpoint {}", c.display()))?,
+            Some(c) => TrainedModel::load(c, &device).context("loading the model of --checkpoint")?,
             // The oracle decodes nothing: a tiny untrained model stands in.
             None => TrainedModel::untrained(hairtool_doae::DoaeConfig::tiny(), &device, 0),
         };
         let preview_px = config.preview_px;
         let reconstructor = Reconstructor::new(model, &device, bust, config)?
-            .with_progress(!self.quiet)
+            .with_progress(!super::log::quiet())
             .with_bust_path(self.bust.clone());
-        let result = reconstructor.run(&inputs).with_context(|| format!("reconstructing {}", self.mesh.display()))?;
+        let result = reconstructor.run(&inputs).map_err(|e| {
+            let e = anyhow::Error::new(e);
+            // The library says what to try; the flags that do it are the command line's.
+            let hint = e.chain().find_map(|c| match c.downcast_ref::<FitError>() {
+                Some(FitError::PoorFit { .. }) => Some(
+                    "pass --landmarks FILE for the coarse alignment, or --fit none if the mesh is already in the \
+                     bust frame",
+                ),
+                _ => None,
+            });
+            let e = e.context(format!("reconstructing {}", self.mesh.display()));
+            match hint {
+                Some(h) => anyhow::anyhow!("{}\nhint: {h}", super::error_chain(&e)),
+                None => e,
+            }
+        })?;
         let report = write_outputs(
             &self.out,
             &result,
             &OutputOptions { labels: &inputs.labels, bust: reconstructor.bust(), preview_px },
         )?;
+        for w in &report.warnings {
+            warn!("{w}");
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            info!("written: {}", self.out.join("report.json").display());
+            return Ok(());
+        }
         let a = &report.image_agreement;
         println!(
             "{} strands; IoU {:.3}, orientation error {} (Table 2, input view); {:.1} s",
@@ -141,9 +166,6 @@ impl InferCommand {
             a.orientation_error_deg.map(|e| format!("{e:.1}°")).unwrap_or_else(|| "–".into()),
             report.total_seconds
         );
-        for w in &report.warnings {
-            println!("warning: {w}");
-        }
         println!("written: {}", self.out.join("report.json").display());
         Ok(())
     }

@@ -2,8 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use hairtool_strands::formats::{read_strands, NonFinitePolicy, ReadOptions};
+use hairtool_strands::formats::{NonFinitePolicy, ReadOptions};
 use hairtool_strands::stats::HairStats;
 use hairtool_strands::tags::style_tags;
 
@@ -26,8 +25,7 @@ impl InfoCommand {
         let opts = ReadOptions {
             non_finite: if self.drop_non_finite { NonFinitePolicy::Drop } else { NonFinitePolicy::Error },
         };
-        let (hair, report) =
-            read_strands(&self.file, &opts).with_context(|| format!("reading strands from {}", self.file.display()))?;
+        let (hair, report) = super::read_strands_or_hint(&self.file, &opts)?;
         let stats = HairStats::compute(&hair);
         // Style thresholds are in metres: tag a copy scaled by the guessed unit.
         let metres_per_unit = stats.unit_guess.metres_per_unit().unwrap_or(1.0);

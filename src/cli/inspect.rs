@@ -34,7 +34,7 @@ fn v3(p: &[f32]) -> Vec3 {
 
 impl InspectCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        let t = read_tuple(&self.file, Parts::ALL).with_context(|| format!("reading tuple {}", self.file.display()))?;
+        let t = read_tuple(&self.file, Parts::ALL)?;
         print_counts(&t);
         // Timings live beside tuples/ in timings/NAME.json.
         let timings = self

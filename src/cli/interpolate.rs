@@ -11,7 +11,7 @@ use hairtool_render::png::save_rgb_png;
 use hairtool_strands::frames::{FramePreset, FrameSpec};
 use hairtool_strands::{read_strands, write_strands, ReadOptions, WriteOptions};
 use hairtool_synth::pipeline::clean;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 
 use super::BackendArgs;
 
@@ -59,13 +59,11 @@ impl InterpolateCommand {
         std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
         let bust = load_bust(self.bust.as_deref())?;
         let device = self.backend.device()?;
-        let trained = TrainedModel::load(&self.checkpoint, &device)
-            .with_context(|| format!("loading the model of --checkpoint {}", self.checkpoint.display()))?;
+        let trained = TrainedModel::load(&self.checkpoint, &device).context("loading the model of --checkpoint")?;
         let frame = FrameSpec::preset(self.frame);
         let mut hairs = Vec::new();
         for path in [&self.a, &self.b] {
-            let (mut hair, _) =
-                read_strands(path, &ReadOptions::default()).with_context(|| format!("reading {}", path.display()))?;
+            let (mut hair, _) = read_strands(path, &ReadOptions::default())?;
             frame.apply(&mut hair).with_context(|| format!("moving {} into the bust frame", path.display()))?;
             clean(&mut hair);
             if hair.is_empty() {
@@ -74,7 +72,7 @@ impl InterpolateCommand {
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             hairs.push((hair, name));
         }
-        let bar = ProgressBar::new(self.steps as u64);
+        let bar = super::log::progress_bar(self.steps as u64);
         if let Ok(s) = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}") {
             bar.set_style(s.progress_chars("=> "));
         }
@@ -87,8 +85,7 @@ impl InterpolateCommand {
         bar.finish();
         for (k, hair) in blends.iter().enumerate() {
             let path = self.out.join(format!("step_{k:02}.data"));
-            write_strands(&path, hair, &WriteOptions::default())
-                .with_context(|| format!("writing {}", path.display()))?;
+            write_strands(&path, hair, &WriteOptions::default())?;
         }
         let path = self.out.join("interpolation.png");
         save_rgb_png(&path, &filmstrip(&blends, &bust, 320)?)?;

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use hairtool_geometry::mesh_io::{read_mesh, write_mesh};
 use hairtool_geometry::topology::{orient_outward, TopologyReport};
 use hairtool_geometry::weld::{weld, WeldTolerance};
@@ -26,7 +25,7 @@ pub struct MeshCommand {
 
 impl MeshCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        let mut mesh = read_mesh(&self.file).with_context(|| format!("reading mesh {}", self.file.display()))?;
+        let mut mesh = read_mesh(&self.file)?;
         let records = mesh.vertices.len();
         let welded = (!self.no_weld).then(|| weld(&mut mesh, WeldTolerance::default()));
         let report = TopologyReport::of(&mesh);
@@ -53,7 +52,7 @@ impl MeshCommand {
             if report.is_closed() {
                 orient_outward(&mut mesh);
             }
-            write_mesh(out, &mesh).with_context(|| format!("writing mesh {}", out.display()))?;
+            write_mesh(out, &mesh)?;
         }
         Ok(())
     }

@@ -12,23 +12,78 @@ mod infer;
 mod info;
 mod inspect;
 mod interpolate;
+pub mod log;
 mod mesh;
 mod render;
 mod report;
 mod synth;
 mod train;
 
-use clap::{Parser, Subcommand};
+use std::path::Path;
+
+use clap::{CommandFactory, Parser, Subcommand};
+use hairtool_strands::formats::{read_strands, FormatError, ReadOptions, ReadReport};
+use hairtool_strands::Hairstyle;
 
 /// Strand-based hair modelling: dataset formats, procedural hair, rendering, and the HairLRM
 /// pipeline (synthesis, DOAE training, inference).
 ///
 /// Lengths are metres in the USC-HairSalon bust frame (y up, face towards +z).
+///
+/// Exit status: 0 success, 1 error, 2 usage error, 3 partial failure (some hairstyles of
+/// `synth` failed, `manifest --check` found bad tuples).
 #[derive(Debug, Parser)]
 #[command(name = "hairtool", version, about, long_about = None)]
 pub struct Cli {
+    #[command(flatten)]
+    pub verbosity: log::Verbosity,
     #[command(subcommand)]
     pub command: Command,
+}
+
+/// The exit status of a run that did its work but not all of it (see [`PartialFailure`]).
+pub const EXIT_PARTIAL: u8 = 3;
+
+/// The error of a command that did what it could and wrote its results, but some items failed
+/// (listed before it on stderr): `main` exits with [`EXIT_PARTIAL`] instead of 1, so that a
+/// script can tell "3 of 50 000 hairstyles failed" from "you called me wrong" (2) or "nothing
+/// was done" (1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct PartialFailure(pub String);
+
+/// The exit status for an error: [`EXIT_PARTIAL`] for a [`PartialFailure`] anywhere in the chain,
+/// else 1.
+pub fn exit_status(err: &anyhow::Error) -> u8 {
+    if err.chain().any(|c| c.is::<PartialFailure>()) {
+        EXIT_PARTIAL
+    } else {
+        1
+    }
+}
+
+/// Reads a strand file for a command with `--drop-non-finite`: a strand with a non-finite
+/// coordinate gets that flag as the hint.
+pub fn read_strands_or_hint(path: &Path, opts: &ReadOptions) -> anyhow::Result<(Hairstyle, ReadReport)> {
+    read_strands(path, opts).map_err(|e| match e {
+        FormatError::NonFinite { .. } => anyhow::anyhow!("{e}; pass --drop-non-finite to drop such strands"),
+        e => anyhow::Error::new(e),
+    })
+}
+
+/// Print a shell completion script on stdout, e.g. `hairtool completions bash >
+/// ~/.local/share/bash-completion/completions/hairtool` (see the README for zsh and fish).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompletionsCommand {
+    /// bash, zsh, fish, elvish or powershell.
+    pub shell: clap_complete::Shell,
+}
+
+impl CompletionsCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        clap_complete::generate(self.shell, &mut Cli::command(), "hairtool", &mut std::io::stdout());
+        Ok(())
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -49,6 +104,7 @@ pub enum Command {
     Compare(compare::CompareCommand),
     Interpolate(interpolate::InterpolateCommand),
     Demo(demo::DemoCommand),
+    Completions(CompletionsCommand),
 }
 
 impl Command {
@@ -80,6 +136,7 @@ impl Command {
             Command::Compare(c) => c.run(),
             Command::Interpolate(c) => c.run(),
             Command::Demo(c) => c.run(),
+            Command::Completions(c) => c.run(),
         }
     }
 }
@@ -131,4 +188,22 @@ pub fn error_chain(err: &anyhow::Error) -> String {
         out.push_str(&text);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        // clap checks these only in debug builds; the tests run optimised.
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn a_partial_failure_exits_3_through_context() {
+        let e = anyhow::Error::new(PartialFailure("2 of 5 failed".into())).context("`hairtool synth`");
+        assert_eq!(exit_status(&e), EXIT_PARTIAL);
+        assert_eq!(exit_status(&anyhow::anyhow!("no such file")), 1);
+    }
 }

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use hairtool_render::png::save_rgb_png;
 use hairtool_render::{
     render_gallery, render_orientation_map, Camera, ColorMode, Gallery, Lens, RenderStyle, StrandMapAxes, View,
@@ -58,8 +58,7 @@ pub struct RenderCommand {
 
 impl RenderCommand {
     pub fn run(&self) -> anyhow::Result<()> {
-        let (hair, _) = read_strands(&self.file, &ReadOptions { non_finite: NonFinitePolicy::Drop })
-            .with_context(|| format!("reading strands from {}", self.file.display()))?;
+        let (hair, _) = read_strands(&self.file, &ReadOptions { non_finite: NonFinitePolicy::Drop })?;
         let bust = if self.no_bust { None } else { Some(load_bust(self.bust.as_deref())?) };
         let style = RenderStyle {
             color_mode: match self.color.as_str() {
@@ -71,7 +70,7 @@ impl RenderCommand {
             ..RenderStyle::default()
         };
         if let Some(cam_path) = &self.camera {
-            let camera = Camera::load(cam_path).with_context(|| format!("reading camera {}", cam_path.display()))?;
+            let camera = Camera::load(cam_path)?;
             let img = hairtool_render::render_view(Some(&hair), bust.as_ref(), &camera, &style)?;
             save_rgb_png(&self.output, &img)?;
             if self.strand_map.is_some() || self.mask.is_some() {

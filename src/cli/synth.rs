@@ -6,15 +6,18 @@ use anyhow::{bail, Context};
 use hairtool_synth::inputs::{collect_inputs, shard};
 use hairtool_synth::run::{merge_manifests, run, RunOptions};
 use hairtool_synth::SynthConfig;
+use tracing::{info, warn};
 
 use hairtool_geometry::bust_file::load_bust;
+
+use super::PartialFailure;
 
 /// Turn strand hairstyles into training tuples (SPEC section 2): hair mesh ∪ bust, salient and
 /// uniform clouds, supervision queries with signed distance and orientation bins; one HDF5 file
 /// per hairstyle in OUT/tuples/, a manifest in OUT/manifest.json.
 ///
 /// Reruns skip finished tuples (resume after a kill); outputs appear atomically; a hairstyle
-/// that fails is reported and the rest go on (exit status 2 when some failed).
+/// that fails is reported and the rest go on (exit status 3 when some failed).
 #[derive(Debug, Clone, clap::Args)]
 pub struct SynthCommand {
     /// Strand files, folders (searched recursively for .data .hair .bin .ply .obj .npz) or list
@@ -43,6 +46,10 @@ pub struct SynthCommand {
     /// Override the config's frame preset (usc, difflocks, ct2hair, mm, cm).
     #[arg(long)]
     pub frame: Option<String>,
+    /// Print the run summary as one JSON object on stdout (counts, tuples written, failures
+    /// with their reasons, the manifest's path) instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -74,7 +81,7 @@ impl SynthCommand {
         }
         let mine = shard(all.clone(), self.shard.0, self.shard.1);
         let bust = load_bust(self.bust.as_deref())?;
-        eprintln!(
+        info!(
             "synth: {} hairstyles found, {} in shard {}/{}, output {}",
             all.len(),
             mine.len(),
@@ -82,28 +89,39 @@ impl SynthCommand {
             self.shard.1,
             self.out.display()
         );
-        let opts = RunOptions { out: self.out.clone(), shard: self.shard, jobs: self.jobs, progress: true };
+        let progress = super::log::progress_bar(0);
+        let opts = RunOptions { out: self.out.clone(), shard: self.shard, jobs: self.jobs, progress };
         let summary = run(&mine, bust, &cfg, &opts).context("synthesis run")?;
-        println!(
-            "synth: {} written, {} already there, {} failed in {:.1} s; manifest {}",
-            summary.written.len(),
-            summary.skipped_existing,
-            summary.failed.len(),
-            summary.seconds,
-            summary.manifest.display()
-        );
         if !summary.removed_temporaries.is_empty() {
-            println!(
+            info!(
                 "synth: removed {} temporary files of killed runs from {}",
                 summary.removed_temporaries.len(),
                 self.out.join("tuples").display()
             );
         }
         for f in &summary.failed {
-            println!("  failed {}: {}", f.name, f.reason);
+            warn!("failed {}: {}", f.name, f.reason);
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        } else {
+            println!(
+                "synth: {} written, {} already there, {} failed in {:.1} s; manifest {}",
+                summary.written.len(),
+                summary.skipped_existing,
+                summary.failed.len(),
+                summary.seconds,
+                summary.manifest.display()
+            );
         }
         if !summary.failed.is_empty() {
-            std::process::exit(2);
+            return Err(PartialFailure(format!(
+                "{} of {} hairstyles failed (listed above and in {})",
+                summary.failed.len(),
+                mine.len(),
+                self.out.join("failures").display()
+            ))
+            .into());
         }
         Ok(())
     }
@@ -119,7 +137,7 @@ pub struct ManifestCommand {
     /// Check the dataset in each folder instead of merging: every tuple listed in its
     /// manifest.json is opened and its header, shapes and layout checked (what `hairtool
     /// train` checks before its first step); every bad file is listed with its reason, and the
-    /// exit status is 2 when there is one.
+    /// exit status is 3 when there is one.
     #[arg(long)]
     pub check: bool,
 }
@@ -146,12 +164,12 @@ impl ManifestCommand {
     fn check(&self) -> anyhow::Result<()> {
         let mut bad_total = 0;
         for dir in &self.dirs {
-            let bar = indicatif::ProgressBar::new(0);
+            let bar = super::log::progress_bar(0);
             let (good, bad) = hairtool_dataset::index_dataset(dir, None, &|done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
             })
-            .with_context(|| format!("checking the dataset in {}", dir.display()))?;
+            .context("checking the dataset")?;
             bar.finish_and_clear();
             println!("{}: {} tuples, {} good, {} bad", dir.display(), good.len() + bad.len(), good.len(), bad.len());
             for b in &bad {
@@ -160,7 +178,11 @@ impl ManifestCommand {
             bad_total += bad.len();
         }
         if bad_total > 0 {
-            std::process::exit(2);
+            return Err(PartialFailure(format!(
+                "{bad_total} bad tuples (listed above); rerunning `hairtool synth` with the same inputs and --out \
+                 makes them again (tuples of older layouts included)"
+            ))
+            .into());
         }
         Ok(())
     }

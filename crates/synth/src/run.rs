@@ -39,11 +39,15 @@ pub struct RunOptions {
     pub shard: (usize, usize),
     /// Hairstyles processed at the same time (each one also uses every core inside).
     pub jobs: usize,
-    pub progress: bool,
+    /// The bar the run advances, one step per hairstyle (`ProgressBar::hidden()` for none). The
+    /// caller makes it, so that it can share the terminal with its other output.
+    pub progress: ProgressBar,
 }
 
-/// What a run did.
+/// What a run did. Its JSON adds the counts (`written_count`, `failed_count`,
+/// `removed_temporaries_count`) to the fields, for readers that want the figures only.
 #[derive(Debug, Clone, Default, serde::Serialize)]
+#[serde(into = "RunSummaryJson")]
 pub struct RunSummary {
     pub written: Vec<String>,
     pub skipped_existing: usize,
@@ -54,6 +58,36 @@ pub struct RunSummary {
     pub removed_temporaries: Vec<PathBuf>,
 }
 
+/// [`RunSummary`] as JSON: its fields and their counts.
+#[derive(serde::Serialize)]
+struct RunSummaryJson {
+    written_count: usize,
+    skipped_existing: usize,
+    failed_count: usize,
+    removed_temporaries_count: usize,
+    seconds: f64,
+    manifest: PathBuf,
+    written: Vec<String>,
+    failed: Vec<Failure>,
+    removed_temporaries: Vec<PathBuf>,
+}
+
+impl From<RunSummary> for RunSummaryJson {
+    fn from(s: RunSummary) -> Self {
+        RunSummaryJson {
+            written_count: s.written.len(),
+            skipped_existing: s.skipped_existing,
+            failed_count: s.failed.len(),
+            removed_temporaries_count: s.removed_temporaries.len(),
+            seconds: s.seconds,
+            manifest: s.manifest,
+            written: s.written,
+            failed: s.failed,
+            removed_temporaries: s.removed_temporaries,
+        }
+    }
+}
+
 /// One hairstyle that failed, and why.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Failure {
@@ -62,16 +96,17 @@ pub struct Failure {
     pub reason: String,
 }
 
-/// Errors that stop the whole run (a single hairstyle's failure does not).
+/// Errors that stop the whole run (a single hairstyle's failure does not). Causes are printed in
+/// the message and are not also the `source`.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("{what}: {source}, in {path}")]
-    Io { what: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("{what}: {cause}, in {path}")]
+    Io { what: &'static str, cause: std::io::Error, path: PathBuf },
     #[error("preparing the bust: {0}")]
     Bust(String),
     #[error("frame preset {0:?} is unknown (usc, difflocks, ct2hair, mm, cm)")]
     Frame(String),
-    #[error("{0}")]
+    #[error(transparent)]
     Dataset(#[from] hairtool_dataset::DatasetError),
 }
 
@@ -90,9 +125,9 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     let preset: FramePreset = cfg.frame.parse().map_err(|_| RunError::Frame(cfg.frame.clone()))?;
     for sub in ["tuples", "manifests", "failures"] {
         let d = opts.out.join(sub);
-        std::fs::create_dir_all(&d).map_err(|source| RunError::Io {
+        std::fs::create_dir_all(&d).map_err(|cause| RunError::Io {
             what: "creating the output folder",
-            source,
+            cause,
             path: d,
         })?;
     }
@@ -116,7 +151,8 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     };
     let first = Mutex::new(first);
 
-    let bar = if opts.progress { ProgressBar::new(todo.len() as u64) } else { ProgressBar::hidden() };
+    let bar = opts.progress.clone();
+    bar.set_length(todo.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -162,9 +198,9 @@ pub fn run(inputs: &[Input], bust: Mesh, cfg: &SynthConfig, opts: &RunOptions) -
     manifest.save(&mpath)?;
     let fpath = shard_file(&opts.out, "failures", opts.shard);
     let ftext = serde_json::to_string_pretty(&failed).unwrap_or_default();
-    std::fs::write(&fpath, ftext).map_err(|source| RunError::Io {
+    std::fs::write(&fpath, ftext).map_err(|cause| RunError::Io {
         what: "writing the failure list",
-        source,
+        cause,
         path: fpath,
     })?;
     let merged = if opts.shard.1 == 1 {
@@ -286,9 +322,9 @@ pub fn merge_manifests(dirs: &[PathBuf]) -> Result<(PathBuf, Manifest), RunError
     let mut merged = Manifest { hairtool_version: env!("CARGO_PKG_VERSION").to_string(), ..Manifest::default() };
     for d in dirs {
         let mdir = d.join("manifests");
-        let rd = std::fs::read_dir(&mdir).map_err(|source| RunError::Io {
+        let rd = std::fs::read_dir(&mdir).map_err(|cause| RunError::Io {
             what: "listing shard manifests",
-            source,
+            cause,
             path: mdir.clone(),
         })?;
         let mut files: Vec<PathBuf> = rd
@@ -347,7 +383,7 @@ mod tests {
             faces: vec![[0, 1, 2]],
         };
         let out = dir.path().join("out");
-        let opts = RunOptions { out: out.clone(), shard: (0, 1), jobs: 2, progress: false };
+        let opts = RunOptions { out: out.clone(), shard: (0, 1), jobs: 2, progress: ProgressBar::hidden() };
         let inputs = vec![Input { name: "h".into(), path: file }];
         let err = run(&inputs, bust, &SynthConfig::default(), &opts).unwrap_err().to_string();
         assert!(err.starts_with("preparing the bust"), "{err}");

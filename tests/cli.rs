@@ -236,6 +236,18 @@ fn global_verbosity_flags_go_before_or_after_the_command() {
         assert!(String::from_utf8_lossy(&out.stdout).contains("strands"));
     }
     assert_eq!(hairtool(&["-q", "-v", "info", s(&hair)]).status.code(), Some(2), "-q and -v conflict");
+    // RUST_LOG adds to the defaults: naming another crate keeps hairtool's error line.
+    let missing = dir.path().join("missing.data");
+    let with_log = |filter: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_hairtool"))
+            .args(["info", s(&missing)])
+            .env("RUST_LOG", filter)
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    assert!(with_log("burn=debug").starts_with("error: "), "{}", with_log("burn=debug"));
+    assert_eq!(with_log("off,hairtool=off"), "");
     // -q keeps the results and drops the info lines.
     let collection = dir.path().join("c");
     let out = hairtool(&["-q", "collection", "--count", "1", "--strands", "10", "--out", s(&collection)]);

@@ -23,8 +23,8 @@ use tracing_subscriber::EnvFilter;
 #[derive(Debug, Clone, Copy, Default, clap::Args)]
 pub struct Verbosity {
     /// More log lines: -v shows the debug lines of hairtool and the info lines of the libraries
-    /// (burn, cubecl), -vv every debug line, -vvv every trace line. RUST_LOG, when set, wins
-    /// (e.g. RUST_LOG=hairtool=debug,burn=info).
+    /// (burn, cubecl), -vv every debug line, -vvv every trace line. RUST_LOG adds directives
+    /// that win for what they name (e.g. RUST_LOG=burn=debug, or RUST_LOG=off,hairtool=off).
     #[arg(short, long, global = true, action = clap::ArgAction::Count, conflicts_with = "quiet")]
     pub verbose: u8,
     /// No progress bars and no info lines: only warnings, errors and the command's results.
@@ -75,10 +75,14 @@ pub fn progress_bar(len: u64) -> ProgressBar {
 pub fn init(v: Verbosity) {
     QUIET.store(v.quiet, Ordering::Relaxed);
     VERBOSE.store(v.verbose >= 2, Ordering::Relaxed);
-    let filter = match std::env::var("RUST_LOG") {
-        Ok(s) if !s.trim().is_empty() => EnvFilter::builder().parse_lossy(s),
-        _ => EnvFilter::new(v.default_filter()),
+    // RUST_LOG comes after the defaults: a later directive for the same target replaces the
+    // earlier, so `RUST_LOG=burn=debug` adds burn's lines and keeps hairtool's (an EnvFilter of
+    // RUST_LOG alone would drop every target it does not name, errors included).
+    let directives = match std::env::var("RUST_LOG") {
+        Ok(s) if !s.trim().is_empty() => format!("{},{s}", v.default_filter()),
+        _ => v.default_filter().to_string(),
     };
+    let filter = EnvFilter::builder().parse_lossy(directives);
     let subscriber =
         tracing_subscriber::fmt().with_env_filter(filter).event_format(CliFormat).with_writer(StderrLines).finish();
     // Fails only if a subscriber is already installed (a second call): keep that one.

@@ -322,3 +322,23 @@ fn a_non_finite_coordinate_gets_the_flag_that_drops_it() {
     assert!(err.contains("non-finite") && err.contains("--drop-non-finite"), "{err}");
     ok(&["info", s(&path), "--drop-non-finite"]);
 }
+
+/// resample, subsample and filter: counts exact, reports as JSON, bad bounds refused.
+#[test]
+fn dataset_verbs_resample_subsample_and_filter() {
+    let Some(f) = fixture("hairutil/Bangs_100.data") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.data");
+    let report = |text: String| -> hairtool_strands::edit::EditReport { serde_json::from_str(&text).unwrap() };
+    let r = report(ok(&["resample", s(&f), s(&out), "--points", "32", "--json"]));
+    assert_eq!((r.strands_in, r.strands_out, r.points_out), (100, 100, 3200));
+    let v: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", s(&out)])).unwrap();
+    assert_eq!(v["points"], 3200);
+    let r = report(ok(&["subsample", s(&f), s(&out), "--strands", "40", "--seed", "3", "--json"]));
+    assert_eq!((r.strands_out, r.strands_dropped), (40, 60));
+    let r = report(ok(&["filter", s(&f), s(&out), "--min-points", "12", "--json"]));
+    assert_eq!(r.strands_out + r.strands_dropped, 100);
+    let bad = hairtool(&["filter", s(&f), s(&out), "--min-points", "5", "--max-points", "2"]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("bounds are crossed"));
+}

@@ -6,6 +6,7 @@ mod collection;
 mod compare;
 mod convert;
 mod demo;
+mod edit;
 mod eval;
 mod generate;
 mod infer;
@@ -90,6 +91,9 @@ impl CompletionsCommand {
 pub enum Command {
     Info(info::InfoCommand),
     Convert(convert::ConvertCommand),
+    Resample(edit::ResampleCommand),
+    Subsample(edit::SubsampleCommand),
+    Filter(edit::FilterCommand),
     Generate(generate::GenerateCommand),
     Collection(collection::CollectionCommand),
     Render(render::RenderCommand),
@@ -122,6 +126,9 @@ impl Command {
         match self {
             Command::Info(c) => c.run(),
             Command::Convert(c) => c.run(),
+            Command::Resample(c) => c.run(),
+            Command::Subsample(c) => c.run(),
+            Command::Filter(c) => c.run(),
             Command::Generate(c) => c.run(),
             Command::Collection(c) => c.run(),
             Command::Render(c) => c.run(),

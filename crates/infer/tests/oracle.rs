@@ -109,11 +109,12 @@ fn helix_of(points: &[Vec3]) -> Option<(f32, f32)> {
         if m[c][c].abs() < 1e-18 {
             return None;
         }
-        for r in 0..3 {
+        let pivot_row = m[c];
+        for (r, row) in m.iter_mut().enumerate() {
             if r != c {
-                let f = m[r][c] / m[c][c];
-                for k in c..4 {
-                    m[r][k] -= f * m[c][k];
+                let f = row[c] / pivot_row[c];
+                for (x, p) in row.iter_mut().zip(pivot_row).skip(c) {
+                    *x -= f * p;
                 }
             }
         }

@@ -3,10 +3,12 @@
 //! A [`Hairstyle`] is a set of polylines (strands) in metres, each running root → tip, stored
 //! flat: all points in one array and one offset per strand. Readers and writers for the formats
 //! of the public hair datasets live in [`formats`]; [`stats`] summarises a hairstyle, [`frames`]
-//! moves it between dataset frames, and [`tags`] labels its style (curliness, length).
+//! moves it between dataset frames, [`tags`] labels its style (curliness, length), and [`edit`]
+//! resamples, subsamples and filters its strands.
 
 pub mod atomic;
 pub mod bytes;
+pub mod edit;
 pub mod fixtures;
 pub mod formats;
 pub mod frames;

@@ -12,7 +12,7 @@ SHARED=${SHARED:-../shared}
 if [ -d "$SHARED/checks" ]; then
   PY=$(./scripts/checks-venv.sh)
   fails=0; total=0
-  for c in ${CHECKS:-02-formats 02-badinput 02-generate 03-synth 07-read-per-sample}; do
+  for c in ${CHECKS:-02-formats 02-badinput 02-generate 03-synth 07-read-per-sample 11-conventions}; do
     total=$((total+1))
     echo "== acceptance check $c"
     if HAIRTOOL="${CARGO_TARGET_DIR:-target}/release/hairtool" PYTHON="$PY" SHARED="$SHARED" bash "$SHARED/checks/$c.sh"; then :; else fails=$((fails+1)); echo "!! $c failed"; fi

@@ -613,7 +613,14 @@ fn guides(
     let mut covered = vec![false; roots.len()];
     let step_m = cfg.step_mm / 1000.0;
     let lines = LineField { field, orientation: ms_orient };
-    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m, gap_m: cfg.max_gap_mm / 1000.0 };
+    let tracer = Tracer {
+        lines,
+        bust_sdf,
+        step_m,
+        min_dot: cfg.min_dot,
+        glide_m: 0.5 * field.grid.cell_m,
+        gap_m: cfg.max_gap_mm / 1000.0,
+    };
     let t = Instant::now();
 
     // Segment tracing.
@@ -856,7 +863,14 @@ pub fn extract_strands(
 
     let t = Instant::now();
     let lines = LineField { field, orientation: &field.orientation };
-    let tracer = Tracer { lines, bust_sdf, step_m, min_dot: cfg.min_dot, glide_m: 0.5 * field.grid.cell_m, gap_m: cfg.max_gap_mm / 1000.0 };
+    let tracer = Tracer {
+        lines,
+        bust_sdf,
+        step_m,
+        min_dot: cfg.min_dot,
+        glide_m: 0.5 * field.grid.cell_m,
+        gap_m: cfg.max_gap_mm / 1000.0,
+    };
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);
     let extra: Vec<Option<(Vec<Vec3>, StopReason)>> = roots

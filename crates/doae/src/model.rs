@@ -58,7 +58,8 @@ impl Attention {
         let h = self.heads;
         let q = self.query.forward(queries); // [batch, nq, width]
         let kv = self.key_value.forward(context); // [batch, nk, 2·width]: keys, then values
-                                                  // Fused on flex, else chunked over the queries: no score matrix kept for the backward.
+
+        // Fused on flex, else chunked over the queries: no score matrix kept for the backward.
         self.out.forward(crate::attention::multi_head(&q, &kv, h))
     }
 }

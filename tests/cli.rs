@@ -342,3 +342,19 @@ fn dataset_verbs_resample_subsample_and_filter() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("bounds are crossed"));
 }
+
+/// clean: hair moved 3 cm into the procedural bust comes out with its points pushed out.
+#[test]
+fn clean_pushes_penetrating_points_out_of_the_bust() {
+    let dir = tempfile::tempdir().unwrap();
+    let (hair, sunk, out) = (dir.path().join("h.data"), dir.path().join("sunk.data"), dir.path().join("c.data"));
+    ok(&["generate", "--style", "straight", "--strands", "200", "--seed", "1", "-o", s(&hair)]);
+    ok(&["convert", s(&hair), s(&sunk), "--matrix", "1 0 0 0  0 1 0 -0.03  0 0 1 0  0 0 0 1"]);
+    let text = ok(&["clean", s(&sunk), s(&out), "--off-scalp", "reroot", "--json"]);
+    let r: hairtool_geometry::clean::CleanReport = serde_json::from_str(&text).unwrap();
+    assert!(r.points_moved > 1000 && r.max_depth_mm > 10.0, "{r:?}");
+    assert_eq!(r.strands_in, 200);
+    let again: hairtool_geometry::clean::CleanReport =
+        serde_json::from_str(&ok(&["clean", s(&out), s(&dir.path().join("d.data")), "--json"])).unwrap();
+    assert!(again.max_depth_mm < 0.5, "cleaned hair is clean: {again:?}");
+}

@@ -137,3 +137,62 @@ impl FilterCommand {
         finish("filter", &self.output, &out, &report, self.json)
     }
 }
+
+/// Clean strands against a bust: points inside it pushed out along the direction to its
+/// surface to --margin-mm outside, roots inside it moved onto it, strands rooted farther than
+/// --max-root-distance-mm from it dropped (or re-rooted with --off-scalp reroot), strands with
+/// fewer than 2 points, a non-finite point or under --min-length-mm dropped.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CleanCommand {
+    pub input: PathBuf,
+    pub output: PathBuf,
+    /// The bust (OBJ/PLY/STL, closed; default: the procedural bust).
+    #[arg(long)]
+    pub bust: Option<PathBuf>,
+    #[arg(long, default_value_t = 1.0)]
+    pub margin_mm: f32,
+    #[arg(long, default_value_t = 10.0)]
+    pub max_root_distance_mm: f32,
+    /// drop or reroot.
+    #[arg(long, default_value = "drop")]
+    pub off_scalp: hairtool_geometry::clean::OffScalp,
+    #[arg(long, default_value_t = 1.0)]
+    pub min_length_mm: f32,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl CleanCommand {
+    pub fn run(&self) -> anyhow::Result<()> {
+        use hairtool_geometry::clean::{clean_strands, CleanConfig};
+        let hair = read(&self.input)?;
+        let bust = hairtool_geometry::bust_file::load_bust(self.bust.as_deref())?;
+        let sdf = hairtool_geometry::sdf::MeshSdf::new(&bust).context("indexing the bust")?;
+        let cfg = CleanConfig {
+            margin_mm: self.margin_mm,
+            max_root_distance_mm: self.max_root_distance_mm,
+            off_scalp: self.off_scalp,
+            min_length_mm: self.min_length_mm,
+        };
+        let (out, r) = clean_strands(&hair, &sdf, &cfg);
+        write_strands(&self.output, &out, &WriteOptions::default())?;
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&r)?);
+        } else {
+            println!(
+                "clean: {} → {} strands ({} degenerate and {} off the scalp dropped, {} re-rooted); {} points moved out \
+                 of the bust (deepest {:.1} mm); written {}",
+                r.strands_in,
+                r.strands_out,
+                r.dropped_degenerate,
+                r.dropped_off_scalp,
+                r.rerooted,
+                r.points_moved,
+                r.max_depth_mm,
+                self.output.display()
+            );
+        }
+        Ok(())
+    }
+}

@@ -3,6 +3,7 @@
 pub mod boolean;
 pub mod bust;
 pub mod bust_file;
+pub mod clean;
 pub mod closest;
 pub mod grid;
 pub mod marching_cubes;

@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use hairtool_doae::OptimiseConfig;
+use hairtool_geometry::clean::CleanConfig;
 use hairtool_infer::correct::CorrectionConfig;
 use hairtool_infer::extract::ExtractConfig;
 use hairtool_infer::fit::FitConfig;
@@ -73,6 +74,9 @@ pub struct InferConfig {
     pub refine: bool,
     /// Synthesis of the encoder input in the refinement (steps 2–6).
     pub synth: SynthConfig,
+    /// Clean the output strands against the bust (as `hairtool clean`) before the outputs.
+    pub clean: bool,
+    pub cleaning: CleanConfig,
     /// Side of the preview images (pixels).
     pub preview_px: u32,
     /// Strand line width of the rendered orientation map used for the metrics.
@@ -108,6 +112,8 @@ impl Default for InferConfig {
             roots: 10_000,
             refine: true,
             synth,
+            clean: false,
+            cleaning: CleanConfig::default(),
             preview_px: 512,
             metric_line_px: 2.0,
         }

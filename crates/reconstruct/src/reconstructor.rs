@@ -439,8 +439,17 @@ impl Reconstructor {
             }
             None
         };
-        let settled = settle(first, refined);
+        let mut settled = settle(first, refined);
         warnings.extend(settled.warning.clone());
+        let cleaning = if cfg.clean {
+            let (cleaned, report) = stages.run("clean", |_| {
+                Ok(hairtool_geometry::clean::clean_strands(&settled.strands, &self.bust_sdf, &cfg.cleaning))
+            })?;
+            settled.strands = cleaned;
+            Some(report)
+        } else {
+            None
+        };
         if settled.strands.is_empty() {
             warnings.push("no strands were extracted".into());
         }
@@ -468,6 +477,7 @@ impl Reconstructor {
             lift,
             surface: surface.report.clone(),
             strands: settled.strands.num_strands(),
+            cleaning,
             first: settled.first,
             refined: settled.refined,
             refinement_kept: settled.kept,

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use hairtool_doae::OptimiseLog;
+use hairtool_geometry::clean::CleanReport;
 use hairtool_infer::agreement::ImageAgreement;
 use hairtool_infer::correct::CorrectionReport;
 use hairtool_infer::extract::ExtractReport;
@@ -110,8 +111,12 @@ pub struct InferReport {
     /// Whether the refined pass's strands are the output (it must end at a lower loss than the
     /// first pass); `None` without refinement.
     pub refinement_kept: Option<bool>,
-    /// Strands in the output: the refined pass's when it was kept, else the first pass's.
+    /// Strands in the output: the refined pass's when it was kept, else the first pass's
+    /// (after the cleaning, when it ran).
     pub strands: usize,
+    /// What cleaning the output against the bust changed (`clean = true`).
+    #[serde(default)]
+    pub cleaning: Option<CleanReport>,
     /// Table 2 of the output strands under the input view.
     pub image_agreement: ImageAgreement,
     /// Table 2 of the first pass's strands (when a refinement ran).

@@ -138,4 +138,21 @@ fn in_memory_reconstruction_fits_writes_and_refuses_bad_inputs() {
     let mut bad = case.inputs.clone();
     bad.landmarks = Some(Landmarks { mesh: vec![Vec3::ZERO; 2], template: vec![Vec3::ZERO; 2] });
     assert!(rec.run(&bad).err().unwrap().to_string().contains("≥ 3 pairs"));
+
+    // With `clean`, the output is cleaned against the bust: no point but a root inside it.
+    let bust = load_bust(None).unwrap();
+    let sdf = hairtool_geometry::sdf::MeshSdf::new(&bust).unwrap();
+    let cleaning = Reconstructor::new(TrainedModel::untrained(DoaeConfig::tiny(), &device, 0), &device, bust, {
+        let mut c = config();
+        c.clean = true;
+        c.refine = false;
+        c
+    })
+    .unwrap();
+    let cleaned = cleaning.run(&case.inputs).unwrap();
+    let r = cleaned.report.cleaning.expect("a cleaning report");
+    assert_eq!((r.strands_out, cleaned.report.strands), (cleaned.strands.num_strands(), cleaned.strands.num_strands()));
+    for s in cleaned.strands.strands() {
+        assert!(s[1..].iter().all(|p| sdf.signed_distance(*p) >= -1e-4), "a point inside the bust");
+    }
 }

@@ -265,38 +265,3 @@ fn model_through_memory_bounded_attention_equals_fused() {
         assert_close_to_scale(&chunked.latent_grad, &fused.latent_grad, 1e-5, &what("latent gradient"));
     }
 }
-
-/// Peak resident memory of one attention forward and backward on flex at a size where the
-/// scores dominate (1 × 4 heads × 4 096 queries × 4 096 tokens: 268 MB per score tensor),
-/// burn's unchunked attention or the chunked node (256 queries: 16.8 MB blocks). Run each
-/// alone, in its own process:
-/// `cargo test --release --workspace --test attention -- --ignored --exact peak_memory_reference`
-fn peak_memory(path: Path) {
-    let (batch, n, width, heads) = (1, 4096, 64, 4);
-    let device = Device::flex().autodiff();
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let q = tensor(random(batch * n * width, 1.0, &mut rng), [batch, n, width], &device).require_grad();
-    let kv = tensor(random(batch * n * 2 * width, 1.0, &mut rng), [batch, n, 2 * width], &device).require_grad();
-    let out = match path {
-        Path::Reference => attend_reference(q.clone(), kv.clone(), heads),
-        Path::Chunked(chunk) => memory_bounded(&q, &kv, heads, chunk),
-        Path::Fused => hairtool_doae::fused::attention(&q, &kv, heads).expect("flex"),
-    };
-    let grads = out.sum().backward();
-    assert!(q.grad(&grads).is_some() && kv.grad(&grads).is_some());
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let peak = status.lines().find(|l| l.starts_with("VmHWM")).unwrap_or("VmHWM: unknown");
-    eprintln!("{path:?}: {peak}");
-}
-
-#[test]
-#[ignore = "a measurement: run alone in its own process"]
-fn peak_memory_reference() {
-    peak_memory(Path::Reference);
-}
-
-#[test]
-#[ignore = "a measurement: run alone in its own process"]
-fn peak_memory_chunked() {
-    peak_memory(Path::Chunked(256));
-}

@@ -384,6 +384,18 @@ fn train_losses(run: &Path) -> Vec<(usize, [u32; 5])> {
         .collect()
 }
 
+/// CPU training options into `out`, stopping after `stop_after` iterations when given.
+fn options(out: &Path, resume: bool, stop_after: Option<usize>) -> TrainOptions {
+    TrainOptions {
+        out: out.to_path_buf(),
+        resume,
+        devices: vec![autodiff()],
+        progress: false,
+        stop_after,
+        time_budget: None,
+    }
+}
+
 #[test]
 fn killed_and_resumed_run_repeats_the_uninterrupted_loss_curve() {
     let mut config = test_config(8);
@@ -391,14 +403,6 @@ fn killed_and_resumed_run_repeats_the_uninterrupted_loss_curve() {
     config.val_every = 4;
     let source = MemorySource::new(dataset(3)).unwrap();
     let val = MemorySource::new(vec![synthetic_tuple("val", 5, true, 0.7)]).unwrap();
-    let options = |out: &Path, resume: bool, stop_after: Option<usize>| TrainOptions {
-        out: out.to_path_buf(),
-        resume,
-        devices: vec![autodiff()],
-        progress: false,
-        stop_after,
-        time_budget: None,
-    };
     let whole = tempfile::tempdir().unwrap();
     let report = train(&config, &source, Some(&val), &options(whole.path(), false, None)).unwrap();
     assert!(report.finished && report.iterations == 8);
@@ -439,14 +443,6 @@ fn checkpoints_come_by_time_too_and_a_run_resumes_with_its_own_settings() {
     config.checkpoint_every = 1000;
     config.checkpoint_minutes = 1e-9; // every iteration
     let source = MemorySource::new(dataset(2)).unwrap();
-    let options = |out: &Path, resume: bool, stop_after: Option<usize>| TrainOptions {
-        out: out.to_path_buf(),
-        resume,
-        devices: vec![autodiff()],
-        progress: false,
-        stop_after,
-        time_budget: None,
-    };
     let dir = tempfile::tempdir().unwrap();
     let stopped = train(&config, &source, None, &options(dir.path(), false, Some(4))).unwrap();
     assert!(!stopped.finished);

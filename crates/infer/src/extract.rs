@@ -311,7 +311,20 @@ struct Tracer<'a> {
     gap_m: f32,
 }
 
-impl Tracer<'_> {
+impl<'a> Tracer<'a> {
+    /// The tracer of `cfg`'s step, turn limit and gap allowance on `lines`; shallow bust
+    /// penetrations up to half a voxel glide.
+    fn new(lines: LineField<'a>, bust_sdf: &'a (dyn Fn(Vec3) -> f32 + Sync), cfg: &ExtractConfig) -> Self {
+        Self {
+            lines,
+            bust_sdf,
+            step_m: cfg.step_mm / 1000.0,
+            min_dot: cfg.min_dot,
+            glide_m: 0.5 * lines.field.grid.cell_m,
+            gap_m: cfg.max_gap_mm / 1000.0,
+        }
+    }
+
     /// Extends `points` (non-empty; its last point is the current one, `heading` the current
     /// direction) until a stopping rule fires or it holds `max_len` points. Within `grace` of
     /// `grace.0` (a root), leaving the hair volume is allowed and where the field is absent
@@ -613,14 +626,7 @@ fn guides(
     let mut covered = vec![false; roots.len()];
     let step_m = cfg.step_mm / 1000.0;
     let lines = LineField { field, orientation: ms_orient };
-    let tracer = Tracer {
-        lines,
-        bust_sdf,
-        step_m,
-        min_dot: cfg.min_dot,
-        glide_m: 0.5 * field.grid.cell_m,
-        gap_m: cfg.max_gap_mm / 1000.0,
-    };
+    let tracer = Tracer::new(lines, bust_sdf, cfg);
     let t = Instant::now();
 
     // Segment tracing.
@@ -863,14 +869,7 @@ pub fn extract_strands(
 
     let t = Instant::now();
     let lines = LineField { field, orientation: &field.orientation };
-    let tracer = Tracer {
-        lines,
-        bust_sdf,
-        step_m,
-        min_dot: cfg.min_dot,
-        glide_m: 0.5 * field.grid.cell_m,
-        gap_m: cfg.max_gap_mm / 1000.0,
-    };
+    let tracer = Tracer::new(lines, bust_sdf, cfg);
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);
     let extra: Vec<Option<(Vec<Vec3>, StopReason)>> = roots

@@ -97,7 +97,7 @@ pub fn synthetic_case(hair: &Hairstyle, surface: &Mesh, bust: &Mesh, opts: &Case
     let t = Vec3::new(rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0))
         * opts.translate_m;
     let lrm_from_bust = Similarity { scale, rotation: Quat::from_axis_angle(axis, angle), translation: t };
-    let render = |source| ReconstructError::Render { what: "rendering the case's labels", source };
+    let render = |cause| ReconstructError::Render { what: "rendering the case's labels", cause };
     let bounds = scene_bounds(Some(hair), Some(bust))
         .ok_or_else(|| ReconstructError::Invalid("nothing to frame: no finite strand or bust point".into()))?;
     let camera =

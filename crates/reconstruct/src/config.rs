@@ -123,9 +123,9 @@ impl Default for InferConfig {
 impl InferConfig {
     /// Reads a TOML (or JSON) configuration; missing fields keep their defaults.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| ReconstructError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| ReconstructError::Read {
             what: "the inference settings",
-            source,
+            cause,
             path: path.to_path_buf(),
         })?;
         let bad = |what: String| ReconstructError::BadFile { what, path: path.to_path_buf() };

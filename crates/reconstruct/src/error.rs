@@ -14,12 +14,14 @@ use hairtool_infer::surface::SurfaceError;
 use hairtool_render::RenderError;
 use hairtool_synth::pipeline::SynthError;
 
-/// Why a reconstruction (or reading its inputs, or writing its outputs) failed.
+/// Why a reconstruction (or reading its inputs, or writing its outputs) failed. Each variant
+/// says its cause in its message and does not expose it again as the error's source (so a
+/// printed chain names each cause once); the transparent ones forward their inner error.
 #[derive(Debug, thiserror::Error)]
 pub enum ReconstructError {
     /// A file could not be read.
-    #[error("reading {what}: {source}, in {path}")]
-    Read { what: &'static str, source: std::io::Error, path: PathBuf },
+    #[error("reading {what}: {cause}, in {path}")]
+    Read { what: &'static str, cause: std::io::Error, path: PathBuf },
     /// A file was read but its content is unusable.
     #[error("{what}, in {path}")]
     BadFile { what: String, path: PathBuf },
@@ -28,18 +30,18 @@ pub enum ReconstructError {
     Invalid(String),
     #[error("a case needs max_scale ≥ 1, rotate_deg ≥ 0 and translate_m ≥ 0")]
     CaseOptions,
-    #[error("reading {what}: {source}")]
-    Mesh { what: &'static str, source: MeshError },
+    #[error("reading {what}: {cause}")]
+    Mesh { what: &'static str, cause: MeshError },
     #[error(transparent)]
     Bust(#[from] BustError),
-    #[error("{what}: {source}")]
-    Render { what: &'static str, source: RenderError },
+    #[error("{what}: {cause}")]
+    Render { what: &'static str, cause: RenderError },
     #[error("reading the HairStep camera: {0}")]
-    HairStep(#[from] HairStepError),
+    HairStep(HairStepError),
     #[error("fitting the mesh to the bust: {0}")]
-    Fit(#[from] FitError),
-    #[error("{what}: {source}")]
-    Lift { what: &'static str, source: LiftError },
+    Fit(FitError),
+    #[error("{what}: {cause}")]
+    Lift { what: &'static str, cause: LiftError },
     #[error(transparent)]
     Surface(#[from] SurfaceError),
     #[error("indexing the bust: {0}")]
@@ -47,7 +49,7 @@ pub enum ReconstructError {
     #[error(transparent)]
     Model(#[from] DoaeError),
     #[error("synthesising the encoder input of the refinement: {0}")]
-    Synth(#[from] SynthError),
+    Synth(SynthError),
     #[error("preparing the encoder input of the refinement: {0}")]
     EncoderInput(DatasetError),
     /// An output file could not be written (nothing half-written is left under its name).
@@ -58,6 +60,24 @@ pub enum ReconstructError {
 impl ReconstructError {
     pub(crate) fn write(path: &std::path::Path, what: impl std::fmt::Display) -> Self {
         Self::Write { what: what.to_string(), path: path.to_path_buf() }
+    }
+}
+
+impl From<HairStepError> for ReconstructError {
+    fn from(e: HairStepError) -> Self {
+        Self::HairStep(e)
+    }
+}
+
+impl From<FitError> for ReconstructError {
+    fn from(e: FitError) -> Self {
+        Self::Fit(e)
+    }
+}
+
+impl From<SynthError> for ReconstructError {
+    fn from(e: SynthError) -> Self {
+        Self::Synth(e)
     }
 }
 

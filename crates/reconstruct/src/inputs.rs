@@ -55,9 +55,9 @@ impl Labels {
     /// camera (JSON, or HairStep's `param.npy` sized by the map).
     pub fn load(strand_map: &Path, mask: Option<&Path>, camera: &Path) -> Result<Self> {
         let map = OrientationMap::load_strand_map(strand_map, StrandMapAxes::default())
-            .map_err(|source| ReconstructError::Render { what: "reading the strand map", source })?;
+            .map_err(|cause| ReconstructError::Render { what: "reading the strand map", cause })?;
         let mask_image = match mask {
-            Some(p) => Mask::load(p).map_err(|source| ReconstructError::Render { what: "reading the mask", source })?,
+            Some(p) => Mask::load(p).map_err(|cause| ReconstructError::Render { what: "reading the mask", cause })?,
             None => map.hair.clone(),
         };
         if (mask_image.width, mask_image.height) != (map.width, map.height) {
@@ -76,7 +76,7 @@ impl Labels {
         let cam = if camera.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy")) {
             hairtool_infer::hairstep::load_param(camera)?.camera(map.width)?
         } else {
-            Camera::load(camera).map_err(|source| ReconstructError::Render { what: "reading the camera", source })?
+            Camera::load(camera).map_err(|cause| ReconstructError::Render { what: "reading the camera", cause })?
         };
         if (cam.width, cam.height) != (map.width, map.height) {
             return Err(ReconstructError::BadFile {
@@ -124,9 +124,9 @@ impl Landmarks {
 
     /// Reads `{"mesh": [[x,y,z],…], "template": [[x,y,z],…]}`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| ReconstructError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| ReconstructError::Read {
             what: "the landmarks",
-            source,
+            cause,
             path: path.to_path_buf(),
         })?;
         let bad = |what: String| ReconstructError::BadFile { what, path: path.to_path_buf() };
@@ -145,12 +145,12 @@ impl Landmarks {
 /// format [`read_mesh`] reads.
 pub fn read_points(path: &Path) -> Result<Vec<Vec3>> {
     if !path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
-        let mesh = read_mesh(path).map_err(|source| ReconstructError::Mesh { what: "the roots", source })?;
+        let mesh = read_mesh(path).map_err(|cause| ReconstructError::Mesh { what: "the roots", cause })?;
         return Ok(mesh.vertices);
     }
-    let bytes = std::fs::read(path).map_err(|source| ReconstructError::Read {
+    let bytes = std::fs::read(path).map_err(|cause| ReconstructError::Read {
         what: "the roots",
-        source,
+        cause,
         path: path.to_path_buf(),
     })?;
     let text = String::from_utf8_lossy(&bytes);
@@ -227,15 +227,15 @@ pub struct InputFiles {
 impl InputFiles {
     /// Reads every file; the first bad one is named in the error.
     pub fn load(&self) -> Result<Inputs> {
-        let mesh = read_mesh(&self.mesh).map_err(|source| ReconstructError::Mesh { what: "the mesh", source })?;
+        let mesh = read_mesh(&self.mesh).map_err(|cause| ReconstructError::Mesh { what: "the mesh", cause })?;
         if mesh.faces.is_empty() {
             return Err(ReconstructError::BadFile { what: "the mesh has no faces".into(), path: self.mesh.clone() });
         }
         let labels = Labels::load(&self.strand_map, self.mask.as_deref(), &self.camera)?;
         let strokes = match &self.strokes {
-            Some(p) => Some(
-                Strokes::load(p).map_err(|source| ReconstructError::Lift { what: "reading the strokes", source })?,
-            ),
+            Some(p) => {
+                Some(Strokes::load(p).map_err(|cause| ReconstructError::Lift { what: "reading the strokes", cause })?)
+            }
             None => None,
         };
         let landmarks = self.landmarks.as_deref().map(Landmarks::load).transpose()?;

@@ -87,7 +87,7 @@ pub fn interpolate(
 
 /// Front views of `hairs` over `bust`, side by side (one shared camera).
 pub fn filmstrip(hairs: &[Hairstyle], bust: &Mesh, tile_px: u32) -> Result<RgbImage> {
-    let render = |source| ReconstructError::Render { what: "rendering the interpolation", source };
+    let render = |cause| ReconstructError::Render { what: "rendering the interpolation", cause };
     let bounds = hairs
         .iter()
         .filter_map(|h| scene_bounds(Some(h), Some(bust)))

@@ -317,7 +317,7 @@ impl Reconstructor {
                 (labels.map.body.count() > 0).then_some(&labels.map.body),
                 &cfg.lift,
             )
-            .map_err(|source| ReconstructError::Lift { what: "lifting the strand map onto the mesh", source })?;
+            .map_err(|cause| ReconstructError::Lift { what: "lifting the strand map onto the mesh", cause })?;
             let mut counts = LiftCounts {
                 hair_points: lifted.hair_points.len(),
                 label_points: lifted.label_points.len(),
@@ -332,7 +332,7 @@ impl Reconstructor {
             };
             if let Some(strokes) = &inputs.strokes {
                 let s = hairtool_infer::lift::lift_strokes(&mesh, strokes, &cfg.lift)
-                    .map_err(|source| ReconstructError::Lift { what: "lifting the strokes", source })?;
+                    .map_err(|cause| ReconstructError::Lift { what: "lifting the strokes", cause })?;
                 counts.stroke_points = Some(s.hair_points.len());
                 obs.orientation_points.extend(&s.hair_points);
                 obs.orientations.extend(&s.hair_orientations);
@@ -612,7 +612,7 @@ fn agreement(
 ) -> Result<(ImageAgreement, OrientationMap)> {
     let hair_in = to_input.apply_hairstyle(hair);
     image_agreement(&hair_in, Some(bust_in), &labels.camera, &labels.map, &labels.mask, line_px)
-        .map_err(|source| ReconstructError::Render { what: "comparing the strands with the labels", source })
+        .map_err(|cause| ReconstructError::Render { what: "comparing the strands with the labels", cause })
 }
 
 #[cfg(test)]

@@ -80,7 +80,7 @@ pub fn write_outputs(out: &Path, rec: &Reconstruction, opts: &OutputOptions<'_>)
     let hair_in = to_input.apply_hairstyle(&rec.strands);
     let bust_in = to_input.apply_mesh(opts.bust);
     let style = RenderStyle::default();
-    let render = |source| ReconstructError::Render { what: "rendering the previews", source };
+    let render = |cause| ReconstructError::Render { what: "rendering the previews", cause };
     let view = render_view(Some(&hair_in), Some(&bust_in), camera, &style).map_err(render)?;
     let path = out.join("preview_input_view.png");
     save_rgb_png(&path, &view).map_err(|e| ReconstructError::write(&path, e))?;

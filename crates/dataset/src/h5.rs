@@ -61,7 +61,7 @@ struct Raw<'a> {
 const RAW_MIN_BYTES: usize = 1 << 20;
 
 /// Rows per chunk of compressed datasets: a training window reads and inflates whole chunks,
-/// so they are small (8 192 rows: 224 KiB of `/uniform`, 96 KiB of `/query/points`).
+/// so they are small (8 192 rows: 224 KiB of `/uniform` or `/query/rows`).
 pub const CHUNK_ROWS: usize = 8192;
 
 /// Creates `/name` with the data `values` of shape `shape`. Large uncompressed datasets get
@@ -313,11 +313,53 @@ fn create_file(path: &Path) -> Result<hdf5::File, DatasetError> {
         .map_err(h5err("creating the file", path))
 }
 
+/// The rows of `/query/rows`: `[x, y, z, ox, oy, oz, sdf]` per query, so that a training
+/// window of one bin is one read instead of three (on a cold disk a draw is bound by the
+/// number of reads, not their bytes: [`crate::window`]).
+pub fn pack_queries(q: &Queries, path: &Path) -> Result<Vec<[f32; 7]>, DatasetError> {
+    let n = q.len();
+    let lens = [q.sdf.len(), q.orientation.len(), q.class.len(), q.bin.len()];
+    if lens.iter().any(|&l| l != n) {
+        return Err(DatasetError::Invalid {
+            what: format!("query arrays disagree in length: points {n}, sdf/orientation/class/bin {lens:?}"),
+            path: path.to_path_buf(),
+        });
+    }
+    Ok((0..n)
+        .map(|i| {
+            let (p, o) = (q.points[i], q.orientation[i]);
+            [p[0], p[1], p[2], o[0], o[1], o[2], q.sdf[i]]
+        })
+        .collect())
+}
+
+/// `/query/NAME` as an HDF5 virtual dataset over the columns `cols` of `/query/rows` (the
+/// same file, `"."`): readers that ask for the points, orientations or signed distances by
+/// name (h5py, the schema's users) get them without a second copy on disk. `matrix`: shape
+/// `[n, cols.len()]`, else `[n]`.
+fn write_column_view(
+    group: &hdf5::Group,
+    name: &str,
+    n: usize,
+    cols: std::ops::Range<usize>,
+    matrix: bool,
+    path: &Path,
+) -> Result<(), DatasetError> {
+    let shape: Vec<usize> = if matrix { vec![n, cols.len()] } else { vec![n] };
+    let mut b = group.new_dataset_builder().obj_track_times(false).empty::<f32>().shape(shape.clone());
+    if n > 0 {
+        b = b.virtual_map(".", "/query/rows", [n, 7], (.., cols), shape, ..);
+    }
+    b.create(name).map_err(h5err(format!("creating /query/{name}"), path))?;
+    Ok(())
+}
+
 /// Everything of a tuple file after `/uniform`, then the file closed; the large arrays are
 /// left in `raw`.
 fn write_rest<'a>(
     file: hdf5::File,
     t: &'a Tuple,
+    packed: &'a [[f32; 7]],
     compression: u8,
     raw: &mut Vec<Raw<'a>>,
     path: &Path,
@@ -327,16 +369,16 @@ fn write_rest<'a>(
     let q =
         root.create_group_builder().obj_track_times(false).create("query").map_err(h5err("creating /query", path))?;
     let n = t.queries.len();
-    let lens = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()];
-    if lens.iter().any(|&l| l != n) {
+    if packed.len() != n {
         return Err(DatasetError::Invalid {
-            what: format!("query arrays disagree in length: points {n}, sdf/orientation/class/bin {lens:?}"),
+            what: format!("{} packed query rows for {n} queries", packed.len()),
             path: path.to_path_buf(),
         });
     }
-    write_2d(&q, "points", &t.queries.points, compression, raw, path)?;
-    write_1d(&q, "sdf", &t.queries.sdf, compression, raw, path)?;
-    write_2d(&q, "orientation", &t.queries.orientation, compression, raw, path)?;
+    write_2d(&q, "rows", packed, compression, raw, path)?;
+    write_column_view(&q, "points", n, 0..3, true, path)?;
+    write_column_view(&q, "orientation", n, 3..6, true, path)?;
+    write_column_view(&q, "sdf", n, 6..7, false, path)?;
     write_1d(&q, "class", &t.queries.class, compression, raw, path)?;
     write_1d(&q, "bin", &t.queries.bin, compression, raw, path)?;
     if !t.queries.is_arranged() {
@@ -438,6 +480,7 @@ impl TupleWriter {
     /// those rows) — and renames the file into place.
     pub fn finish(mut self, t: &Tuple, compression: u8) -> Result<(), DatasetError> {
         self.wait()?;
+        let packed = pack_queries(&t.queries, &self.tmp)?;
         let mut raw = Vec::new();
         match self.rows {
             Some(rows) if rows != t.uniform.len() => {
@@ -450,7 +493,7 @@ impl TupleWriter {
             None => write_2d(self.open_file()?, "uniform", &t.uniform, compression, &mut raw, &self.tmp)?,
         }
         let file = self.file.take().ok_or_else(|| self.closed())?;
-        write_rest(file, t, compression, &mut raw, &self.tmp)?;
+        write_rest(file, t, &packed, compression, &mut raw, &self.tmp)?;
         write_raw(&self.tmp, &raw, true)?;
         std::fs::rename(&self.tmp, &self.path).map_err(|cause| DatasetError::Io {
             action: "renaming the finished tuple",
@@ -611,10 +654,29 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
         t.salient = read_2d(&file, "salient", path)?;
     }
     if parts.queries {
+        let (points, orientation, sdf) = if file.link_exists("query/rows") {
+            let rows: Vec<[f32; 7]> = read_2d(&file, "query/rows", path)?;
+            let points = rows.iter().map(|r| [r[0], r[1], r[2]]).collect();
+            let orientation = rows.iter().map(|r| [r[3], r[4], r[5]]).collect();
+            (points, orientation, rows.iter().map(|r| r[6]).collect())
+        } else {
+            let (p, o, s): (Vec<_>, Vec<_>, Vec<_>) = (
+                read_2d(&file, "query/points", path)?,
+                read_2d(&file, "query/orientation", path)?,
+                read_1d(&file, "query/sdf", path)?,
+            );
+            if o.len() != p.len() || s.len() != p.len() {
+                return Err(DatasetError::Invalid {
+                    what: "query arrays disagree in length".into(),
+                    path: path.to_path_buf(),
+                });
+            }
+            (p, o, s)
+        };
         t.queries = Queries {
-            points: read_2d(&file, "query/points", path)?,
-            sdf: read_1d(&file, "query/sdf", path)?,
-            orientation: read_2d(&file, "query/orientation", path)?,
+            points,
+            sdf,
+            orientation,
             class: read_1d(&file, "query/class", path)?,
             bin: read_1d(&file, "query/bin", path)?,
             bin_offsets: if file.link_exists("query/bin_offsets") {
@@ -711,6 +773,35 @@ mod tests {
             write_tuple(&b, &t, level).unwrap();
             assert_eq!(read_tuple(&a, Parts::ALL).unwrap(), t);
             assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        }
+    }
+
+    /// `/query/points`, `/query/orientation` and `/query/sdf` are views of `/query/rows`: read
+    /// by name through HDF5 (as h5py does), they give the queries back, also after the file
+    /// is moved (the views name their source as the same file, `"."`), compressed or not.
+    #[test]
+    fn query_views_read_back_by_name_after_a_move() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = sample();
+        let n = 50_000;
+        t.queries.points = (0..n).map(|i| [i as f32 * 1e-3, -(i as f32), 2.0]).collect();
+        t.queries.sdf = (0..n).map(|i| (i as f32).cos()).collect();
+        t.queries.orientation = (0..n).map(|i| [0.0, (i as f32).sin(), 1.0]).collect();
+        t.queries.class = vec![1; n];
+        t.queries.bin = (0..n).map(|i| (i % 4) as u16).collect();
+        t.queries.arrange(4, 1).unwrap();
+        for level in [0, 2] {
+            let a = dir.path().join(format!("a{level}.h5"));
+            write_tuple(&a, &t, level).unwrap();
+            let moved = dir.path().join(format!("sub{level}/moved.h5"));
+            std::fs::create_dir_all(moved.parent().unwrap()).unwrap();
+            std::fs::rename(&a, &moved).unwrap();
+            let f = hdf5::File::open(&moved).unwrap();
+            let p: Vec<[f32; 3]> = read_2d(&f, "query/points", &moved).unwrap();
+            let o: Vec<[f32; 3]> = read_2d(&f, "query/orientation", &moved).unwrap();
+            let sdf: Vec<f32> = read_1d(&f, "query/sdf", &moved).unwrap();
+            assert_eq!((p, o, sdf), (t.queries.points.clone(), t.queries.orientation.clone(), t.queries.sdf.clone()));
+            assert_eq!(f.dataset("query/rows").unwrap().shape(), vec![n, 7]);
         }
     }
 

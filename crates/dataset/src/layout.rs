@@ -1,4 +1,4 @@
-//! The sampling layout of a tuple (schema 2): every cloud in a seeded random order, so that
+//! The sampling layout of a tuple (schema 3): every cloud in a seeded random order, so that
 //! any contiguous window of rows is a uniform random sample of it, and the supervision queries
 //! grouped by orientation bin, so that even sampling reads one window per bin.
 //!
@@ -7,7 +7,12 @@
 //! - `/salient`: random order;
 //! - `/query/*`: sorted by bin (hair bins `0..B` ascending, then the bust bin `B`), random order
 //!   within a bin; `/query/bin_offsets [B + 2] u64` holds the first row of every bin and the
-//!   row count last, so bin `b` is rows `offsets[b]..offsets[b + 1]`.
+//!   row count last, so bin `b` is rows `offsets[b]..offsets[b + 1]`. What a draw reads of a
+//!   query — position, orientation, signed distance — is one row of `/query/rows`
+//!   (`[x, y, z, ox, oy, oz, sdf]`); `/query/points`, `/query/orientation` and `/query/sdf`
+//!   are virtual datasets over its columns. Layout 2 stored the three apart: a draw of 65 bins
+//!   was 195 query reads instead of 65, and on a cold disk the reads, not the bytes, bound
+//!   the loader.
 //!
 //! Training reads windows of these rows instead of whole tuples ([`crate::window`]). The
 //! random orders come from a splitmix64 stream (stable across platforms and crate versions),
@@ -16,7 +21,7 @@
 use crate::tuple::{Queries, Tuple};
 
 /// The layout version written by this crate (root attribute `schema_version`).
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Streams of the random orders (mixed into the hairstyle's seed).
 const UNIFORM_STREAM: u64 = 1;

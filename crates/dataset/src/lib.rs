@@ -1,15 +1,16 @@
 //! The training tuple of one hairstyle (SPEC section 2, step 8), its HDF5 file, and the
 //! dataset manifest.
 //!
-//! One HDF5 file per hairstyle, in the sampling layout (`schema_version` 2, [`layout`]):
+//! One HDF5 file per hairstyle, in the sampling layout (`schema_version` 3, [`layout`]):
 //!
 //! | path | shape | dtype | what |
 //! |---|---|---|---|
 //! | `/uniform` | `[N, 7]` | f32 | `P_uniform` rows `[x, y, z, ox, oy, oz, c]` (hair c = 1, bust c = 0 with o = 0), hair and bust mixed in a seeded random order |
 //! | `/salient` | `[N, 7]` | f32 | `P_salient` rows, c = 1, random order |
-//! | `/query/points` | `[Q, 3]` | f32 | supervision query positions, grouped by bin, random order within a bin |
-//! | `/query/sdf` | `[Q]` | f32 | signed distance to `M_surface`, metres, negative inside |
-//! | `/query/orientation` | `[Q, 3]` | f32 | unit tangent of the nearest labelled point (0 for bust) |
+//! | `/query/rows` | `[Q, 7]` | f32 | supervision queries `[x, y, z, ox, oy, oz, sdf]`, grouped by bin, random order within a bin |
+//! | `/query/points` | `[Q, 3]` | f32 | virtual: columns 0..3 of `/query/rows` (positions) |
+//! | `/query/orientation` | `[Q, 3]` | f32 | virtual: columns 3..6 (unit tangent of the nearest labelled point; 0 for bust) |
+//! | `/query/sdf` | `[Q]` | f32 | virtual: column 6 (signed distance to `M_surface`, metres, negative inside) |
 //! | `/query/class` | `[Q]` | u8 | 1 hair, 0 bust |
 //! | `/query/bin` | `[Q]` | u16 | nearest Fibonacci anchor; bust queries get `direction_bins` |
 //! | `/query/bin_offsets` | `[B + 2]` | u64 | first row of bins `0..=B` (`B` = `direction_bins`, the bust's), then `Q` |
@@ -22,7 +23,7 @@
 //! arrays are chunked ([`h5::CHUNK_ROWS`] rows per chunk) and deflated (gzip, HDF5's built-in
 //! filter: h5py reads them without plugins).
 //!
-//! Root attributes (all strings; JSON where structured): `schema_version` (`"2"`),
+//! Root attributes (all strings; JSON where structured): `schema_version` (`"3"`),
 //! `hairtool_version`, `name`, `source`, `frame`, `params` (every synthesis parameter as
 //! JSON), one attribute per parameter (`param_<name>`), `tags` (style tags), `counts`. No
 //! timestamps and no timings are stored, so the same hairstyle, parameters and seed give a

@@ -4,8 +4,8 @@
 //! dtypes of every array, where each array's bytes start, the query bin offsets — and checks
 //! them against the file's length (a truncated file is found here, not at the iteration that
 //! draws it). [`TupleIndex::reader`] then reads contiguous row windows: for uncompressed
-//! tuples (the default) with one positioned read (`pread`) per array and window, exactly the
-//! window's bytes, outside HDF5 (whose library lock would otherwise serialise a pool of reader
+//! tuples (the default) with one positioned read (`pread`) per array and window (a query
+//! window is one read of `/query/rows`), exactly the window's bytes, outside HDF5 (whose library lock would otherwise serialise a pool of reader
 //! threads); for compressed (chunked) tuples through HDF5 hyperslabs, which read and inflate
 //! whole chunks. Every byte read by windows is counted ([`bytes_read`]).
 //!
@@ -91,9 +91,8 @@ pub struct TupleIndex {
     pub tags: serde_json::Value,
     uniform: Column,
     salient: Column,
-    points: Column,
-    sdf: Column,
-    orientation: Column,
+    /// `/query/rows`: `[x, y, z, ox, oy, oz, sdf]`, one read per window.
+    queries: Column,
     bin_offsets: Vec<u64>,
 }
 
@@ -178,9 +177,12 @@ impl TupleIndex {
         };
         let uniform = column::<f32>(&file, "uniform", 7, path)?;
         let salient = column::<f32>(&file, "salient", 7, path)?;
-        let points = column::<f32>(&file, "query/points", 3, path)?;
-        let sdf = column::<f32>(&file, "query/sdf", 0, path)?;
-        let orientation = column::<f32>(&file, "query/orientation", 3, path)?;
+        let queries = column::<f32>(&file, "query/rows", 7, path)?;
+        for view in ["query/points", "query/sdf", "query/orientation"] {
+            if !file.link_exists(view) {
+                return Err(invalid(format!("/{view} is missing"), path));
+            }
+        }
         let class = column::<u8>(&file, "query/class", 0, path)?;
         let bin = column::<u16>(&file, "query/bin", 0, path)?;
         let offsets = column::<u64>(&file, "query/bin_offsets", 0, path)?;
@@ -188,10 +190,10 @@ impl TupleIndex {
             .dataset("query/bin_offsets")
             .and_then(|d| d.read_raw())
             .map_err(h5err("reading /query/bin_offsets", path))?;
-        let q = points.rows;
-        for c in [&sdf, &orientation, &class, &bin] {
+        let q = queries.rows;
+        for c in [&class, &bin] {
             if c.rows != q {
-                return Err(invalid(format!("/{} has {} rows, /query/points {q}", c.name, c.rows), path));
+                return Err(invalid(format!("/{} has {} rows, /query/rows {q}", c.name, c.rows), path));
             }
         }
         if uniform.rows == 0 || salient.rows == 0 || q == 0 {
@@ -210,7 +212,7 @@ impl TupleIndex {
                 path,
             ));
         }
-        for c in [&uniform, &salient, &points, &sdf, &orientation, &class, &bin, &offsets] {
+        for c in [&uniform, &salient, &queries, &class, &bin, &offsets] {
             if let Some(at) = c.offset {
                 let end = at + c.rows * c.row_bytes;
                 if end > len {
@@ -221,7 +223,7 @@ impl TupleIndex {
                 }
             }
         }
-        Ok(Self { path: path.to_path_buf(), name, tags, uniform, salient, points, sdf, orientation, bin_offsets })
+        Ok(Self { path: path.to_path_buf(), name, tags, uniform, salient, queries, bin_offsets })
     }
 
     /// Rows of `/uniform`.
@@ -241,7 +243,7 @@ impl TupleIndex {
 
     /// Whether every array is stored contiguously (uncompressed): windows are then `pread`s.
     pub fn is_contiguous(&self) -> bool {
-        [&self.uniform, &self.salient, &self.points, &self.sdf, &self.orientation].iter().all(|c| c.offset.is_some())
+        [&self.uniform, &self.salient, &self.queries].iter().all(|c| c.offset.is_some())
     }
 
     /// Opens the file for window reads.
@@ -370,10 +372,14 @@ impl RowSource for WindowReader<'_> {
         self.read_rows(&c, start, len, out)
     }
     fn read_queries(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
-        let (p, s, o) = (self.index.points, self.index.sdf, self.index.orientation);
-        self.read_rows(&p, start, len, &mut out.points)?;
-        self.read(&s, start, len, &mut out.sdf)?;
-        self.read_rows(&o, start, len, &mut out.orientation)?;
+        let c = self.index.queries;
+        let mut flat: Vec<f32> = Vec::with_capacity(len * 7);
+        self.read(&c, start, len, &mut flat)?;
+        for r in flat.chunks_exact(7) {
+            out.points.push([r[0], r[1], r[2]]);
+            out.orientation.push([r[3], r[4], r[5]]);
+            out.sdf.push(r[6]);
+        }
         Ok(())
     }
 }
@@ -582,6 +588,18 @@ mod tests {
         assert!(matches!(e, DatasetError::OldLayout { found: 1, .. }), "{e}");
         let e = e.to_string();
         assert!(e.contains("hairtool synth") && e.contains("old.h5"), "{e}");
+        // Layout 2 (the query arrays stored apart, no /query/rows): refused by its version.
+        let two = dir.path().join("two.h5");
+        std::fs::copy(&p, &two).unwrap();
+        {
+            let f = hdf5::File::open_rw(&two).unwrap();
+            f.delete_attr("schema_version").unwrap();
+            let v: VarLenUnicode = "2".parse().unwrap();
+            f.new_attr::<VarLenUnicode>().create("schema_version").unwrap().write_scalar(&v).unwrap();
+        }
+        let e = TupleIndex::open(&two).unwrap_err();
+        assert!(matches!(e, DatasetError::OldLayout { found: 2, .. }), "{e}");
+        assert!(e.to_string().contains("layout 2, training reads layout 3"), "{e}");
         // Not HDF5, missing.
         let junk = dir.path().join("junk.h5");
         std::fs::write(&junk, b"not hdf5 at all").unwrap();

@@ -295,7 +295,7 @@ pub fn synthesize_with(
                     cfg.keep_dist_mm / 1000.0,
                     &shared.bust_points,
                 );
-                // The stored cloud: random order, at most `uniform_max_rows` (layout 2).
+                // The stored cloud: random order, at most `uniform_max_rows` (the sampling layout).
                 (arrange_uniform(&rows, hair_rows, cfg.uniform_max_rows, seed), hair_rows)
             });
             let uniform = Arc::new(uniform);

@@ -50,6 +50,7 @@ fn file_name(format: StrandFormat) -> &'static str {
         StrandFormat::Obj => "h.obj",
         StrandFormat::Npz => "h.npz",
         StrandFormat::Usda => "h.usda",
+        StrandFormat::Alembic => "h.abc",
     }
 }
 

@@ -9,6 +9,7 @@
 //! | OBJ `v` + `l` | yes | yes | [`obj`] |
 //! | DiffLocks `.npz` (`positions [N,P,3]`) | yes | yes | [`npz`] |
 //! | USD `.usda` `BasisCurves` | no | yes | [`usda`] |
+//! | Alembic `.abc` (Ogawa) `ICurves` groom, Unreal's `groom_*` attributes, cm, y up | no | yes | [`alembic`] |
 //!
 //! Every reader takes the whole file as bytes and reports problems as a
 //! [`ParseError`] with the byte offset; [`read_strands`] attaches the
@@ -20,6 +21,7 @@ use std::path::{Path, PathBuf};
 use crate::bytes::ParseError;
 use crate::Hairstyle;
 
+pub mod alembic;
 pub mod ct2hair;
 pub mod cyhair;
 pub mod npz;
@@ -50,6 +52,8 @@ pub enum StrandFormat {
     Npz,
     /// USD ascii `BasisCurves` (write only).
     Usda,
+    /// Alembic (Ogawa) `ICurves` groom for Unreal and Blender (write only).
+    Alembic,
 }
 
 impl StrandFormat {
@@ -65,6 +69,7 @@ impl StrandFormat {
             Self::Obj => "OBJ polylines (v + l)",
             Self::Npz => "DiffLocks .npz",
             Self::Usda => "USD ascii BasisCurves",
+            Self::Alembic => "Alembic (Ogawa) ICurves groom",
         }
     }
 
@@ -79,6 +84,7 @@ impl StrandFormat {
             "obj" => Self::Obj,
             "npz" => Self::Npz,
             "usda" => Self::Usda,
+            "abc" => Self::Alembic,
             _ => return None,
         })
     }
@@ -158,7 +164,7 @@ pub enum FormatError {
 
 /// Guesses the format from the first bytes and the extension.
 ///
-/// Signatures win over extensions: `ply`, a zip (`PK\x03\x04`, `PK\x05\x06`), `#usda`,
+/// Signatures win over extensions: `ply`, a zip (`PK\x03\x04`, `PK\x05\x06`), `#usda`, `Ogawa`,
 /// `HAIR` (cyHair) and `hair` (the same 128-byte header with a lowercase signature, as
 /// NeuralHDHair's `result.hair` has). A `.hair` without either signature is the headerless
 /// NeuralHDHair / MonoHair / DiffLocks layout; `.data`, `.bin` and `.obj` carry no signature
@@ -174,6 +180,9 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<StrandFormat, FormatError> {
     }
     if bytes.starts_with(b"#usda") {
         return Ok(StrandFormat::Usda);
+    }
+    if bytes.starts_with(b"Ogawa") {
+        return Ok(StrandFormat::Alembic);
     }
     if magic == b"HAIR" {
         return Ok(StrandFormat::CyHair);
@@ -229,6 +238,13 @@ pub fn read_strands_from_bytes(
                 path: path.to_path_buf(),
             })
         }
+        StrandFormat::Alembic => {
+            return Err(FormatError::Unsupported {
+                format,
+                what: "be read (Alembic is an export format here)".into(),
+                path: path.to_path_buf(),
+            })
+        }
     };
     let (hair, dropped_non_finite) = apply_non_finite(hair, opts.non_finite, path)?;
     Ok((hair, ReadReport { format, dropped_non_finite }))
@@ -270,6 +286,7 @@ pub fn encode_strands(hair: &Hairstyle, format: StrandFormat, opts: &WriteOption
         StrandFormat::Obj => obj::write(hair),
         StrandFormat::Npz => npz::write(hair),
         StrandFormat::Usda => usda::write(hair),
+        StrandFormat::Alembic => alembic::write(hair),
     }
 }
 

@@ -8,6 +8,7 @@ mod convert;
 mod demo;
 mod edit;
 mod eval;
+mod export;
 mod generate;
 mod infer;
 mod info;
@@ -104,6 +105,7 @@ pub enum Command {
     Inspect(inspect::InspectCommand),
     Train(train::TrainCommand),
     Eval(eval::EvalCommand),
+    Export(export::ExportCommand),
     Infer(infer::InferCommand),
     Case(case::CaseCommand),
     Compare(compare::CompareCommand),
@@ -140,6 +142,7 @@ impl Command {
             Command::Inspect(c) => c.run(),
             Command::Train(c) => c.run(),
             Command::Eval(c) => c.run(),
+            Command::Export(c) => c.run(),
             Command::Infer(c) => c.run(),
             Command::Case(c) => c.run(),
             Command::Compare(c) => c.run(),

@@ -11,6 +11,7 @@
 //! - [`train`], [`checkpoint`], [`metrics`]: the training loop, crash-safe checkpoints and
 //!   resumption, metrics and the loss curve.
 //! - [`eval`]: Table 1 (orientation MSE, mean/median angular error, curly vs straight).
+//! - [`export`]: a checkpoint's weights as safetensors under the PyTorch peer's names.
 //! - [`backend`]: flex (CPU, default), wgpu and cuda (opt-in features) devices.
 //!
 //! Backends: the default build has burn's `flex` CPU backend only. `--features wgpu` /
@@ -26,6 +27,7 @@ pub mod data;
 pub mod encode;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod fps;
 pub mod fused;
 pub mod kernels;

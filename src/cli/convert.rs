@@ -7,7 +7,8 @@ use hairtool_strands::formats::{write_strands, NonFinitePolicy, PlyEncoding, Ply
 use hairtool_strands::frames::{parse_matrix, read_matrix_json, FramePreset, FrameSpec};
 
 /// Convert a strand file to another format (chosen by OUT's extension: .data .hair .bin .ply
-/// .obj .npz .usda), optionally moving it between dataset frames.
+/// .obj .npz .usda .abc), optionally moving it between dataset frames. `.abc` is an Alembic
+/// groom for Unreal and Blender, in centimetres, y up (docs/formats.md).
 ///
 /// The transform is `matrix · preset · scale`: `--scale` first, then the frame preset, then
 /// the matrix.

@@ -16,7 +16,7 @@ use super::BackendArgs;
 /// frame, lift the strand map onto it, optimise the latent code from the checkpoint's mean
 /// latent, decode the field inside the mesh, correct it along the surface, extract strands from
 /// the scalp, refine once. Writes strands (.data .hair .ply .usda), field.h5, previews and
-/// report.json into --out.
+/// report.json into --out (and strands.abc with --abc).
 #[derive(Debug, Clone, clap::Args)]
 pub struct InferCommand {
     /// The LRM mesh (OBJ, PLY, STL): hair + head (+ shoulders), any units and pose.
@@ -78,6 +78,9 @@ pub struct InferCommand {
     /// correct field.
     #[arg(long)]
     pub oracle_strands: Option<PathBuf>,
+    /// Also write strands.abc, an Alembic groom for Unreal and Blender (centimetres, y up).
+    #[arg(long)]
+    pub abc: bool,
     /// Print the report as one JSON object on stdout (the report.json written) instead of a
     /// summary line.
     #[arg(long)]
@@ -105,6 +108,7 @@ impl InferCommand {
         config.correct &= !self.no_correct;
         config.use_labels &= !self.no_labels;
         config.refine &= self.oracle_strands.is_none();
+        config.write_alembic |= self.abc;
         // The output folder first: an unwritable --out fails now, not after the work.
         std::fs::create_dir_all(&self.out).with_context(|| format!("creating {}", self.out.display()))?;
         let device = self.backend.device()?;

@@ -79,6 +79,8 @@ pub struct InferConfig {
     pub cleaning: CleanConfig,
     /// Side of the preview images (pixels).
     pub preview_px: u32,
+    /// Also write `strands.abc`, an Alembic groom for Unreal and Blender (`hairtool infer --abc`).
+    pub write_alembic: bool,
     /// Strand line width of the rendered orientation map used for the metrics.
     pub metric_line_px: f32,
 }
@@ -115,6 +117,7 @@ impl Default for InferConfig {
             clean: false,
             cleaning: CleanConfig::default(),
             preview_px: 512,
+            write_alembic: false,
             metric_line_px: 2.0,
         }
     }

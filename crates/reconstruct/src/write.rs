@@ -3,6 +3,7 @@
 //! | file | what |
 //! |---|---|
 //! | `strands.data`, `.hair`, `.ply`, `.usda` | the output strands (bust frame, metres, root → tip) |
+//! | `strands.abc` | the same as an Alembic groom (centimetres, y up), with `write_alembic` |
 //! | `strands_before_refinement.data` | the first pass's strands (when refined) |
 //! | `field.h5` | the corrected field: `/points`, `/orientation`, `/hair` at the Ω nodes |
 //! | `preview_input_view.png` | the strands over the bust from the input camera |
@@ -45,7 +46,8 @@ pub fn write_outputs(out: &Path, rec: &Reconstruction, opts: &OutputOptions<'_>)
     let started = Instant::now();
     std::fs::create_dir_all(out).map_err(|e| ReconstructError::write(out, format!("creating the folder: {e}")))?;
     let mut written = Vec::new();
-    for ext in ["data", "hair", "ply", "usda"] {
+    let alembic = rec.report.config.write_alembic.then_some("abc");
+    for ext in ["data", "hair", "ply", "usda"].into_iter().chain(alembic) {
         let name = format!("strands.{ext}");
         let path = out.join(&name);
         write_strands(&path, &rec.strands, &WriteOptions::default()).map_err(|e| ReconstructError::write(&path, e))?;

@@ -8,6 +8,15 @@ cd "$(dirname "$0")/.."
 ./scripts/setup.sh
 cargo build --release --locked
 cargo test --release --locked --workspace
+# PyTorch interop (docs/pytorch.md): the safetensors export read by Python's safetensors
+# package, and scripts/torch_dataset.py's draws against those of `hairtool train` (numpy and
+# h5py only; the torch parts report themselves skipped). The cargo test above builds the
+# torch_interop example they compare against.
+INTEROP="${CARGO_TARGET_DIR:-target}/release/examples/torch_interop"
+[ -x "$INTEROP" ] || { echo "missing $INTEROP (built by cargo test --workspace)" >&2; exit 1; }
+PY=$(./scripts/checks-venv.sh)
+"$PY" tests/safetensors_check.py --hairtool "${CARGO_TARGET_DIR:-target}/release/hairtool" --interop "$INTEROP"
+"$PY" tests/torch_dataset_test.py --interop "$INTEROP"
 SHARED=${SHARED:-../shared}
 if [ -d "$SHARED/checks" ]; then
   PY=$(./scripts/checks-venv.sh)

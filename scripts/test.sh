@@ -8,6 +8,17 @@ cd "$(dirname "$0")/.."
 ./scripts/setup.sh
 cargo build --release --locked
 cargo test --release --locked --workspace
+# Alembic grooms in Blender: its importer reads a groom hairtool wrote (tests/blender_abc.py
+# compares counts and positions with the source), and hairtool's reader reads a file Blender's
+# exporter wrote. bpy lives in a venv of its own (scripts/blender-venv.sh).
+BPY=$(./scripts/blender-venv.sh)
+ABC_DIR=$(mktemp -d)
+"${CARGO_TARGET_DIR:-target}/release/hairtool" generate --style wavy --strands 200 --seed 1 -q -o "$ABC_DIR/wavy.data"
+"${CARGO_TARGET_DIR:-target}/release/hairtool" convert "$ABC_DIR/wavy.data" "$ABC_DIR/wavy.abc"
+"$BPY" tests/blender_abc.py "$ABC_DIR/wavy.abc" "$ABC_DIR/wavy.data"
+"$BPY" tests/blender_abc.py --export-reference "$ABC_DIR/blender.abc"
+HAIRTOOL_BLENDER_ABC="$ABC_DIR/blender.abc" cargo test --release --locked --workspace --test alembic reads_blender
+rm -rf "$ABC_DIR"
 # PyTorch interop (docs/pytorch.md): the safetensors export read by Python's safetensors
 # package, and scripts/torch_dataset.py's draws against those of `hairtool train` (numpy and
 # h5py only; the torch parts report themselves skipped). The cargo test above builds the

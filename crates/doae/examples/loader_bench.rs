@@ -8,7 +8,11 @@
 //! `windows` is the loader `hairtool train` uses (window reads by a pool of reader threads);
 //! `whole` reads every drawn hairstyle's whole training arrays first (`read_tuple` with
 //! clouds and queries), as the loader of the first tuple layout did. `--cold` evicts every
-//! tuple of the dataset from the page cache first (`posix_fadvise(DONTNEED)`).
+//! tuple of the dataset from the page cache first (`posix_fadvise(DONTNEED)`). For `windows`,
+//! `samples_per_s` counts from the start, the headers' check included (what a short run
+//! sees), and `draws_per_s` from the first draw: the tuples are evicted again once the
+//! headers are read, so it is the steady state of a long run over a dataset larger than the
+//! page cache.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -68,6 +72,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 return Err(format!("{} bad tuples", bad.len()).into());
             }
             let (header_io, _) = io_counters();
+            let header_seconds = started.elapsed().as_secs_f64();
+            if args.iter().any(|a| a == "--cold") {
+                for e in &manifest.entries {
+                    evict(&data.join(&e.file));
+                }
+            }
+            let (_, disk_draws) = io_counters();
+            let draws_started = Instant::now();
             let prefetch = Prefetch::new(0, iterations, config.prefetch_batches);
             let skips = Skips::default();
             std::thread::scope(|scope| -> Result<(), Box<dyn std::error::Error>> {
@@ -78,9 +90,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 prefetch.stop();
                 Ok(result?)
             })?;
-            let seconds = started.elapsed().as_secs_f64();
+            let (seconds, draw_seconds) = (started.elapsed().as_secs_f64(), draws_started.elapsed().as_secs_f64());
             let (io1, disk1) = io_counters();
-            print_line(&layout, samples, seconds, io1 - header_io, disk1 - disk0, io1 - io0, source.len());
+            print_line(&layout, samples, seconds, io1 - header_io, disk1 - disk_draws, io1 - io0, source.len());
+            println!(
+                "{{\"headers_s\": {header_seconds:.3}, \"draw_seconds\": {draw_seconds:.3}, \"draws_per_s\": {:.1}}}",
+                samples as f64 / draw_seconds
+            );
         }
         "whole" => {
             let files: Vec<PathBuf> = manifest.split(Split::Train).map(|e| data.join(&e.file)).collect::<Vec<_>>();

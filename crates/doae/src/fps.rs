@@ -138,10 +138,8 @@ fn blocks(points: &[[f32; 3]]) -> Vec<Block> {
                 let i = key as u32;
                 let p = points[i as usize];
                 (b.x[l], b.y[l], b.z[l], b.id[l]) = (p[0], p[1], p[2], i);
-                for a in 0..3 {
-                    b.lo[a] = b.lo[a].min(p[a]);
-                    b.hi[a] = b.hi[a].max(p[a]);
-                }
+                b.lo = std::array::from_fn(|a| b.lo[a].min(p[a]));
+                b.hi = std::array::from_fn(|a| b.hi[a].max(p[a]));
             }
             b.best.0 = b.id[..b.len].iter().copied().min().unwrap_or(u32::MAX) as usize;
             b

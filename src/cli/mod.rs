@@ -156,7 +156,8 @@ impl Command {
 /// `--backend` / `--devices` of the commands that run the model on one device.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BackendArgs {
-    /// flex (CPU, default), wgpu or cuda (the GPU ones need a build with --features wgpu|cuda).
+    /// flex (CPU, default), wgpu, cuda, tch (LibTorch on CUDA) or tch-cpu (LibTorch on the
+    /// CPU); all but flex need a build with --features wgpu|cuda|tch.
     #[arg(long, default_value = "flex")]
     pub backend: hairtool_doae::BackendKind,
     /// The device to run on: one index (GPU backends; flex has device 0 only).

@@ -28,7 +28,8 @@ pub struct TrainCommand {
     /// Continue the run in --out from its last checkpoint (weights, optimiser, sampler).
     #[arg(long)]
     pub resume: bool,
-    /// flex (CPU, default), wgpu or cuda (the GPU ones need a build with --features wgpu|cuda).
+    /// flex (CPU, default), wgpu, cuda, tch (LibTorch on CUDA) or tch-cpu (LibTorch on the
+    /// CPU); all but flex need a build with --features wgpu|cuda|tch.
     #[arg(long, default_value = "flex")]
     pub backend: BackendKind,
     /// GPUs to train on, data-parallel: `0,1,2,3` (or `0-3`). The batch is split over them.

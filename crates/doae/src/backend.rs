@@ -5,6 +5,10 @@
 //! - `wgpu` (feature `wgpu`): any GPU through wgpu (Vulkan, Metal, DX12); `--devices i,j`
 //!   picks discrete GPUs by index.
 //! - `cuda` (feature `cuda`): NVIDIA GPUs by CUDA index.
+//! - `tch` (feature `tch`): LibTorch through burn-tch, on CUDA devices `cuda:i` by index;
+//!   `tch-cpu` is LibTorch's `cpu` device (the CPU check of the same code path). The binary
+//!   links the PyTorch libraries it finds at run time (`scripts/build-gpu.sh`), so it runs on
+//!   a machine that has PyTorch and nothing else.
 //!
 //! Several devices train data-parallel (see [`crate::train`]): the batch is split over them,
 //! each computes the gradients of its share, and the gradients are summed on the first device,
@@ -22,6 +26,12 @@ pub enum BackendKind {
     Flex,
     Wgpu,
     Cuda,
+    /// LibTorch on CUDA: `cuda:i` for each device index.
+    Tch,
+    /// LibTorch on the CPU: its one `cpu` device, once per index given (so that two indices
+    /// exercise the data-parallel path with the same device twice).
+    #[serde(rename = "tch-cpu")]
+    TchCpu,
 }
 
 impl std::str::FromStr for BackendKind {
@@ -31,7 +41,9 @@ impl std::str::FromStr for BackendKind {
             "flex" | "cpu" => Ok(Self::Flex),
             "wgpu" => Ok(Self::Wgpu),
             "cuda" => Ok(Self::Cuda),
-            other => Err(format!("unknown backend `{other}` (flex, wgpu or cuda)")),
+            "tch" | "tch:cuda" | "libtorch" => Ok(Self::Tch),
+            "tch-cpu" | "tch:cpu" => Ok(Self::TchCpu),
+            other => Err(format!("unknown backend `{other}` (flex, wgpu, cuda, tch or tch-cpu)")),
         }
     }
 }
@@ -42,6 +54,8 @@ impl std::fmt::Display for BackendKind {
             Self::Flex => "flex",
             Self::Wgpu => "wgpu",
             Self::Cuda => "cuda",
+            Self::Tch => "tch",
+            Self::TchCpu => "tch-cpu",
         })
     }
 }
@@ -52,6 +66,7 @@ pub fn is_compiled(kind: BackendKind) -> bool {
         BackendKind::Flex => true,
         BackendKind::Wgpu => cfg!(feature = "wgpu"),
         BackendKind::Cuda => cfg!(feature = "cuda"),
+        BackendKind::Tch | BackendKind::TchCpu => cfg!(feature = "tch"),
     }
 }
 
@@ -62,13 +77,16 @@ pub fn devices(kind: BackendKind, indices: &[usize]) -> Result<Vec<Device>> {
         BackendKind::Flex => {
             if indices.len() > 1 {
                 return Err(DoaeError::Config {
-                    what: "the flex CPU backend has one device; drop `--devices` or use --backend wgpu/cuda".into(),
+                    what: "the flex CPU backend has one device; drop `--devices` (tch-cpu repeats its CPU device)"
+                        .into(),
                 });
             }
             Ok(vec![Device::flex()])
         }
         BackendKind::Wgpu => wgpu_devices(&indices),
         BackendKind::Cuda => cuda_devices(&indices),
+        BackendKind::Tch => tch_devices(&indices, true),
+        BackendKind::TchCpu => tch_devices(&indices, false),
     }
 }
 
@@ -95,6 +113,67 @@ fn cuda_devices(indices: &[usize]) -> Result<Vec<Device>> {
 #[cfg(not(feature = "cuda"))]
 fn cuda_devices(_: &[usize]) -> Result<Vec<Device>> {
     Err(DoaeError::BackendMissing { name: "cuda" })
+}
+
+/// LibTorch devices, each checked with a one-element tensor made and read back on it, so that a
+/// missing CUDA (libtorch_cuda.so not found, no GPU, an index past the last GPU) is an error
+/// naming the device instead of a panic inside the first training step.
+#[cfg(feature = "tch")]
+#[allow(deprecated)] // burn 0.22 marks burn-tch deprecated; it is the GPU build the lent machines can make.
+fn tch_devices(indices: &[usize], cuda: bool) -> Result<Vec<Device>> {
+    let mut out = Vec::with_capacity(indices.len());
+    for &i in indices {
+        let (device, name) = if cuda {
+            (Device::libtorch_cuda(i), format!("cuda:{i}"))
+        } else {
+            (Device::libtorch(), "cpu".to_string())
+        };
+        // tch panics on a LibTorch error; the default hook would print torch's whole report
+        // (every dispatch key) before the error below says the same in one line.
+        let hook = std::panic::take_hook();
+        std::panic::set_hook(Box::new(|_| {}));
+        let probe = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let t = burn::tensor::Tensor::<1>::from_data(burn::tensor::TensorData::new(vec![1.0f32], [1]), &device);
+            t.into_data().try_into_vec_as::<f32>().ok()
+        }));
+        std::panic::set_hook(hook);
+        match probe {
+            Ok(Some(v)) if v == [1.0] => out.push(device),
+            Ok(_) => return Err(DoaeError::Config { what: format!("LibTorch device {name} read back a wrong value") }),
+            Err(payload) => {
+                let text = payload
+                    .downcast_ref::<String>()
+                    .map(String::as_str)
+                    .or_else(|| payload.downcast_ref::<&str>().copied())
+                    .unwrap_or("a panic without a message");
+                return Err(DoaeError::Config {
+                    what: format!(
+                        "LibTorch cannot use {name} ({}); the libtorch on LD_LIBRARY_PATH must be a CUDA build with a GPU visible (scripts/build-gpu.sh prints what the binary needs)",
+                        first_line(text)
+                    ),
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The first line of a LibTorch error as tch's panic carries it (after `Torch("`; the rest
+/// lists every dispatch key and a C++ trace), at most 300 characters.
+#[cfg(feature = "tch")]
+fn first_line(text: &str) -> String {
+    let text = text.split_once("Torch(\"").map_or(text, |(_, rest)| rest);
+    let text = text.split("\\n").next().unwrap_or(text);
+    let line = text.lines().next().unwrap_or(text);
+    match line.char_indices().nth(300) {
+        Some((end, _)) => format!("{}…", &line[..end]),
+        None => line.to_string(),
+    }
+}
+
+#[cfg(not(feature = "tch"))]
+fn tch_devices(_: &[usize], _: bool) -> Result<Vec<Device>> {
+    Err(DoaeError::BackendMissing { name: "tch" })
 }
 
 /// A list of device indices as the CLI takes it: `0,1,2,3` or `0-3`.
@@ -136,6 +215,13 @@ mod tests {
         assert!(parse_device_list("x").is_err());
         assert_eq!("CUDA".parse::<BackendKind>().unwrap(), BackendKind::Cuda);
         assert!(devices(BackendKind::Flex, &[0, 1]).is_err());
+        assert_eq!("tch".parse::<BackendKind>().unwrap(), BackendKind::Tch);
+        assert_eq!("tch:cpu".parse::<BackendKind>().unwrap(), BackendKind::TchCpu);
+        assert_eq!(BackendKind::TchCpu.to_string().parse::<BackendKind>().unwrap(), BackendKind::TchCpu);
+        assert_eq!(serde_json::to_string(&BackendKind::TchCpu).unwrap(), "\"tch-cpu\"");
+        if !is_compiled(BackendKind::Tch) {
+            assert!(matches!(devices(BackendKind::Tch, &[0]), Err(DoaeError::BackendMissing { name: "tch" })));
+        }
         if !is_compiled(BackendKind::Cuda) {
             assert!(matches!(devices(BackendKind::Cuda, &[0]), Err(DoaeError::BackendMissing { .. })));
         }

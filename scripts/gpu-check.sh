@@ -26,10 +26,9 @@
 #     the latent-optimisation step time is the report's optimise.seconds / steps; last, the
 #     tiny inference again on flex (its latent losses next to tch's).
 # Goal (stated in the JSON): our paper training step <= 1.5x the peer's, our peak GPU memory
-# <= the peer's (both by nvidia-smi). Until attention::memory_bounded has its own autodiff
-# node on LibTorch (crates/doae/README.md, "The GPU build"), tch records the attention chunks
-# op by op, keeping every chunk's scores for the backward: the paper stages may then run out
-# of GPU memory, which the JSON shows as their rc and log.
+# <= the peer's (both by nvidia-smi). The attention is the memory-bounded node on LibTorch
+# too (crates/doae/README.md, "Attention on LibTorch"); a stage that still runs out of GPU
+# memory shows it as its rc and log in the JSON.
 #
 # With the device tool: run `bash scripts/gpu-check.sh`, carry ["target-gpu/carry"],
 # timeout_s 540; $OUT/gpu-check.json and $OUT/gpu-check.log come back.

@@ -133,6 +133,13 @@ pub fn memory_bounded(q: &Tensor<3>, kv: &Tensor<3>, heads: usize, queries_per_c
     {
         return o;
     }
+    #[cfg(feature = "tch")]
+    #[allow(deprecated)] // burn 0.22 marks burn-tch deprecated; it is the GPU build the lent machines run
+    if let Some(o) = tracked::<burn::backend::LibTorch, NoCheckpointing>(q, kv, heads, chunk)
+        .or_else(|| tracked::<burn::backend::LibTorch, BalancedCheckpointing>(q, kv, heads, chunk))
+    {
+        return o;
+    }
     recorded(q, kv, heads, chunk)
 }
 

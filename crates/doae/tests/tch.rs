@@ -160,3 +160,35 @@ fn the_attention_node_bounds_hold_for_libtorch() {
     }
     needs::<DispatchTensor>();
 }
+
+/// On LibTorch with autodiff the memory-bounded attention is its own node (the chunks' scores
+/// are not kept for the backward), and it gives burn's unchunked attention in value and in the
+/// gradients of queries and keys/values, for a chunk size that does not divide the queries.
+#[test]
+#[allow(deprecated)]
+fn memory_bounded_attention_on_libtorch_equals_the_reference() {
+    use burn::tensor::{Tensor, TensorData};
+    use hairtool_doae::attention::memory_bounded;
+    use hairtool_doae::model::{attend_reference, tensor_vec};
+    let device = Device::libtorch().autodiff();
+    let (batch, nq, nk, width, heads) = (2, 37, 19, 24, 4);
+    let mut rng = stream_rng(3, 0, 0);
+    let mut random = |n: usize| (0..n).map(|_| rng.random_range(-2.0f32..2.0)).collect::<Vec<_>>();
+    let (qv, kvv, wv) = (random(batch * nq * width), random(batch * nk * 2 * width), random(batch * nq * width));
+    let run = |chunked: bool| {
+        let q = Tensor::<3>::from_data(TensorData::new(qv.clone(), [batch, nq, width]), &device).require_grad();
+        let kv = Tensor::<3>::from_data(TensorData::new(kvv.clone(), [batch, nk, 2 * width]), &device).require_grad();
+        let w = Tensor::<3>::from_data(TensorData::new(wv.clone(), [batch, nq, width]), &device);
+        let (q_in, kv_in) = (q.clone().mul_scalar(0.9), kv.clone().tanh().mul_scalar(2.0));
+        let out = if chunked { memory_bounded(&q_in, &kv_in, heads, 7) } else { attend_reference(q_in, kv_in, heads) };
+        let grads = (out.clone() * w).sum().backward();
+        [tensor_vec(out.inner()), tensor_vec(q.grad(&grads).unwrap()), tensor_vec(kv.grad(&grads).unwrap())]
+    };
+    let (chunked, reference) = (run(true), run(false));
+    for (what, (a, b)) in
+        ["output", "queries gradient", "keys/values gradient"].iter().zip(chunked.iter().zip(&reference))
+    {
+        let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5, "{what}: largest difference {worst:e}");
+    }
+}

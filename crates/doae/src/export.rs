@@ -432,5 +432,38 @@ fn serialise(tensors: &[PeerTensor], metadata: &BTreeMap<String, String>, out: &
         })
         .collect::<Result<Vec<_>, _>>()?;
     let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
-    safetensors::serialize(views, Some(meta)).map_err(|e| err(e.to_string()))
+    let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| err(e.to_string()))?;
+    canonical_header(bytes).map_err(err)
+}
+
+/// The same file with its header's `__metadata__` keys in sorted order: the safetensors crate
+/// writes them from a `HashMap`, so two exports of one checkpoint differed in bytes. The header
+/// is written again with the same entries (metadata sorted first, then the tensors in the
+/// order of their data), in the same length, padded with spaces as the format allows.
+fn canonical_header(mut bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    let n = bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize).unwrap_or(0);
+    let header = bytes.get(8..8 + n).ok_or("the serialised header is cut short")?;
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| format!("the serialised header: {e}"))?;
+    let obj = value.as_object().ok_or("the serialised header is not an object")?;
+    let mut parts = Vec::with_capacity(obj.len());
+    if let Some(meta) = obj.get("__metadata__") {
+        let sorted: BTreeMap<&String, &serde_json::Value> =
+            meta.as_object().ok_or("__metadata__ is not an object")?.iter().collect();
+        parts.push(format!("\"__metadata__\":{}", serde_json::to_string(&sorted).map_err(|e| e.to_string())?));
+    }
+    let start = |v: &serde_json::Value| v["data_offsets"][0].as_u64().unwrap_or(u64::MAX);
+    let mut tensors: Vec<(&String, &serde_json::Value)> = obj.iter().filter(|(k, _)| *k != "__metadata__").collect();
+    tensors.sort_by_key(|(name, v)| (start(v), (*name).clone()));
+    for (name, v) in tensors {
+        let info = serde_json::json!({"dtype": v["dtype"], "shape": v["shape"], "data_offsets": v["data_offsets"]});
+        parts.push(format!("{}:{}", serde_json::to_string(name).map_err(|e| e.to_string())?, info));
+    }
+    let json = format!("{{{}}}", parts.join(","));
+    if json.len() > n {
+        return Err(format!("the canonical header is {} bytes, the serialised one {n}", json.len()));
+    }
+    let mut canonical = json.into_bytes();
+    canonical.resize(n, b' ');
+    bytes[8..8 + n].copy_from_slice(&canonical);
+    Ok(bytes)
 }

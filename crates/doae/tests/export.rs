@@ -331,3 +331,26 @@ fn errors_name_the_file() {
     let e = export_safetensors(&run, &bad_out, ExportOptions::default()).unwrap_err();
     assert!(matches!(e, ExportError::Write { .. }) && e.to_string().contains("a-file/m.safetensors"), "{e}");
 }
+
+/// The same checkpoint gives the same bytes (the metadata keys sorted in the header), and the
+/// file still reads back with the safetensors crate.
+#[test]
+fn two_exports_of_one_checkpoint_are_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    write_checkpoint(&dir.path().join("run"), DoaeConfig::new(32, 2, 1, 1, 8, 16), true);
+    let files: Vec<Vec<u8>> = (0..4)
+        .map(|k| {
+            let out = dir.path().join(format!("m{k}.safetensors"));
+            let options = ExportOptions { mean_latent: true };
+            export_safetensors(&dir.path().join("run"), &out, options).unwrap();
+            std::fs::read(&out).unwrap()
+        })
+        .collect();
+    assert!(files.iter().all(|f| f == &files[0]));
+    let n = u64::from_le_bytes(files[0][..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&files[0][8..8 + n]).unwrap();
+    let meta_at = |key: &str| header.find(&format!("\"{key}\"")).unwrap();
+    assert!(meta_at("format") < meta_at("hairtool_version") && meta_at("hairtool_version") < meta_at("names"));
+    let (tensors, _) = read(&dir.path().join("m0.safetensors"));
+    assert!(tensors.contains_key("mean_latent"));
+}

@@ -50,7 +50,9 @@ pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
             ),
         ));
     }
-    let data = read_data(&mut entry, need, header.data_offset, &at)?;
+    // A stored entry holds its bytes as they are; deflate expands at most about 1 032 times.
+    let at_most = if at.stored { entry.compressed_size() } else { entry.compressed_size().saturating_mul(1032) };
+    let data = read_data(&mut entry, need, header.data_offset, &at, at_most)?;
     Ok(layout.strands(&data, header.dtype))
 }
 
@@ -248,6 +250,20 @@ impl Layout {
 
     /// Decodes the data into strands.
     fn strands(&self, data: &[u8], dtype: Dtype) -> Hairstyle {
+        if dtype == Dtype::F32 && !self.big_endian && !self.fortran_order && self.points > 0 {
+            // What DiffLocks writes: rows of three little-endian f32, strand after strand, read
+            // as such (a DiffLocks-size file: 25.6 M points; the element-by-element path below
+            // was 0.15 of `hairtool info`'s time on it).
+            let point = |c: &[u8]| {
+                let f = |k: usize| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]);
+                Vec3::new(f(0), f(1), f(2))
+            };
+            let mut hair = Hairstyle::with_capacity(self.strands, self.strands * self.points);
+            for strand in data.chunks_exact(12 * self.points).take(self.strands) {
+                hair.push_strand_iter(strand.chunks_exact(12).map(point));
+            }
+            return hair;
+        }
         let value = |e: usize| decode(&data[e * self.item_bytes..(e + 1) * self.item_bytes], dtype, self.big_endian);
         let mut hair = Hairstyle::with_capacity(self.strands, self.strands * self.points);
         for i in 0..self.strands {
@@ -261,8 +277,16 @@ impl Layout {
 
 /// Reads exactly `need` data bytes, growing the buffer only as data arrives, and checks that
 /// the entry ends there (which also makes zip verify its CRC).
-fn read_data(r: &mut impl Read, need: u64, data_offset: usize, at: &EntryOffsets) -> Result<Vec<u8>, ParseError> {
-    let mut data = Vec::new();
+fn read_data(
+    r: &mut impl Read,
+    need: u64,
+    data_offset: usize,
+    at: &EntryOffsets,
+    at_most: u64,
+) -> Result<Vec<u8>, ParseError> {
+    // Reserved up front only as far as the archive can hold (`at_most`), so a lying shape
+    // cannot make it allocate what the file does not have.
+    let mut data = Vec::with_capacity(need.min(at_most) as usize);
     let err =
         |e: std::io::Error| at.error(data_offset, "positions.npy data", format!("{need} readable bytes, but: {e}"));
     r.take(need).read_to_end(&mut data).map_err(err)?;
@@ -541,6 +565,29 @@ mod tests {
         assert_eq!(f16_to_f32(0x8001), -(2f32.powi(-24)));
         assert_eq!(f16_to_f32(0x7bff), 65504.0);
         assert!(f16_to_f32(0x7c00).is_infinite() && f16_to_f32(0x7e00).is_nan());
+    }
+
+    /// The row-by-row path (little-endian f32 in C order, what DiffLocks writes) decodes what
+    /// the element-by-element path decodes from the same array stored in Fortran order.
+    #[test]
+    fn c_order_f32_rows_decode_as_the_elementwise_path() {
+        let (n, p) = (5, 7);
+        let c = Layout { strands: n, points: p, fortran_order: false, big_endian: false, item_bytes: 4 };
+        let f = Layout { fortran_order: true, ..c };
+        let value = |i: usize, j: usize, k: usize| (i as f32 - 2.5) * 0.37 + j as f32 * 1e-3 - k as f32 * 11.0;
+        let (mut dc, mut df) = (vec![0u8; n * p * 12], vec![0u8; n * p * 12]);
+        for i in 0..n {
+            for j in 0..p {
+                for k in 0..3 {
+                    let v = value(i, j, k).to_le_bytes();
+                    dc[c.index(i, j, k) * 4..][..4].copy_from_slice(&v);
+                    df[f.index(i, j, k) * 4..][..4].copy_from_slice(&v);
+                }
+            }
+        }
+        let (a, b) = (c.strands(&dc, Dtype::F32), f.strands(&df, Dtype::F32));
+        assert_eq!((a.num_strands(), a.strand(4)[6]), (n, Vec3::new(value(4, 6, 0), value(4, 6, 1), value(4, 6, 2))));
+        assert!((0..n).all(|i| a.strand(i) == b.strand(i)));
     }
 
     #[test]

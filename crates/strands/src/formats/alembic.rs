@@ -331,6 +331,23 @@ fn spooky128(message: &[u8]) -> (u64, u64) {
     s.final_()
 }
 
+/// An object's two digests as AbcCoreOgawa makes them: its children's (SpookyHash of their
+/// digests in order, zero without children) and its own (the same stream continued with its
+/// properties' digest, metadata and name).
+fn object_digests(child_hashes: &[u8], props_hash: (u64, u64), meta: &str, name: &str) -> ((u64, u64), (u64, u64)) {
+    let mut h = Spooky::new();
+    let children_hash = if child_hashes.is_empty() {
+        (0, 0)
+    } else {
+        h.update(child_hashes);
+        h.final_()
+    };
+    h.update(&hash_bytes(props_hash));
+    h.update(meta.as_bytes());
+    h.update(name.as_bytes());
+    (children_hash, h.final_())
+}
+
 fn hash_bytes(h: (u64, u64)) -> [u8; 16] {
     let mut out = [0u8; 16];
     out[..8].copy_from_slice(&h.0.to_le_bytes());
@@ -521,20 +538,11 @@ impl Writer {
                 headers.extend_from_slice(c.meta.as_bytes());
             }
         }
-        let mut h = Spooky::new();
-        let children_hash = if child_hashes.is_empty() {
-            (0, 0)
-        } else {
-            h.update(&child_hashes);
-            h.final_()
-        };
+        let (children_hash, object_hash) = object_digests(&child_hashes, props_hash, &o.meta, &o.name);
         headers.extend_from_slice(&hash_bytes(props_hash));
         headers.extend_from_slice(&hash_bytes(children_hash));
-        h.update(&hash_bytes(props_hash));
-        h.update(o.meta.as_bytes());
-        h.update(o.name.as_bytes());
         refs.push(self.data(&[&headers]));
-        (self.group(&refs), h.final_())
+        (self.group(&refs), object_hash)
     }
 
     fn finish(mut self, top: &Obj, archive_meta: &str) -> Vec<u8> {
@@ -1234,21 +1242,12 @@ pub fn recompute_hashes(archive: &Archive) -> Vec<(String, [u8; 32], [u8; 32])> 
             let p = format!("{}/{}", path.trim_end_matches('/'), c.name);
             children.extend_from_slice(&hash_bytes(object_hashes(c, &p, out)));
         }
-        let mut h = Spooky::new();
-        let children_hash = if children.is_empty() {
-            (0, 0)
-        } else {
-            h.update(&children);
-            h.final_()
-        };
+        let (children_hash, object_hash) = object_digests(&children, props_hash, &o.metadata, &o.name);
         let mut computed = [0u8; 32];
         computed[..16].copy_from_slice(&hash_bytes(props_hash));
         computed[16..].copy_from_slice(&hash_bytes(children_hash));
         out.push((path.to_string(), o.stored_hashes, computed));
-        h.update(&hash_bytes(props_hash));
-        h.update(o.metadata.as_bytes());
-        h.update(o.name.as_bytes());
-        h.final_()
+        object_hash
     }
     let mut out = Vec::new();
     object_hashes(&archive.top, "/", &mut out);

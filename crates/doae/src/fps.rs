@@ -108,17 +108,17 @@ fn morton(p: [f32; 3], lo: [f32; 3], scale: [f32; 3]) -> u64 {
     spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2
 }
 
-/// The points in blocks of neighbours along a Morton curve.
-fn blocks(points: &[[f32; 3]]) -> Vec<Block> {
+/// The points `point(0..n)` in blocks of neighbours along a Morton curve.
+fn blocks(n: usize, point: impl Fn(usize) -> [f32; 3]) -> Vec<Block> {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in points.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
+    for p in (0..n).map(&point).filter(|p| p.iter().all(|v| v.is_finite())) {
         for a in 0..3 {
             lo[a] = lo[a].min(p[a]);
             hi[a] = hi[a].max(p[a]);
         }
     }
     let scale: [f32; 3] = std::array::from_fn(|a| if hi[a] > lo[a] { 1023.0 / (hi[a] - lo[a]) } else { 0.0 });
-    let mut order: Vec<u64> = points.iter().enumerate().map(|(i, &p)| morton(p, lo, scale) << 32 | i as u64).collect();
+    let mut order: Vec<u64> = (0..n).map(|i| morton(point(i), lo, scale) << 32 | i as u64).collect();
     order.sort_unstable();
     order
         .chunks(BLOCK)
@@ -136,7 +136,7 @@ fn blocks(points: &[[f32; 3]]) -> Vec<Block> {
             };
             for (l, &key) in c.iter().enumerate() {
                 let i = key as u32;
-                let p = points[i as usize];
+                let p = point(i as usize);
                 (b.x[l], b.y[l], b.z[l], b.id[l]) = (p[0], p[1], p[2], i);
                 b.lo = std::array::from_fn(|a| b.lo[a].min(p[a]));
                 b.hi = std::array::from_fn(|a| b.hi[a].max(p[a]));
@@ -153,17 +153,26 @@ fn blocks(points: &[[f32; 3]]) -> Vec<Block> {
 /// filled up by cycling through the FPS order again, so the model always sees `k` tokens.
 /// An empty cloud gives an empty list. At most `u32::MAX` points.
 pub fn farthest_point_sampling(points: &[[f32; 3]], k: usize, start: usize) -> Vec<usize> {
-    let n = points.len();
+    fps_over(points.len(), |i| points[i], k, start)
+}
+
+/// FPS on the positions of `[x, o, c]` rows.
+pub fn farthest_point_sampling_rows(rows: &[[f32; 7]], k: usize, start: usize) -> Vec<usize> {
+    fps_over(rows.len(), |i| [rows[i][0], rows[i][1], rows[i][2]], k, start)
+}
+
+/// [`farthest_point_sampling`] of the points `point(0..n)`, read where they are.
+fn fps_over(n: usize, point: impl Fn(usize) -> [f32; 3], k: usize, start: usize) -> Vec<usize> {
     if n == 0 || k == 0 {
         return Vec::new();
     }
     let take = k.min(n);
-    let mut blocks = blocks(points);
+    let mut blocks = blocks(n, &point);
     let mut selected = Vec::with_capacity(k);
     let mut current = start % n;
     for _ in 0..take {
         selected.push(current);
-        let c = points[current];
+        let c = point(current);
         let best = if n >= PARALLEL_FROM {
             blocks
                 .par_chunks_mut(TASK_BLOCKS)
@@ -180,12 +189,6 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], k: usize, start: usize) -> V
         i += 1;
     }
     selected
-}
-
-/// FPS on the positions of `[x, o, c]` rows.
-pub fn farthest_point_sampling_rows(rows: &[[f32; 7]], k: usize, start: usize) -> Vec<usize> {
-    let points: Vec<[f32; 3]> = rows.iter().map(|r| [r[0], r[1], r[2]]).collect();
-    farthest_point_sampling(&points, k, start)
 }
 
 /// The larger value, the lower index among equals.

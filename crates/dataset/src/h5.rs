@@ -305,12 +305,27 @@ pub fn write_tuple(path: &Path, tuple: &Tuple, compression: u8) -> Result<(), Da
 
 /// Creates a tuple file with the options every tuple is written with.
 fn create_file(path: &Path) -> Result<hdf5::File, DatasetError> {
-    // No object timestamps: the same tuple gives the same bytes.
+    // No object timestamps: the same tuple gives the same bytes. No file lock: see
+    // [`open_read`]; a temporary file's name carries its writer's pid, so no one else opens it.
     hdf5::File::with_options()
         .with_fcpl(|p| p.obj_track_times(false))
-        .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
+        .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64).file_locking(false))
         .create(path)
         .map_err(h5err("creating the file", path))
+}
+
+/// Opens a tuple (or any HDF5 file hairtool reads) read-only, without HDF5's file lock.
+///
+/// A finished tuple is never written again (writers write a temporary file and rename it), so
+/// the lock protects nothing, and it fails where users keep datasets: `flock` is refused on
+/// many NFS and Lustre mounts, and a lock stays held by any child process that inherited the
+/// descriptor (HDF5 opens files without `O_CLOEXEC`), so a reader beside a `spawn` would see
+/// "unable to lock file, errno = 11".
+pub fn open_read(path: &Path) -> Result<hdf5::File, DatasetError> {
+    hdf5::File::with_options()
+        .with_fapl(|p| p.file_locking(false))
+        .open(path)
+        .map_err(h5err("opening the file", path))
 }
 
 /// The rows of `/query/rows`: `[x, y, z, ox, oy, oz, sdf]` per query, so that a training
@@ -543,11 +558,7 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
     }
     let tmp = temp_path(path);
     let result = (|| {
-        let file = hdf5::File::with_options()
-            .with_fcpl(|p| p.obj_track_times(false))
-            .with_fapl(|p| p.alignment(RAW_MIN_BYTES as u64, DIRECT_ALIGN as u64))
-            .create(&tmp)
-            .map_err(h5err("creating the file", &tmp))?;
+        let file = create_file(&tmp)?;
         let root: &hdf5::Group = &file;
         let mut raw = Vec::new();
         write_2d(root, "points", &field.points, compression, &mut raw, &tmp)?;
@@ -575,7 +586,7 @@ pub fn write_field(path: &Path, field: &FieldFile, compression: u8) -> Result<()
 
 /// Reads a field file written by [`write_field`] (attributes not read back).
 pub fn read_field(path: &Path) -> Result<FieldFile, DatasetError> {
-    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    let file = open_read(path)?;
     let points = read_2d::<f32, 3>(&file, "points", path)?;
     let orientation = read_2d::<f32, 3>(&file, "orientation", path)?;
     let hair = read_1d::<u8>(&file, "hair", path)?;
@@ -623,7 +634,7 @@ fn json_attr(file: &hdf5::File, name: &str, path: &Path) -> Result<serde_json::V
 
 /// The layout version of the tuple file `path` (1 for files written before layout 2).
 pub fn tuple_schema_version(path: &Path) -> Result<u32, DatasetError> {
-    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    let file = open_read(path)?;
     crate::window::schema_version(&file, path)
 }
 
@@ -637,7 +648,7 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
             path: path.to_path_buf(),
         });
     }
-    let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+    let file = open_read(path)?;
     let info = TupleInfo {
         name: read_str_attr(&file, "name", path)?,
         source: read_str_attr(&file, "source", path)?,
@@ -853,6 +864,24 @@ mod tests {
         assert_eq!(temp_pid(".x.h5.tmp42"), Some(42));
         assert_eq!(temp_pid("x.h5.tmp42"), None);
         assert!(remove_stale_temporaries(&dir.path().join("none")).unwrap().is_empty());
+    }
+
+    /// A tuple reads while another descriptor holds an exclusive `flock` on it (what a child
+    /// process that inherited a writer's descriptor, or an NFS mount, looks like to HDF5).
+    #[test]
+    fn tuples_read_while_the_file_is_locked_elsewhere() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("locked.h5");
+        write_tuple(&p, &sample(), 0).unwrap();
+        let holder = std::fs::File::open(&p).unwrap();
+        holder.lock().unwrap();
+        if std::env::var_os("HDF5_USE_FILE_LOCKING").is_none() {
+            // HDF5's own open refuses it: what this test guards against.
+            assert!(hdf5::File::open(&p).is_err());
+        }
+        assert_eq!(read_tuple(&p, Parts::ALL).unwrap(), sample());
+        let index = crate::window::TupleIndex::open(&p);
+        assert!(index.is_ok(), "{:?}", index.err());
     }
 
     #[test]

@@ -163,7 +163,7 @@ impl TupleIndex {
                 path: path.to_path_buf(),
             })?
             .len();
-        let file = hdf5::File::open(path).map_err(h5err("opening the file", path))?;
+        let file = crate::h5::open_read(path)?;
         let version = schema_version(&file, path)?;
         if version != SCHEMA_VERSION {
             return Err(DatasetError::OldLayout { found: version, path: path.to_path_buf() });
@@ -263,7 +263,7 @@ impl TupleIndex {
         let h5 = if self.is_contiguous() {
             None
         } else {
-            Some(hdf5::File::open(&self.path).map_err(h5err("opening the file", &self.path))?)
+            Some(crate::h5::open_read(&self.path)?)
         };
         Ok(WindowReader { index: self, file, h5 })
     }

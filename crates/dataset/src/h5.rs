@@ -322,10 +322,7 @@ fn create_file(path: &Path) -> Result<hdf5::File, DatasetError> {
 /// descriptor (HDF5 opens files without `O_CLOEXEC`), so a reader beside a `spawn` would see
 /// "unable to lock file, errno = 11".
 pub fn open_read(path: &Path) -> Result<hdf5::File, DatasetError> {
-    hdf5::File::with_options()
-        .with_fapl(|p| p.file_locking(false))
-        .open(path)
-        .map_err(h5err("opening the file", path))
+    hdf5::File::with_options().with_fapl(|p| p.file_locking(false)).open(path).map_err(h5err("opening the file", path))
 }
 
 /// The rows of `/query/rows`: `[x, y, z, ox, oy, oz, sdf]` per query, so that a training

@@ -260,11 +260,7 @@ impl TupleIndex {
             // SAFETY: a valid open descriptor; advice only.
             unsafe { libc::posix_fadvise(file.as_raw_fd(), 0, 0, libc::POSIX_FADV_RANDOM) };
         }
-        let h5 = if self.is_contiguous() {
-            None
-        } else {
-            Some(crate::h5::open_read(&self.path)?)
-        };
+        let h5 = if self.is_contiguous() { None } else { Some(crate::h5::open_read(&self.path)?) };
         Ok(WindowReader { index: self, file, h5 })
     }
 }

@@ -16,7 +16,7 @@ cd "$(dirname "$0")/.."
 mkdir -p "$OUT"
 count=$((6 * PER))
 [ -f "$OUT/collection/.done" ] || { "$HAIRTOOL" collection --count "$count" --strands "$STRANDS" --seed 7 --out "$OUT/collection" > /dev/null && touch "$OUT/collection/.done"; }
-"$HAIRTOOL" synth "$OUT/collection" --out "$OUT/synth" --config configs/synth-small.toml --jobs 2 > /dev/null
+[ -f "$OUT/synth/.done" ] || { "$HAIRTOOL" synth "$OUT/collection" --out "$OUT/synth" --config configs/synth-small.toml --jobs 2 > /dev/null && touch "$OUT/synth/.done"; }
 names=$(cd "$OUT/collection" && ls *.data | sed 's/\.data$//')
 for n in $names; do
   c="$OUT/$n/case"

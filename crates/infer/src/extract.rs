@@ -39,11 +39,17 @@
 //!    (the corrected field, SPEC §4 step 6), in parallel.
 //!
 //! **Advection** (both for growing and for the extra strands) is a midpoint (RK2) step of
-//! `step_mm` in the line field aligned with the current heading (trilinear, see
-//! [`Field::orientation_near`]; straight on across a gap where no hair node is near), and
-//! stops when the new direction turns from the current one by more than `acos(min_dot)`
-//! (MonoHair's 0.8), when it has been outside the hair volume (the nearest node is not a hair
-//! sample) for more than `max_gap_mm` (the part outside is then dropped), when the next point
+//! `step_mm` in the field around the current heading (trilinear, see
+//! [`Field::orientation_near`]). With `signed_advection` the field's sign is followed: nodes
+//! whose orientation opposes the heading are left out of the blend (growing towards the root
+//! reads the reversed field), so a strand does not run backwards along hair flowing the other
+//! way beside it; without, every node is flipped to agree (a line field). Where no node
+//! agrees (or none is hair) the step goes straight on, counted as outside the hair. Where the
+//! field turns from the heading by more than `acos(min_dot)` (MonoHair's 0.8) the heading
+//! turns by that angle instead, for up to `turn_steps` consecutive steps (a tight bend such as
+//! the hair's turn at a ponytail's tie), and the trace stops after that. It stops too when it
+//! has been outside the hair volume (the nearest node is not a hair sample) for more than
+//! `max_gap_mm` (the part outside is then dropped), when the next point
 //! is inside the bust (`bust_sdf < 0`), where the field is absent, or at `max_points`. Tracing towards the tip,
 //! a next point less than half a voxel inside the bust is pushed back onto its surface
 //! (along the gradient of `bust_sdf`) instead: near the scalp the corrected field is
@@ -118,6 +124,16 @@ pub struct ExtractConfig {
     /// 4 mm grid; 8 mm (two such cells) raised the demo model's short case from IoU 0.46 to
     /// 0.57 and the truth covered within 5 mm from 47 % to 63 %.
     pub max_gap_mm: f32,
+    /// Advection follows the field's sign (root → tip): nodes whose orientation opposes the
+    /// current heading are left out of the blend instead of flipped, so a strand does not run
+    /// backwards along hair flowing the other way beside it (the nape hair going up to a
+    /// ponytail's tie and the tail hanging from it).
+    pub signed_advection: bool,
+    /// Where the field turns from the heading by more than `acos(min_dot)`, the heading turns
+    /// by that much instead of the trace stopping, for up to this many consecutive steps
+    /// (0: stop at once): a tight bend, like the turn of the hair at a ponytail's tie, is
+    /// followed over a few steps; a field that keeps turning away still stops the trace.
+    pub turn_steps: usize,
     /// Seed of the segment seeding order.
     pub seed: u64,
 }
@@ -141,6 +157,8 @@ impl Default for ExtractConfig {
             scalp_snap_mm: 4.0,
             coverage_radius_mm: 2.0,
             max_gap_mm: 8.0,
+            signed_advection: true,
+            turn_steps: 3,
             seed: 0,
         }
     }
@@ -238,17 +256,27 @@ pub struct ExtractResult {
 struct LineField<'a> {
     field: &'a Field,
     orientation: &'a [Vec3],
+    /// Nodes whose orientation opposes the heading are left out of the blend (see
+    /// [`ExtractConfig::signed_advection`]) instead of flipped.
+    signed: bool,
 }
 
 impl LineField<'_> {
     /// Trilinear blend over the hair nodes around `p`; each orientation flipped to agree with
-    /// `heading` unless `heading` is zero (then the signs are kept as they are). Unnormalised.
+    /// `heading` (or, `signed`, left out when it opposes it) unless `heading` is zero (then
+    /// the signs are kept as they are). Unnormalised.
     fn blend(&self, p: Vec3, heading: Vec3) -> Vec3 {
         self.field
             .hair_corners(p)
             .map(|(s, w)| {
                 let o = self.orientation[s];
-                w * if heading != Vec3::ZERO && o.dot(heading) < 0.0 { -o } else { o }
+                if heading == Vec3::ZERO || o.dot(heading) >= 0.0 {
+                    w * o
+                } else if self.signed {
+                    Vec3::ZERO
+                } else {
+                    -w * o
+                }
             })
             .sum()
     }
@@ -309,6 +337,22 @@ struct Tracer<'a> {
     /// near), so a gap between hair nodes does not end a strand; what it has traced outside
     /// the hair when it stops is dropped.
     gap_m: f32,
+    /// Consecutive steps that may turn by the limit instead of stopping.
+    turn_steps: usize,
+}
+
+/// `t` (unit) turned towards `o` (unit) by the angle `acos(min_dot)` (`o` itself when that is
+/// closer; `t` when `o` is opposite or parallel to it).
+fn turn_towards(t: Vec3, o: Vec3, min_dot: f32) -> Vec3 {
+    let c = min_dot.clamp(-1.0, 1.0);
+    if o.dot(t) >= c {
+        return o;
+    }
+    let perp = (o - o.dot(t) * t).normalize_or_zero();
+    if perp == Vec3::ZERO {
+        return t;
+    }
+    (t * c + perp * (1.0 - c * c).sqrt()).normalize_or(t)
 }
 
 impl<'a> Tracer<'a> {
@@ -322,6 +366,7 @@ impl<'a> Tracer<'a> {
             min_dot: cfg.min_dot,
             glide_m: 0.5 * lines.field.grid.cell_m,
             gap_m: cfg.max_gap_mm / 1000.0,
+            turn_steps: cfg.turn_steps,
         }
     }
 
@@ -348,6 +393,8 @@ impl<'a> Tracer<'a> {
         // Points traced since the trace last was in the hair (dropped if it ends out there).
         let mut outside = 0usize;
         let gap_steps = (self.gap_m / h).floor() as usize;
+        // Consecutive steps turned at the limit.
+        let mut bends = 0usize;
         let stop = |points: &mut Vec<Vec3>, outside: usize, why: StopReason| {
             points.truncate(points.len() - outside);
             why
@@ -356,16 +403,26 @@ impl<'a> Tracer<'a> {
             if points.len() >= max_len {
                 return stop(points, outside, StopReason::MaxPoints);
             }
+            let mut blind = false;
             let dir = match self.lines.aligned(p, t) {
                 Some(o1) => {
                     let mid = p + 0.5 * h * o1;
                     let o2 = self.lines.aligned(mid, o1).unwrap_or(o1);
                     if t != Vec3::ZERO && (o1.dot(t) < self.min_dot || o2.dot(t) < self.min_dot) {
-                        return stop(points, outside, StopReason::Turned);
+                        if bends >= self.turn_steps {
+                            return stop(points, outside, StopReason::Turned);
+                        }
+                        bends += 1;
+                        turn_towards(t, o2, self.min_dot)
+                    } else {
+                        bends = 0;
+                        o2
                     }
-                    o2
                 }
-                None if (in_grace(p) || (outside > 0 && outside < gap_steps)) && t != Vec3::ZERO => t,
+                None if (in_grace(p) || outside < gap_steps) && t != Vec3::ZERO => {
+                    blind = true;
+                    t
+                }
                 None => return stop(points, outside, StopReason::NoField),
             };
             let mut next = p + h * dir;
@@ -390,7 +447,7 @@ impl<'a> Tracer<'a> {
                     clearance = SDF_SAFETY * sdf;
                 }
             }
-            if self.lines.field.is_hair_at(next) || in_grace(next) {
+            if (self.lines.field.is_hair_at(next) && !blind) || in_grace(next) {
                 outside = 0;
             } else if outside < gap_steps {
                 outside += 1;
@@ -625,8 +682,11 @@ fn guides(
 ) -> (Vec<Vec<Vec3>>, Vec<bool>) {
     let mut covered = vec![false; roots.len()];
     let step_m = cfg.step_mm / 1000.0;
-    let lines = LineField { field, orientation: ms_orient };
+    let lines = LineField { field, orientation: ms_orient, signed: cfg.signed_advection };
     let tracer = Tracer::new(lines, bust_sdf, cfg);
+    // Tracing towards the root follows the reversed field (the same line field unsigned).
+    let reversed: Vec<Vec3> = ms_orient.iter().map(|&o| -o).collect();
+    let back_tracer = Tracer::new(LineField { orientation: &reversed, ..lines }, bust_sdf, cfg);
     let t = Instant::now();
 
     // Segment tracing.
@@ -643,7 +703,7 @@ fn guides(
         let mut fwd = vec![q];
         tracer.trace(&mut fwd, o, cfg.segment_points + 1, None, false);
         let mut bwd = vec![q];
-        tracer.trace(&mut bwd, -o, cfg.segment_points + 1, None, false);
+        back_tracer.trace(&mut bwd, -o, cfg.segment_points + 1, None, false);
         let mut seg: Vec<Vec3> = bwd.into_iter().rev().collect();
         seg.extend_from_slice(&fwd[1..]);
         if seg.len() < 3 {
@@ -756,7 +816,7 @@ fn guides(
             let (th, _) = end_tangents(&chain);
             let mut back = vec![chain[0]];
             let budget = max_points.saturating_sub(chain.len()) + 1;
-            tracer.trace(&mut back, -th, budget, None, false);
+            back_tracer.trace(&mut back, -th, budget, None, false);
             let mut poly: Vec<Vec3> = back.into_iter().rev().collect();
             poly.extend_from_slice(&chain[1..]);
             let (_, te) = end_tangents(&poly);
@@ -868,7 +928,7 @@ pub fn extract_strands(
     };
 
     let t = Instant::now();
-    let lines = LineField { field, orientation: &field.orientation };
+    let lines = LineField { field, orientation: &field.orientation, signed: cfg.signed_advection };
     let tracer = Tracer::new(lines, bust_sdf, cfg);
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);
@@ -887,10 +947,8 @@ pub fn extract_strands(
             Some((points, stop))
         })
         .collect();
-    let mut hairstyle = Hairstyle::new();
-    for g in &guide_strands {
-        hairstyle.push_strand(g);
-    }
+    let mut strands: Vec<Vec<Vec3>> = guide_strands;
+    let guide_count = strands.len();
     let mut extra_count = 0;
     for (points, stop) in extra.into_iter().flatten() {
         if points.is_empty() {
@@ -902,10 +960,14 @@ pub fn extract_strands(
             continue;
         }
         report.extra_stops.add(stop);
-        hairstyle.push_strand(&points);
+        strands.push(points);
         extra_count += 1;
     }
     report.extra_ms = t.elapsed().as_secs_f64() * 1000.0;
+    let mut hairstyle = Hairstyle::new();
+    for s in &strands {
+        hairstyle.push_strand(s);
+    }
     report.points = hairstyle.num_points();
-    ExtractResult { hairstyle, guide_count: guide_strands.len(), extra_count, report }
+    ExtractResult { hairstyle, guide_count, extra_count, report }
 }

@@ -436,8 +436,10 @@ fn linked_segments_bridge_a_band_of_noise_that_stops_advection() {
             .filter(|s| s.iter().any(|&p| polar_deg(p) < 65.0) && s.iter().any(|&p| polar_deg(p) > 78.0))
             .count()
     };
-    let advected = run(&field, &roots, &ExtractConfig { guide_strands: false, ..Default::default() });
-    let hybrid = run(&field, &roots, &ExtractConfig::default());
+    // Under the turn rule alone (no bending through the band: `turn_steps` 0).
+    let base = ExtractConfig { turn_steps: 0, ..Default::default() };
+    let advected = run(&field, &roots, &ExtractConfig { guide_strands: false, ..base.clone() });
+    let hybrid = run(&field, &roots, &base);
     let (a, h) = (crossing(&advected), crossing(&hybrid));
     eprintln!("strands across the band: advection only {a}, hybrid {h} (links {})", hybrid.report.links);
     assert!(h > 2 * a.max(10), "advection {a}, hybrid {h}");

@@ -9,20 +9,22 @@ of `hairtool train` draws it (crates/doae/src/sampling.rs, docs/pytorch.md):
   order, so a window is a uniform sample without replacement); a cloud smaller than the draw is
   taken whole plus random repeats. Farthest point sampling then picks `tokens` of each drawn
   cloud, from a random drawn point (`random_fps_start`) or the first.
-- `queries_per_iter` supervision queries, one window per orientation bin
-  (`/query/bin_offsets`: hair bins, then the bust's): with `even_sampling`, `even_fraction` of
-  them spread evenly over the non-empty hair bins (the remainder to bins picked at random; a bin
-  smaller than its share gives its share with replacement), the rest drawn with replacement
-  from a pool of `importance_pool` times as many (every bin in proportion to its size) with
-  weight `exp(-|sdf| / sdf_tau_m) + importance_floor`, computed from the window itself.
+- `queries_per_iter` supervision queries in three windows (layout 4, docs/synth.md): with
+  `even_sampling`, `even_fraction` of them spread evenly over the non-empty hair bins, a window
+  of rounds of `/query/even` (one row of every non-empty hair bin per round; the remainder from
+  one more round at bins picked at random); the rest drawn with replacement from a pool of
+  `importance_pool` times as many — a window of the hair rows of `/query/rows` (interleaved so
+  that it holds every bin in proportion) and one of the bust's, in proportion to their counts
+  (`/query/bin_counts`) — with weight `exp(-|sdf| / sdf_tau_m) + importance_floor`, computed
+  from the window itself.
 
 The settings are the `[sampling]` keys of a training configuration (configs/train*.toml) and
 the model's `tokens`; `HairDataset.from_config` reads them from such a file. Draws are
 deterministic per (seed, epoch, index) but are not the same random numbers as `hairtool train`
 (whose streams are ChaCha8): the same distribution, checked against hairtool's own draws by
 tests/torch_dataset_test.py. Arrays are read with h5py by dataset name (`/uniform`,
-`/salient`, `/query/points`, `/query/sdf`, `/query/orientation`, `/query/bin_offsets`), a
-window at a time, never a whole tuple.
+`/salient`, `/query/rows`, `/query/even`, `/query/bin`, `/query/bin_counts`), a window at a
+time, never a whole tuple.
 
 Only numpy and h5py are needed to draw; with torch installed the Dataset is a
 `torch.utils.data.Dataset` whose items are tensors, for a `DataLoader`:
@@ -164,53 +166,64 @@ def _read_cloud(ds, k, rng, what):
     return np.concatenate([whole, whole[extra]]), np.concatenate([np.arange(n), extra])
 
 
-def draw_queries(f, sampling, rng):
-    """The supervision queries of one draw from the open tuple `f`, as a dict: `rows` (into
-    the query arrays), `points`, `sdf`, `orientation`, `query_class`, `n_even`. The even part
-    comes first, bin by bin, then the importance part. Each array is read once per bin window
-    (adjacent windows in one read)."""
-    offsets = f["query/bin_offsets"][:].astype(np.int64)
-    if len(offsets) < 2 or offsets[-1] == 0:
+def _round_spans(start, rounds, table_rounds, width):
+    """Spans of `rounds` rounds of `width` rows of a table of `table_rounds` rounds, from
+    round `start`, cycling round the end."""
+    spans, at, left = [], start, rounds
+    while left > 0:
+        r = min(left, table_rounds - at)
+        spans.append((at * width, r * width))
+        left -= r
+        at = 0
+    return spans
+
+
+def draw_queries(f, sampling, rng, want_rows=False):
+    """The supervision queries of one draw from the open tuple `f`, as a dict: `points`, `sdf`,
+    `orientation`, `query_class`, `bins` (each query's orientation bin), `n_even`; with
+    `want_rows` also `rows` (each query's row in the query arrays) and `even_rows` (the rows
+    of `/query/even` the even part read). The even part comes first: whole rounds of the even
+    table (one row of every non-empty hair bin each) and, for the remainder, one more round at
+    bins picked at random; then the importance part, drawn by weight from a pool that is one
+    window of the hair queries (which the layout interleaves so that a window holds every bin in
+    proportion) and one of the bust's, in proportion to their counts."""
+    counts = f["query/bin_counts"][:].astype(np.int64)
+    if len(counts) < 2 or counts.sum() == 0:
         raise ValueError("the tuple has no supervision queries")
-    blocks = len(offsets) - 1
-    bust = blocks - 1
-    sizes = np.diff(offsets)
+    bust = len(counts) - 1
+    hair_rows, bust_rows = int(counts[:bust].sum()), int(counts[bust])
+    filled = np.flatnonzero(counts[:bust] > 0)
+    table = f["query/even"]
+    width = len(filled)
+    table_rounds = table.shape[0] // width if width else 0
     total = int(sampling["queries_per_iter"])
-    hair = [b for b in range(bust) if sizes[b] > 0]
-    even = np.zeros(blocks, np.int64)
-    if sampling["even_sampling"] and hair:
+    parts, bins, classes = [], [], []
+    even_rows = np.zeros(0, np.int64)
+    if sampling["even_sampling"] and width and table_rounds:
         n_even = int(math.floor(total * float(np.float32(sampling["even_fraction"])) + 0.5))  # f32 in train
-        even[hair] = n_even // len(hair)
-        for k in rng.choice(len(hair), size=n_even % len(hair), replace=False):
-            even[hair[k]] += 1
-    n_importance = total - int(even.sum())
-    pool_size = 0 if n_importance == 0 else max(1, math.ceil(n_importance * float(np.float32(sampling["importance_pool"]))))
-    pool_share = apportion(pool_size, sizes)
-    out_rows, out_class, pool_rows, pool_class, windows = [], [], [], [], []
-    for b in range(blocks):
-        e, p, n = int(even[b]), int(pool_share[b]), int(sizes[b])
-        if e + p == 0:
-            continue
-        base, c = int(offsets[b]), int(b < bust)
-        if e + p <= n:
-            rows = base + _rows(_window(rng, n, e + p))
-            out_rows.append(rows[:e])
-            pool_rows.append(rows[e:])
-        else:  # a bin smaller than its share: the whole bin, the even part with replacement
-            rows = base + np.arange(n)
-            out_rows.append(base + rng.integers(n, size=e))
-            pool_rows.append(rows[:p])
-        windows.append(rows)
-        out_class.append(np.full(e, c, np.int64))
-        pool_class.append(np.full(p, c, np.int64))
-    read_rows = np.unique(np.concatenate(windows))
-    spans = _spans_of(read_rows)
-    sdf = _read(f["query/sdf"], spans)
-    n_even_drawn = int(sum(len(r) for r in out_rows))
+        per, extra = divmod(n_even, width)
+        spans = _round_spans(int(rng.integers(table_rounds)), per + (extra > 0), table_rounds, width)
+        read = _read(table, spans)
+        picks = np.concatenate([np.arange(per * width), per * width + rng.choice(width, size=extra, replace=False)])
+        even_rows = _rows(spans)[picks]
+        parts.append(read[picks])
+        bins.append(filled[picks % width])
+        classes.append(np.ones(n_even, np.int64))
+    n_even = sum(len(p) for p in parts)
+    n_importance = total - n_even
+    rows = [np.zeros(0, np.int64)]
     if n_importance > 0:
-        pool = np.concatenate(pool_rows)
-        pool_class = np.concatenate(pool_class)
-        d = sdf[np.searchsorted(read_rows, pool)]
+        pool_size = max(1, math.ceil(n_importance * float(np.float32(sampling["importance_pool"]))))
+        share = apportion(pool_size, [hair_rows, bust_rows])
+        pool, pool_rows, pool_class = [], [], []
+        for c, base, n, k in ((1, 0, hair_rows, share[0]), (0, hair_rows, bust_rows, share[1])):
+            if k > 0:
+                spans = [(base + s, l) for s, l in _window(rng, n, k)]
+                pool.append(_read(f["query/rows"], spans))
+                pool_rows.append(_rows(spans))
+                pool_class.append(np.full(k, c, np.int64))
+        pool, pool_rows, pool_class = np.concatenate(pool), np.concatenate(pool_rows), np.concatenate(pool_class)
+        d = pool[:, 6]
         tau, floor = np.float32(sampling["sdf_tau_m"]), np.float32(sampling["importance_floor"])
         finite = np.isfinite(d)
         w = np.where(finite, np.exp(-(np.abs(np.where(finite, d, 0)) / tau)) + floor, 0).astype(np.float32)
@@ -219,18 +232,25 @@ def draw_queries(f, sampling, rng):
         if not acc > 0:
             raise ValueError("no drawn query has a positive importance weight (non-finite sdf?)")
         k = np.minimum(np.searchsorted(cdf, rng.random(n_importance) * acc, side="right"), len(cdf) - 1)
-        out_rows.append(pool[k])
-        out_class.append(pool_class[k])
-    rows = np.concatenate(out_rows)
-    at = np.searchsorted(read_rows, rows)
-    return dict(
-        rows=rows,
-        points=_read(f["query/points"], spans)[at],
-        sdf=sdf[at],
-        orientation=_read(f["query/orientation"], spans)[at],
-        query_class=np.concatenate(out_class),
-        n_even=n_even_drawn,
-    )
+        parts.append(pool[k])
+        rows.append(pool_rows[k])
+        classes.append(pool_class[k])
+        # The bins of the pool's rows: the same windows of /query/bin.
+        pool_bins = np.concatenate([f["query/bin"][s : s + l] for s, l in _spans_of(np.unique(pool_rows))])
+        bins.append(pool_bins[np.searchsorted(np.unique(pool_rows), pool_rows[k])])
+    q = np.concatenate(parts).astype(np.float32, copy=False)
+    out = dict(points=q[:, 0:3], orientation=q[:, 3:6], sdf=q[:, 6], query_class=np.concatenate(classes),
+               bins=np.concatenate(bins).astype(np.int64), n_even=n_even)
+    if want_rows:
+        # Rank i of bin b is the i-th hair row of bin b (the layout keeps a bin's rank order).
+        hair_bin = f["query/bin"][:hair_rows].astype(np.int64)
+        order = np.argsort(hair_bin, kind="stable")
+        first = np.concatenate([[0], np.cumsum(counts[:bust])])
+        b = filled[even_rows % width] if width else np.zeros(0, np.int64)
+        rank = (even_rows // max(width, 1)) % np.maximum(counts[b], 1)
+        out["rows"] = np.concatenate([order[first[b] + rank]] + rows)
+        out["even_rows"] = even_rows
+    return out
 
 
 def _spans_of(rows):
@@ -257,8 +277,10 @@ class HairDataset(_Base):
     | `query_class` | `[queries_per_iter]` | int64, 1 hair, 0 bust |
     | `index` | `[]` | int64; `name`: str |
 
-    `return_rows=True` adds the row numbers read (`uniform_rows`, `salient_rows`, `query_rows`)
-    and `even_queries` (how many of the queries, first, are the even part), for tests.
+    `return_rows=True` adds the row numbers read (`uniform_rows`, `salient_rows`; `query_rows`,
+    each query's row in the query arrays; `even_rows`, the rows of `/query/even` the even part
+    read), `query_bins` (each query's orientation bin) and `even_queries` (how many of the
+    queries, first, are the even part), for tests.
     """
 
     def __init__(self, root, split="train", sampling=None, tokens=256, seed=0, as_torch=None, return_rows=False):
@@ -309,7 +331,7 @@ class HairDataset(_Base):
                 uniform_tokens = self._fps(uniform, rng)
                 salient, salient_rows = _read_cloud(f["salient"], int(s["salient_points"]), rng, "salient")
                 salient_tokens = self._fps(salient, rng)
-                q = draw_queries(f, s, rng)
+                q = draw_queries(f, s, rng, want_rows=self.return_rows)
         except (OSError, KeyError, ValueError) as e:
             raise type(e)(f"{e}, in {path}") from e
         out = dict(
@@ -324,7 +346,8 @@ class HairDataset(_Base):
             index=np.int64(index),
         )
         if self.return_rows:
-            out.update(uniform_rows=uniform_rows, salient_rows=salient_rows, query_rows=q["rows"], even_queries=q["n_even"])
+            out.update(uniform_rows=uniform_rows, salient_rows=salient_rows, query_rows=q["rows"],
+                       even_rows=q["even_rows"], query_bins=q["bins"], even_queries=q["n_even"])
         out["name"] = self.entries[index]["name"]
         return out
 
@@ -360,12 +383,12 @@ def main():
     ds = HairDataset.from_config(a.data, a.config, a.split, as_torch=False, return_rows=True, **kw)
     d = ds.draw(a.index, a.epoch)
     with h5py.File(ds.path(a.index), "r") as f:
-        offsets = f["query/bin_offsets"][:]
-    bins = np.searchsorted(offsets, d["query_rows"], side="right") - 1
+        bins_total = len(f["query/bin_counts"])
+    bins = d["query_bins"]
     print(json.dumps(dict(
         name=d["name"], hairstyles=len(ds), even_queries=d["even_queries"],
         shapes={k: [list(np.shape(v)), str(np.asarray(v).dtype)] for k, v in d.items() if k != "name"},
-        queries_per_bin=np.bincount(bins, minlength=len(offsets) - 1).tolist())))
+        queries_per_bin=np.bincount(bins, minlength=bins_total).tolist())))
 
 
 if __name__ == "__main__":

@@ -4,8 +4,9 @@
 The dataset is `torch_interop fixture` (written by hairtool's own tuple writer, so in the
 current layout): skewed orientation bins, an empty bin range, a bin smaller than its even
 share, a salient cloud smaller than the draw. Checked: shapes and dtypes; every window within
-its array (a wrapped contiguous run of rows, a bin's rows within the bin); the drawn values are
-the file's rows; each bin's even share; determinism per (seed, epoch, index); FPS against a
+its array (a wrapped contiguous run of rows; the even part whole rounds of the even table, hair
+and bust rows where the layout puts them); the drawn values are the file's rows (the even
+table's rows are the queries' own); each bin's even share; determinism per (seed, epoch, index); FPS against a
 brute-force oracle and against hairtool's FPS on the same rows (the same indices); and the
 draw statistics against those of `hairtool train`'s draws (`torch_interop draws`: per-bin
 counts, even part per bin, hair share of the uniform window, near-surface share and mean
@@ -87,8 +88,10 @@ class Suite:
 
     def file(self, i):
         with h5py.File(self.ds.path(i), "r") as f:
-            return {k: f[k][:] for k in ("uniform", "salient", "query/points", "query/sdf", "query/orientation",
-                                         "query/bin", "query/bin_offsets")}
+            d = {k: f[k][:] for k in ("uniform", "salient", "query/points", "query/sdf", "query/orientation",
+                                      "query/bin", "query/bin_counts", "query/even")}
+        d["offsets"] = np.concatenate([[0], np.cumsum(d["query/bin_counts"].astype(np.int64))])
+        return d
 
     # --- the tests -------------------------------------------------------------------------
 
@@ -115,7 +118,10 @@ class Suite:
     def test_windows_are_within_their_arrays(self):
         for i in range(len(self.ds)):
             f = self.file(i)
-            o = f["query/bin_offsets"].astype(np.int64)
+            o = f["offsets"]
+            bust = len(o) - 2
+            filled = np.flatnonzero(np.diff(o)[:bust] > 0)
+            table = len(f["query/even"])
             for epoch in range(5):
                 d = self.ds.draw(i, epoch)
                 n_u, n_s = len(f["uniform"]), len(f["salient"])
@@ -125,17 +131,23 @@ class Suite:
                 else:  # the whole cloud once, then repeats
                     assert np.array_equal(d["salient_rows"][:n_s], np.arange(n_s)), (i, epoch)
                     assert d["salient_rows"].max() < n_s
-                rows, e = d["query_rows"], d["even_queries"]
-                bins = np.searchsorted(o, rows, side="right") - 1
+                rows, e, bins = d["query_rows"], d["even_queries"], d["query_bins"]
                 assert rows.min() >= 0 and rows.max() < o[-1]
                 # The class is the bin's (hair bins below the bust's), and the file agrees.
-                assert np.array_equal(d["query_class"], (bins < len(o) - 2).astype(np.int64))
+                assert np.array_equal(d["query_class"], (bins < bust).astype(np.int64))
                 assert np.array_equal(f["query/bin"][rows], bins)
-                # Each bin's even part is one wrapped window of the bin (or its repeats).
-                for b in np.unique(bins[:e]):
-                    size = o[b + 1] - o[b]
-                    r = rows[:e][bins[:e] == b] - o[b]
-                    assert (r < size).all() and (len(r) > size or wrapped_run(r, size)), (i, b)
+                # Hair rows come first in the file, the bust's after.
+                assert ((rows < o[bust]) == (bins < bust)).all()
+                # The even part: whole rounds of the table from a wrapped start (one row of
+                # every non-empty hair bin each), then single rows of the next round.
+                t = d["even_rows"]
+                w = len(filled)
+                per = e // w
+                assert t[0] % w == 0 and wrapped_run(t[: per * w], table), (i, epoch)
+                assert np.array_equal(bins[:e], filled[t % w])
+                if e > per * w:
+                    nxt = (t[per * w - 1] + 1) % table
+                    assert ((t[per * w :] >= nxt) & (t[per * w :] < nxt + w)).all()
 
     def test_values_are_the_files_rows(self):
         for i in (0, 3):
@@ -149,21 +161,20 @@ class Suite:
 
     def test_even_sampling_gives_each_non_empty_hair_bin_its_share(self):
         for i in range(len(self.ds)):
-            o = self.file(i)["query/bin_offsets"].astype(np.int64)
+            o = self.file(i)["offsets"]
             sizes = np.diff(o)
             hair = [b for b in range(len(sizes) - 1) if sizes[b] > 0]
             n_even = round(self.ds.sampling["queries_per_iter"] * self.ds.sampling["even_fraction"])
             for epoch in range(10):
                 d = self.ds.draw(i, epoch)
                 assert d["even_queries"] == n_even
-                bins = np.searchsorted(o, d["query_rows"][:n_even], side="right") - 1
-                counts = np.bincount(bins, minlength=len(sizes))
+                counts = np.bincount(d["query_bins"][:n_even], minlength=len(sizes))
                 per = n_even // len(hair)
                 assert all(counts[b] in (per, per + 1) for b in hair), counts
                 assert counts[[b for b in range(len(sizes)) if b not in hair]].sum() == 0, counts
                 assert counts.sum() == n_even
-        # The rare bin (3 queries, fewer than its share) is drawn with replacement.
-        assert np.diff(self.file(0)["query/bin_offsets"])[1] == 3
+        # The rare bin (3 queries, fewer than its share) is drawn with repeats.
+        assert self.file(0)["query/bin_counts"][1] == 3
 
     def test_draws_are_deterministic_per_seed_epoch_and_index(self):
         a, b = self.ds.draw(1, 4), self.ds.draw(1, 4)
@@ -206,7 +217,7 @@ class Suite:
             stats = {}
             for epoch in range(DRAWS):
                 d = ds.draw(i, epoch)
-                bins = np.searchsorted(o, d["query_rows"], side="right") - 1
+                bins = d["query_bins"]
                 x = dict(uniform_hair_share=float((d["uniform"][:, 6] > 0.5).mean()),
                          uniform_token_cover_m=cover(d["uniform"], d["uniform_tokens"]),
                          salient_token_cover_m=cover(d["salient"], d["salient_tokens"]),

@@ -395,12 +395,20 @@ fn write_rest<'a>(
     write_1d(&q, "bin", &t.queries.bin, compression, raw, path)?;
     if !t.queries.is_arranged() {
         return Err(DatasetError::Invalid {
-            what: "the queries are not in the sampling layout (grouped by bin, with bin offsets: Tuple::arrange)"
-                .into(),
+            what:
+                "the queries are not in the sampling layout (bins interleaved, bin counts, even table: Tuple::arrange)"
+                    .into(),
             path: path.to_path_buf(),
         });
     }
-    write_1d(&q, "bin_offsets", &t.queries.bin_offsets, 0, raw, path)?;
+    let counts: Vec<u64> = t.queries.bin_offsets.windows(2).map(|w| w[1] - w[0]).collect();
+    // A few hundred bytes: written through HDF5 at once, never a deferred raw piece.
+    let mut small = Vec::new();
+    write_1d(&q, "bin_counts", &counts, 0, &mut small, path)?;
+    if !small.is_empty() {
+        return Err(DatasetError::Invalid { what: format!("{} bin counts", counts.len()), path: path.to_path_buf() });
+    }
+    write_2d(&q, "even", &t.queries.even, compression, raw, path)?;
     let m = root.create_group_builder().obj_track_times(false).create("mesh").map_err(h5err("creating /mesh", path))?;
     write_2d(&m, "vertices", &t.mesh_vertices, compression, raw, path)?;
     write_2d(&m, "faces", &t.mesh_faces, compression, raw, path)?;
@@ -687,11 +695,20 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
             orientation,
             class: read_1d(&file, "query/class", path)?,
             bin: read_1d(&file, "query/bin", path)?,
-            bin_offsets: if file.link_exists("query/bin_offsets") {
+            bin_offsets: if file.link_exists("query/bin_counts") {
+                let counts: Vec<u64> = read_1d(&file, "query/bin_counts", path)?;
+                std::iter::once(0)
+                    .chain(counts.iter().scan(0u64, |at, &c| {
+                        *at += c;
+                        Some(*at)
+                    }))
+                    .collect()
+            } else if file.link_exists("query/bin_offsets") {
                 read_1d(&file, "query/bin_offsets", path)?
             } else {
                 Vec::new()
             },
+            even: if file.link_exists("query/even") { read_2d(&file, "query/even", path)? } else { Vec::new() },
         };
         let n = t.queries.points.len();
         let ok = [t.queries.sdf.len(), t.queries.orientation.len(), t.queries.class.len(), t.queries.bin.len()]
@@ -736,6 +753,7 @@ mod tests {
                 class: vec![1, 0, 1],
                 bin: vec![5, 64, 7],
                 bin_offsets: Vec::new(),
+                even: Vec::new(),
             },
             mesh_vertices: vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             mesh_faces: vec![[0, 1, 2]],

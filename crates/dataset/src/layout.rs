@@ -1,18 +1,27 @@
-//! The sampling layout of a tuple (schema 3): every cloud in a seeded random order, so that
-//! any contiguous window of rows is a uniform random sample of it, and the supervision queries
-//! grouped by orientation bin, so that even sampling reads one window per bin.
+//! The sampling layout of a tuple (schema 4): every cloud stored so that a draw is a few
+//! contiguous windows, each a uniform random sample of what it stands for.
 //!
 //! - `/uniform`: hair and bust rows mixed, in random order; at most `max_rows` of them (a
 //!   seeded random subset that keeps the hair and bust rows in their proportion);
 //! - `/salient`: random order;
-//! - `/query/*`: sorted by bin (hair bins `0..B` ascending, then the bust bin `B`), random order
-//!   within a bin; `/query/bin_offsets [B + 2] u64` holds the first row of every bin and the
-//!   row count last, so bin `b` is rows `offsets[b]..offsets[b + 1]`. What a draw reads of a
-//!   query — position, orientation, signed distance — is one row of `/query/rows`
-//!   (`[x, y, z, ox, oy, oz, sdf]`); `/query/points`, `/query/orientation` and `/query/sdf`
-//!   are virtual datasets over its columns. Layout 2 stored the three apart: a draw of 65 bins
-//!   was 195 query reads instead of 65, and on a cold disk the reads, not the bytes, bound
-//!   the loader.
+//! - `/query/*`: the hair queries first, then the bust's. Each bin's rows are in a seeded
+//!   random order, and the hair bins are interleaved by each row's place in its bin,
+//!   `(rank + ½) / size` (ties by bin): any window of the hair rows holds every bin in
+//!   proportion to its size (within a row or two), a uniform sample of the hair queries
+//!   stratified by bin.
+//!   `/query/bin_counts [B + 1] u64` holds every bin's count (the bust's last); in memory,
+//!   [`Queries::bin_offsets`] holds their running sums, so the hair rows are
+//!   `0..offsets[B]`. What a draw reads of a query — position, orientation, signed distance —
+//!   is one row of `/query/rows` (`[x, y, z, ox, oy, oz, sdf]`); `/query/points`,
+//!   `/query/orientation` and `/query/sdf` are virtual datasets over its columns.
+//! - `/query/even [R · H, 7]`: the even table, `R` rounds of `H` rows, row `j` of round `r`
+//!   being row `r mod size` (in the bin's random order) of the `j`-th non-empty hair bin.
+//!   Even sampling's equal share of every bin is then one window of rounds, instead of one
+//!   read per bin: layout 3 grouped the queries by bin and read 65 windows per draw, and on a
+//!   cold disk (or a network file system) the number of reads, not their bytes, bound the
+//!   loader. The cost is a copy of `R` rows per bin (1.8 MB at the default 1 024 rounds and
+//!   64 bins); a bin larger than `R` lends only `R` of its rows to the even part (its share of
+//!   the importance part draws from all of them).
 //!
 //! Training reads windows of these rows instead of whole tuples ([`crate::window`]). The
 //! random orders come from a splitmix64 stream (stable across platforms and crate versions),
@@ -21,7 +30,11 @@
 use crate::tuple::{Queries, Tuple};
 
 /// The layout version written by this crate (root attribute `schema_version`).
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
+
+/// Rounds of the even table by default (`even_rounds` of the synth config): 1 024 rows of
+/// every hair bin, 1.8 MB with 64 bins.
+pub const DEFAULT_EVEN_ROUNDS: usize = 1024;
 
 /// Streams of the random orders (mixed into the hairstyle's seed).
 const UNIFORM_STREAM: u64 = 1;
@@ -116,11 +129,20 @@ pub enum LayoutError {
 }
 
 impl Queries {
-    /// Sorts the queries by bin (hair bins `0..bust_bin`, then the bust bin `bust_bin`, the
-    /// number of orientation bins), in a seeded random order within a bin, and sets
-    /// [`Queries::bin_offsets`]. Every hair query (class 1) must have a bin below `bust_bin`
-    /// and every bust query the bin `bust_bin`: the bin then tells the class.
+    /// Puts the queries into the layout (see the module docs) with the default
+    /// [`DEFAULT_EVEN_ROUNDS`] rounds of the even table.
     pub fn arrange(&mut self, bust_bin: usize, seed: u64) -> Result<(), LayoutError> {
+        self.arrange_with(bust_bin, seed, DEFAULT_EVEN_ROUNDS)
+    }
+
+    /// Puts the queries into the layout: the hair queries (bins `0..bust_bin`, `bust_bin` being
+    /// the number of orientation bins) interleaved by bin in proportion to the bins' sizes, then
+    /// the bust's (bin `bust_bin`), each bin in a seeded random order; [`Queries::bin_offsets`]
+    /// set to the running bin counts, and [`Queries::even`] to `even_rounds` rounds of one row
+    /// of every non-empty hair bin (at most as many rounds as the largest hair bin has rows).
+    /// Every hair query (class 1) must have a bin below `bust_bin` and every bust query the bin
+    /// `bust_bin`: the bin then tells the class.
+    pub fn arrange_with(&mut self, bust_bin: usize, seed: u64, even_rounds: usize) -> Result<(), LayoutError> {
         let n = self.len();
         let others = [self.sdf.len(), self.orientation.len(), self.class.len(), self.bin.len()];
         if others.iter().any(|&l| l != n) {
@@ -144,15 +166,44 @@ impl Queries {
             at += c;
         }
         offsets.push(at);
-        // Random order, then a counting sort by bin (stable: random within a bin).
+        // Random order, then a counting sort by bin (stable: random within a bin). `by_bin`
+        // holds bin b's rows at `offsets[b]..offsets[b + 1]`, their rank in the bin after that.
         let mut order: Vec<u32> = (0..n as u32).collect();
         shuffle(&mut order, &mut SplitMix::new(seed, QUERY_STREAM));
         let mut next: Vec<u64> = offsets[..=bust_bin].to_vec();
-        let mut sorted = vec![0u32; n];
+        let mut by_bin = vec![0u32; n];
         for &i in &order {
             let b = self.bin[i as usize] as usize;
-            sorted[next[b] as usize] = i;
+            by_bin[next[b] as usize] = i;
             next[b] += 1;
+        }
+        // The hair rows by their place (rank + 1/2) / size in their bin, ties by bin: any
+        // window of them holds every bin in proportion to its size (within a row or two).
+        let hair = offsets[bust_bin] as usize;
+        let mut keyed: Vec<(u32, u16, u32)> = Vec::with_capacity(hair); // (rank, bin, row)
+        for b in 0..bust_bin {
+            for (rank, &row) in by_bin[offsets[b] as usize..offsets[b + 1] as usize].iter().enumerate() {
+                keyed.push((rank as u32, b as u16, row));
+            }
+        }
+        keyed.sort_unstable_by(|a, b| {
+            // (2 rank + 1) / size, compared exactly by cross-multiplying.
+            let (sa, sb) = (counts[a.1 as usize] as u128, counts[b.1 as usize] as u128);
+            ((2 * a.0 as u128 + 1) * sb).cmp(&((2 * b.0 as u128 + 1) * sa)).then(a.1.cmp(&b.1))
+        });
+        let mut sorted: Vec<u32> = keyed.iter().map(|k| k.2).collect();
+        sorted.extend_from_slice(&by_bin[hair..]);
+        // The even table: round r holds row (r mod size) of every non-empty hair bin.
+        let largest = counts[..bust_bin].iter().copied().max().unwrap_or(0) as usize;
+        let rounds = even_rounds.min(largest);
+        let filled: Vec<usize> = (0..bust_bin).filter(|&b| counts[b] > 0).collect();
+        let mut even = Vec::with_capacity(rounds * filled.len());
+        for r in 0..rounds {
+            for &b in &filled {
+                let i = by_bin[offsets[b] as usize + r % counts[b] as usize] as usize;
+                let (p, o) = (self.points[i], self.orientation[i]);
+                even.push([p[0], p[1], p[2], o[0], o[1], o[2], self.sdf[i]]);
+            }
         }
         let take = |i: &u32| *i as usize;
         self.points = sorted.iter().map(|i| self.points[take(i)]).collect();
@@ -161,27 +212,58 @@ impl Queries {
         self.class = sorted.iter().map(|i| self.class[take(i)]).collect();
         self.bin = sorted.iter().map(|i| self.bin[take(i)]).collect();
         self.bin_offsets = offsets;
+        self.even = even;
         Ok(())
     }
 
-    /// Whether the queries are in the layout's order: arrays of one length, `bin_offsets`
-    /// present, starting at 0, ending at the row count, and every row in its bin's range.
+    /// Whether the queries are in the layout: arrays of one length, `bin_offsets` running
+    /// counts from 0 to the row count, the hair rows first and the bust's after them, every bin
+    /// holding its count, and an even table of whole rounds of the non-empty hair bins.
     pub fn is_arranged(&self) -> bool {
         let o = &self.bin_offsets;
         let n = self.len();
         if [self.sdf.len(), self.orientation.len(), self.class.len(), self.bin.len()].iter().any(|&l| l != n) {
             return false;
         }
-        if o.len() < 2 || o[0] != 0 || o[o.len() - 1] != self.len() as u64 || o.windows(2).any(|w| w[0] > w[1]) {
+        if o.len() < 2 || o[0] != 0 || o[o.len() - 1] != n as u64 || o.windows(2).any(|w| w[0] > w[1]) {
             return false;
         }
-        (0..o.len() - 1).all(|b| self.bin[o[b] as usize..o[b + 1] as usize].iter().all(|&x| x as usize == b))
+        let bust = o.len() - 2;
+        let hair = o[bust] as usize;
+        let mut counts = vec![0u64; bust + 1];
+        for (k, &b) in self.bin.iter().enumerate() {
+            if b as usize > bust || (k < hair) != ((b as usize) < bust) {
+                return false;
+            }
+            counts[b as usize] += 1;
+        }
+        if (0..=bust).any(|b| counts[b] != o[b + 1] - o[b]) {
+            return false;
+        }
+        let filled = self.filled_hair_bins();
+        if filled.is_empty() {
+            self.even.is_empty()
+        } else {
+            !self.even.is_empty() && self.even.len().is_multiple_of(filled.len())
+        }
     }
 
     /// The bust bin (= the number of hair orientation bins) of arranged queries.
     pub fn bust_bin(&self) -> usize {
         self.bin_offsets.len().saturating_sub(2)
     }
+
+    /// The hair bins with queries, ascending: the rows of an even round, in order.
+    pub fn filled_hair_bins(&self) -> Vec<u16> {
+        filled_hair_bins(&self.bin_offsets)
+    }
+}
+
+/// The hair bins with queries of the running counts `offsets` (the last bin is the bust's),
+/// ascending: the bins of the rows of a round of the even table.
+pub fn filled_hair_bins(offsets: &[u64]) -> Vec<u16> {
+    let bust = offsets.len().saturating_sub(2);
+    (0..bust).filter(|&b| offsets[b + 1] > offsets[b]).map(|b| b as u16).collect()
 }
 
 impl Tuple {
@@ -218,7 +300,7 @@ mod tests {
     }
 
     #[test]
-    fn arranged_queries_are_a_permutation_grouped_by_bin() {
+    fn arranged_queries_are_a_permutation_hair_first() {
         let mut rng = SplitMix::new(7, 0);
         let q = queries(5000, 12, &mut rng);
         let mut a = q.clone();
@@ -234,9 +316,16 @@ mod tests {
             assert_eq!((a.sdf[k], a.bin[k], a.class[k]), (q.sdf[i], q.bin[i], q.class[i]));
             assert_eq!(a.orientation[k][1], a.bin[k] as f32);
         }
+        // Hair rows first, the bust's after; counts per bin.
+        let hair = a.bin_offsets[12] as usize;
+        assert!(a.bin[..hair].iter().all(|&b| b < 12) && a.bin[hair..].iter().all(|&b| b == 12));
+        for b in 0..=12u16 {
+            let n = a.bin.iter().filter(|&&x| x == b).count() as u64;
+            assert_eq!(n, a.bin_offsets[b as usize + 1] - a.bin_offsets[b as usize]);
+        }
         // Within a bin the order is shuffled, not the input's.
-        let b0 = &a.points[a.bin_offsets[0] as usize..a.bin_offsets[1] as usize];
-        assert!(b0.windows(2).any(|w| w[0][0] > w[1][0]));
+        let b0: Vec<f32> = (0..a.len()).filter(|&k| a.bin[k] == 0).map(|k| a.points[k][0]).collect();
+        assert!(b0.windows(2).any(|w| w[0] > w[1]));
         // Same seed, same order; another seed, another.
         let mut again = q.clone();
         again.arrange(12, 3).unwrap();
@@ -244,6 +333,106 @@ mod tests {
         let mut other = q.clone();
         other.arrange(12, 4).unwrap();
         assert_ne!(other.points, a.points);
+        // A bin out of place is not the layout.
+        let mut moved = a.clone();
+        moved.bin.swap(0, hair);
+        assert!(!moved.is_arranged());
+    }
+
+    /// Any window of the hair rows, wrapped round their end, holds every hair bin in
+    /// proportion to its size (within two rows here): bins of very different sizes, every start.
+    #[test]
+    fn a_window_of_hair_rows_holds_every_bin_in_proportion() {
+        let mut q = Queries::default();
+        let sizes = [3000usize, 40, 1, 700, 0, 259];
+        for (b, &n) in sizes.iter().enumerate() {
+            for i in 0..n {
+                q.points.push([i as f32, 0.0, 0.0]);
+                q.sdf.push(0.0);
+                q.orientation.push([0.0, 0.0, 1.0]);
+                q.class.push(1);
+                q.bin.push(b as u16);
+            }
+        }
+        for i in 0..100 {
+            q.points.push([i as f32, 1.0, 0.0]);
+            q.sdf.push(-1.0);
+            q.orientation.push([0.0; 3]);
+            q.class.push(0);
+            q.bin.push(sizes.len() as u16);
+        }
+        q.arrange(sizes.len(), 5).unwrap();
+        let hair: usize = sizes.iter().sum();
+        let mut worst = 0.0f64;
+        for len in [1usize, 17, 400, 1999] {
+            for start in (0..hair).step_by(37) {
+                let mut count = [0usize; 6];
+                for k in 0..len {
+                    count[q.bin[(start + k) % hair] as usize] += 1;
+                }
+                for (b, &n) in sizes.iter().enumerate() {
+                    // Each bin is within one row of its share of the window's key interval,
+                    // whose length is then within `bins / hair` of `len / hair`.
+                    let want = len as f64 * n as f64 / hair as f64;
+                    let bound = 1.0 + sizes.len() as f64 * n as f64 / hair as f64;
+                    assert!((count[b] as f64 - want).abs() < bound, "bin {b}: {} of {want}", count[b]);
+                    worst = worst.max((count[b] as f64 - want).abs());
+                }
+            }
+        }
+        assert!(worst < 2.0, "{worst}");
+        // Grouped by bin (layout 3's order), a window is one bin.
+        let mut grouped = q.bin[..hair].to_vec();
+        grouped.sort_unstable();
+        assert!(grouped[..400].iter().all(|&b| b == 0));
+    }
+
+    /// The even table: round `r` holds row `r mod size` of every non-empty hair bin, in bin
+    /// order; rounds capped at the largest bin; every row is one of its bin's queries.
+    #[test]
+    fn the_even_table_cycles_every_hair_bin() {
+        let mut rng = SplitMix::new(3, 0);
+        let mut q = queries(3000, 6, &mut rng);
+        // Empty one hair bin.
+        for (b, o) in q.bin.iter_mut().zip(q.orientation.iter_mut()) {
+            if *b == 2 {
+                *b = 3;
+                o[1] = 3.0;
+            }
+        }
+        let mut a = q.clone();
+        a.arrange_with(6, 1, 100).unwrap();
+        let filled = a.filled_hair_bins();
+        assert_eq!(filled, vec![0, 1, 3, 4, 5]);
+        assert_eq!(a.even.len(), 100 * filled.len());
+        for (k, row) in a.even.iter().enumerate() {
+            let b = filled[k % filled.len()];
+            // orientation[1] carries the bin, points[0] the original index.
+            assert_eq!(row[4], b as f32);
+            let i = row[0] as usize;
+            assert_eq!((q.bin[i], q.sdf[i]), (b, row[6]));
+        }
+        // A bin's rows in the table are distinct until the bin is exhausted, then repeat.
+        let col: Vec<f32> = (0..100).map(|r| a.even[r * filled.len()][0]).collect();
+        let n0 = (a.bin_offsets[1] - a.bin_offsets[0]) as usize;
+        let mut first: Vec<f32> = col[..n0.min(100)].to_vec();
+        first.sort_by(f32::total_cmp);
+        first.dedup();
+        assert_eq!(first.len(), n0.min(100));
+        // At most as many rounds as the largest hair bin has rows.
+        let mut small = queries(50, 6, &mut rng);
+        small.arrange_with(6, 1, 1000).unwrap();
+        let largest = (0..6).map(|b| small.bin_offsets[b + 1] - small.bin_offsets[b]).max().unwrap() as usize;
+        assert_eq!(small.even.len(), largest * small.filled_hair_bins().len());
+        // No hair at all: no table.
+        let mut bald = Queries::default();
+        bald.points.push([0.0; 3]);
+        bald.sdf.push(1.0);
+        bald.orientation.push([0.0; 3]);
+        bald.class.push(0);
+        bald.bin.push(6);
+        bald.arrange(6, 0).unwrap();
+        assert!(bald.even.is_empty() && bald.is_arranged());
     }
 
     #[test]

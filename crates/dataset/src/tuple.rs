@@ -10,9 +10,13 @@ pub struct Queries {
     pub orientation: Vec<[f32; 3]>,
     pub class: Vec<u8>,
     pub bin: Vec<u16>,
-    /// First row of every bin and the row count last, once [`Queries::arrange`]d (the
-    /// layout of [`crate::layout`]); empty before.
+    /// Running bin counts once [`Queries::arrange`]d (the layout of [`crate::layout`]):
+    /// `bin_offsets[b + 1] - bin_offsets[b]` queries in bin `b`, the hair queries being rows
+    /// `0..bin_offsets[B]` (`B` the bust bin) and the bust's the rest; empty before.
     pub bin_offsets: Vec<u64>,
+    /// The even table of the layout (`[x, y, z, ox, oy, oz, sdf]` rows, whole rounds of one
+    /// row per non-empty hair bin); empty before [`Queries::arrange`].
+    pub even: Vec<[f32; 7]>,
 }
 
 impl Queries {

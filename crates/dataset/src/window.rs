@@ -1,7 +1,7 @@
 //! Reads of a tuple by the window: what training and evaluation read instead of whole tuples.
 //!
 //! [`TupleIndex::open`] reads a tuple's header once — the layout version, the shapes and
-//! dtypes of every array, where each array's bytes start, the query bin offsets — and checks
+//! dtypes of every array, where each array's bytes start, the query bin counts — and checks
 //! them against the file's length (a truncated file is found here, not at the iteration that
 //! draws it). [`TupleIndex::reader`] then reads contiguous row windows: for uncompressed
 //! tuples (the default) with one positioned read (`pread`) per array and window (a query
@@ -52,6 +52,15 @@ impl QueryRows {
         self.sdf.clear();
         self.orientation.clear();
     }
+
+    /// Appends rows `[x, y, z, ox, oy, oz, sdf]` given flat.
+    pub fn extend_rows(&mut self, flat: &[f32]) {
+        for r in flat.chunks_exact(7) {
+            self.points.push([r[0], r[1], r[2]]);
+            self.orientation.push([r[3], r[4], r[5]]);
+            self.sdf.push(r[6]);
+        }
+    }
 }
 
 /// Rows of one tuple in the sampling layout ([`crate::layout`]), read by the window.
@@ -60,14 +69,19 @@ pub trait RowSource {
     fn uniform_rows(&self) -> usize;
     /// Rows of `/salient`.
     fn salient_rows(&self) -> usize;
-    /// `/query/bin_offsets`: bin `b` is query rows `o[b]..o[b + 1]`; the last bin is the bust's.
+    /// Running bin counts (`/query/bin_counts` summed): bin `b` has `o[b + 1] - o[b]` queries;
+    /// the last bin is the bust's, the hair queries are rows `0..o[B]` and the bust's the rest.
     fn bin_offsets(&self) -> &[u64];
+    /// Rows of the even table `/query/even` (whole rounds of one row per non-empty hair bin).
+    fn even_rows(&self) -> usize;
     /// Appends uniform rows `start..start + len` to `out`.
     fn read_uniform(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError>;
     /// Appends salient rows `start..start + len` to `out`.
     fn read_salient(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError>;
     /// Appends query rows `start..start + len` to `out`.
     fn read_queries(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError>;
+    /// Appends rows `start..start + len` of the even table to `out`.
+    fn read_even(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError>;
 }
 
 /// Where one array's rows are.
@@ -93,6 +107,8 @@ pub struct TupleIndex {
     salient: Column,
     /// `/query/rows`: `[x, y, z, ox, oy, oz, sdf]`, one read per window.
     queries: Column,
+    /// `/query/even`: the even table, rows as `/query/rows`.
+    even: Column,
     bin_offsets: Vec<u64>,
 }
 
@@ -185,11 +201,12 @@ impl TupleIndex {
         }
         let class = column::<u8>(&file, "query/class", 0, path)?;
         let bin = column::<u16>(&file, "query/bin", 0, path)?;
-        let offsets = column::<u64>(&file, "query/bin_offsets", 0, path)?;
-        let bin_offsets: Vec<u64> = file
-            .dataset("query/bin_offsets")
+        let counts = column::<u64>(&file, "query/bin_counts", 0, path)?;
+        let bin_counts: Vec<u64> = file
+            .dataset("query/bin_counts")
             .and_then(|d| d.read_raw())
-            .map_err(h5err("reading /query/bin_offsets", path))?;
+            .map_err(h5err("reading /query/bin_counts", path))?;
+        let even = column::<f32>(&file, "query/even", 7, path)?;
         let q = queries.rows;
         for c in [&class, &bin] {
             if c.rows != q {
@@ -205,14 +222,29 @@ impl TupleIndex {
                 path,
             ));
         }
-        let o = &bin_offsets;
-        if offsets.rows < 2 || o[0] != 0 || o[o.len() - 1] != q || o.windows(2).any(|w| w[0] > w[1]) {
+        let total = bin_counts.iter().try_fold(0u64, |a, &c| a.checked_add(c));
+        if bin_counts.len() < 2 || total != Some(q) {
             return Err(invalid(
-                format!("/query/bin_offsets is not an offset table of the {q} queries (0 first, {q} last, ascending)"),
+                format!(
+                    "/query/bin_counts ({} bins) does not count the {q} queries in at least one hair bin and the bust's",
+                    bin_counts.len()
+                ),
                 path,
             ));
         }
-        for c in [&uniform, &salient, &queries, &class, &bin, &offsets] {
+        let mut bin_offsets = Vec::with_capacity(bin_counts.len() + 1);
+        bin_offsets.push(0);
+        for c in &bin_counts {
+            bin_offsets.push(bin_offsets[bin_offsets.len() - 1] + c);
+        }
+        let filled = crate::layout::filled_hair_bins(&bin_offsets).len() as u64;
+        if (filled == 0) != (even.rows == 0) || (filled > 0 && !even.rows.is_multiple_of(filled)) {
+            return Err(invalid(
+                format!("/query/even has {} rows, not whole rounds of the {filled} non-empty hair bins", even.rows),
+                path,
+            ));
+        }
+        for c in [&uniform, &salient, &queries, &class, &bin, &counts, &even] {
             if let Some(at) = c.offset {
                 let end = at + c.rows * c.row_bytes;
                 if end > len {
@@ -223,7 +255,7 @@ impl TupleIndex {
                 }
             }
         }
-        Ok(Self { path: path.to_path_buf(), name, tags, uniform, salient, queries, bin_offsets })
+        Ok(Self { path: path.to_path_buf(), name, tags, uniform, salient, queries, even, bin_offsets })
     }
 
     /// Rows of `/uniform`.
@@ -236,14 +268,19 @@ impl TupleIndex {
         self.salient.rows as usize
     }
 
-    /// `/query/bin_offsets`.
+    /// Running bin counts ([`RowSource::bin_offsets`]).
     pub fn bin_offsets(&self) -> &[u64] {
         &self.bin_offsets
     }
 
+    /// Rows of the even table.
+    pub fn even_rows(&self) -> usize {
+        self.even.rows as usize
+    }
+
     /// Whether every array is stored contiguously (uncompressed): windows are then `pread`s.
     pub fn is_contiguous(&self) -> bool {
-        [&self.uniform, &self.salient, &self.queries].iter().all(|c| c.offset.is_some())
+        [&self.uniform, &self.salient, &self.queries, &self.even].iter().all(|c| c.offset.is_some() || c.rows == 0)
     }
 
     /// Opens the file for window reads.
@@ -359,6 +396,9 @@ impl RowSource for WindowReader<'_> {
     fn bin_offsets(&self) -> &[u64] {
         &self.index.bin_offsets
     }
+    fn even_rows(&self) -> usize {
+        self.index.even_rows()
+    }
     fn read_uniform(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
         let c = self.index.uniform;
         self.read_rows(&c, start, len, out)
@@ -369,13 +409,26 @@ impl RowSource for WindowReader<'_> {
     }
     fn read_queries(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
         let c = self.index.queries;
+        self.read_query_rows(&c, start, len, out)
+    }
+    fn read_even(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
+        let c = self.index.even;
+        self.read_query_rows(&c, start, len, out)
+    }
+}
+
+impl WindowReader<'_> {
+    /// Appends rows `start..start + len` of a `[N, 7]` query-row column to `out`.
+    fn read_query_rows(
+        &mut self,
+        column: &Column,
+        start: usize,
+        len: usize,
+        out: &mut QueryRows,
+    ) -> Result<(), DatasetError> {
         let mut flat: Vec<f32> = Vec::with_capacity(len * 7);
-        self.read(&c, start, len, &mut flat)?;
-        for r in flat.chunks_exact(7) {
-            out.points.push([r[0], r[1], r[2]]);
-            out.orientation.push([r[3], r[4], r[5]]);
-            out.sdf.push(r[6]);
-        }
+        self.read(column, start, len, &mut flat)?;
+        out.extend_rows(&flat);
         Ok(())
     }
 }
@@ -391,7 +444,7 @@ impl<'a> TupleRows<'a> {
     pub fn new(tuple: &'a Tuple) -> Result<Self, DatasetError> {
         if !tuple.queries.is_arranged() {
             return Err(DatasetError::Invalid {
-                what: format!("the queries of {:?} are not arranged by bin (Tuple::arrange)", tuple.info.name),
+                what: format!("the queries of {:?} are not in the sampling layout (Tuple::arrange)", tuple.info.name),
                 path: PathBuf::new(),
             });
         }
@@ -416,6 +469,9 @@ impl RowSource for TupleRows<'_> {
     fn bin_offsets(&self) -> &[u64] {
         &self.tuple.queries.bin_offsets
     }
+    fn even_rows(&self) -> usize {
+        self.tuple.queries.even.len()
+    }
     fn read_uniform(&mut self, start: usize, len: usize, out: &mut Vec<[f32; 7]>) -> Result<(), DatasetError> {
         out.extend_from_slice(window(&self.tuple.uniform, start, len, "the uniform cloud")?);
         Ok(())
@@ -429,6 +485,10 @@ impl RowSource for TupleRows<'_> {
         out.points.extend_from_slice(window(&q.points, start, len, "the queries")?);
         out.sdf.extend_from_slice(window(&q.sdf, start, len, "the queries")?);
         out.orientation.extend_from_slice(window(&q.orientation, start, len, "the queries")?);
+        Ok(())
+    }
+    fn read_even(&mut self, start: usize, len: usize, out: &mut QueryRows) -> Result<(), DatasetError> {
+        out.extend_rows(bytemuck::cast_slice(window(&self.tuple.queries.even, start, len, "the even table")?));
         Ok(())
     }
 }
@@ -538,6 +598,14 @@ mod tests {
                 assert_eq!(qa, qb);
                 assert_eq!(qa.sdf, t.queries.sdf[start..start + len]);
             }
+            // The even table: whole rounds, read as they are in memory.
+            assert_eq!(index.even_rows(), t.queries.even.len());
+            assert_eq!(index.even_rows() % 8, 0);
+            let (mut ea, mut eb) = (QueryRows::default(), QueryRows::default());
+            r.read_even(16, 40, &mut ea).unwrap();
+            mem.read_even(16, 40, &mut eb).unwrap();
+            assert_eq!(ea, eb);
+            assert_eq!(ea.sdf, t.queries.even[16..56].iter().map(|r| r[6]).collect::<Vec<_>>());
             let mut s = Vec::new();
             r.read_salient(29_999, 1, &mut s).unwrap();
             assert_eq!(s, t.salient[29_999..]);
@@ -584,18 +652,38 @@ mod tests {
         assert!(matches!(e, DatasetError::OldLayout { found: 1, .. }), "{e}");
         let e = e.to_string();
         assert!(e.contains("hairtool synth") && e.contains("old.h5"), "{e}");
-        // Layout 2 (the query arrays stored apart, no /query/rows): refused by its version.
-        let two = dir.path().join("two.h5");
-        std::fs::copy(&p, &two).unwrap();
-        {
-            let f = hdf5::File::open_rw(&two).unwrap();
-            f.delete_attr("schema_version").unwrap();
-            let v: VarLenUnicode = "2".parse().unwrap();
-            f.new_attr::<VarLenUnicode>().create("schema_version").unwrap().write_scalar(&v).unwrap();
+        // Layout 2 (the query arrays stored apart, no /query/rows) and 3 (queries grouped by
+        // bin, no even table): refused by their version.
+        for found in [2u32, 3] {
+            let older = dir.path().join(format!("layout{found}.h5"));
+            std::fs::copy(&p, &older).unwrap();
+            {
+                let f = hdf5::File::open_rw(&older).unwrap();
+                f.delete_attr("schema_version").unwrap();
+                let v: VarLenUnicode = found.to_string().parse().unwrap();
+                f.new_attr::<VarLenUnicode>().create("schema_version").unwrap().write_scalar(&v).unwrap();
+            }
+            let e = TupleIndex::open(&older).unwrap_err();
+            assert!(matches!(e, DatasetError::OldLayout { found: f, .. } if f == found), "{e}");
+            let e = e.to_string();
+            assert!(
+                e.contains(&format!("layout {found}, training reads layout 4")) && e.contains("hairtool synth"),
+                "{e}"
+            );
         }
-        let e = TupleIndex::open(&two).unwrap_err();
-        assert!(matches!(e, DatasetError::OldLayout { found: 2, .. }), "{e}");
-        assert!(e.to_string().contains("layout 2, training reads layout 3"), "{e}");
+        // An even table that is not whole rounds of the hair bins.
+        let odd = dir.path().join("odd.h5");
+        let mut bad = t.clone();
+        bad.queries.even.pop();
+        write_tuple(&odd, &bad, 0).unwrap_err();
+        std::fs::copy(&p, &odd).unwrap();
+        {
+            let f = hdf5::File::open_rw(&odd).unwrap();
+            f.unlink("query/even").unwrap();
+            f.new_dataset_builder().with_data(&ndarray::Array2::<f32>::zeros((7, 7))).create("query/even").unwrap();
+        }
+        let e = TupleIndex::open(&odd).unwrap_err().to_string();
+        assert!(e.contains("/query/even has 7 rows") && e.contains("8 non-empty hair bins"), "{e}");
         // Not HDF5, missing.
         let junk = dir.path().join("junk.h5");
         std::fs::write(&junk, b"not hdf5 at all").unwrap();

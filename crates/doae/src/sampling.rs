@@ -11,21 +11,22 @@
 //!   picks `tokens` of each drawn subset (FPS over the full 2 M-point cloud would cost O(N·K)
 //!   per iteration; 3DShape2VecSet and Dora do the same), starting from a random drawn point
 //!   (`random_fps_start`).
-//! - **Queries**, `queries_per_iter` of them. The stored queries are grouped by orientation
-//!   bin (hair bins, then the bust's), in random order within a bin; each bin is read as one
-//!   window holding its even share and its share of the importance pool:
+//! - **Queries**, `queries_per_iter` of them, in three windows (four or five when one wraps):
 //!   - *even part* (`even_fraction` of them, when `even_sampling` is on): spread evenly over
 //!     the non-empty hair orientation bins (the bust's extra bin `direction_bins` is not a
-//!     hair bin), the same count from every bin (the remainder goes to bins chosen at random),
-//!     uniformly within a bin (a window; with replacement when the bin is smaller). Rare
-//!     directions (curls, the non-vertical parts of a strand) are then seen as often as the
-//!     dominant downward one;
+//!     hair bin), the same count from every bin (the remainder goes to bins chosen at random):
+//!     a window of rounds of the tuple's even table, a round being one row of every non-empty
+//!     hair bin, each bin's rows in random order (cycling when the bin is smaller than the
+//!     window). Rare directions (curls, the non-vertical parts of a strand) are then seen as
+//!     often as the dominant downward one;
 //!   - *importance part* (the rest; all queries when `even_sampling` is off — the paper's
-//!     ablation): a uniform pool of `importance_pool` × as many queries (every bin, the bust's
-//!     included, in proportion to its size), from which the part is drawn with replacement with
-//!     weight `exp(−|sdf|/sdf_tau_m) + importance_floor` (sampling–importance–resampling), so
-//!     queries near the surface dominate and the far field keeps a share. The weights come
-//!     from the window itself, so `sdf_tau_m` and `importance_floor` stay training settings.
+//!     ablation): a uniform pool of `importance_pool` × as many queries — a window of the hair
+//!     queries (which the layout interleaves so that it holds every bin in proportion to its
+//!     size) and one of the bust's, in proportion to their counts — from which the part is
+//!     drawn with replacement with weight `exp(−|sdf|/sdf_tau_m) + importance_floor`
+//!     (sampling–importance–resampling), so queries near the surface dominate and the far field
+//!     keeps a share. The weights come from the window itself, so `sdf_tau_m` and
+//!     `importance_floor` stay training settings.
 //!
 //! Every draw is a deterministic function of its RNG, which the trainer seeds from
 //! `(seed, iteration, batch slot)`: a resumed run draws exactly what the uninterrupted one did.
@@ -151,83 +152,74 @@ pub fn draw_queries(
     if offsets.len() < 2 || offsets[offsets.len() - 1] == 0 {
         return Err(DoaeError::Data { what: "the tuple has no supervision queries".into() });
     }
-    let blocks = offsets.len() - 1; // hair bins, then the bust's
-    let bust = blocks - 1;
-    let size = |b: usize| (offsets[b + 1] - offsets[b]) as usize;
+    let bust = offsets.len() - 2;
+    let (hair_rows, bust_rows) = (offsets[bust] as usize, (offsets[bust + 1] - offsets[bust]) as usize);
     let total = sampling.queries_per_iter;
-    // Even shares over the non-empty hair bins.
-    let hair: Vec<usize> = (0..bust).filter(|&b| size(b) > 0).collect();
-    let mut even = vec![0usize; blocks];
-    if sampling.even_sampling && !hair.is_empty() {
-        let n_even = ((total as f64) * sampling.even_fraction as f64).round() as usize;
-        let per_bin = n_even / hair.len();
-        for &b in &hair {
-            even[b] = per_bin;
-        }
-        for k in index::sample(rng, hair.len(), n_even % hair.len()) {
-            even[hair[k]] += 1;
-        }
-    }
-    let n_importance = total - even.iter().sum::<usize>();
-    let pool_size = if n_importance == 0 {
-        0
-    } else {
-        ((n_importance as f64 * sampling.importance_pool as f64).ceil() as usize).max(1)
-    };
-    let sizes: Vec<usize> = (0..blocks).map(size).collect();
-    let pool_share = apportion(pool_size, &sizes);
     let mut out = QueryRows::default();
     let mut class = Vec::with_capacity(total);
-    let mut pool = QueryRows::default();
-    let mut pool_class = Vec::new();
-    let mut window = QueryRows::default();
-    for b in 0..blocks {
-        let (e, p, len) = (even[b], pool_share[b], sizes[b]);
-        if e + p == 0 {
-            continue;
+    // Even part: whole rounds of the even table, one row of every non-empty hair bin each; the
+    // remainder of the share from one more round, at bins chosen at random.
+    let filled = hairtool_dataset::layout::filled_hair_bins(&offsets).len();
+    let even_rows = src.even_rows();
+    if sampling.even_sampling && filled > 0 && even_rows > 0 {
+        let n_even = ((total as f64) * sampling.even_fraction as f64).round() as usize;
+        let (per_bin, extra) = (n_even / filled, n_even % filled);
+        let rounds = per_bin + usize::from(extra > 0);
+        let table_rounds = even_rows / filled;
+        let mut window = QueryRows::default();
+        let start = rng.random_range(0..table_rounds);
+        let mut left = rounds;
+        let mut at = start;
+        while left > 0 {
+            let r = left.min(table_rounds - at);
+            src.read_even(at * filled, r * filled, &mut window)?;
+            left -= r;
+            at = 0;
         }
-        let base = offsets[b] as usize;
-        let c = u8::from(b < bust);
-        window.clear();
-        if e + p <= len {
-            read_wrapped(len, e + p, rng, |start, l| src.read_queries(base + start, l, &mut window))?;
-            push_rows(&mut out, &window, 0..e);
-            push_rows(&mut pool, &window, e..e + p);
-        } else {
-            // A bin smaller than its share: the whole bin, the even part with replacement.
-            src.read_queries(base, len, &mut window)?;
-            for _ in 0..e {
-                let k = rng.random_range(0..len);
-                push_rows(&mut out, &window, k..k + 1);
-            }
-            push_rows(&mut pool, &window, 0..p);
+        push_rows(&mut out, &window, 0..per_bin * filled);
+        for j in index::sample(rng, filled, extra) {
+            let k = per_bin * filled + j;
+            push_rows(&mut out, &window, k..k + 1);
         }
-        class.extend(std::iter::repeat_n(c, e));
-        pool_class.extend(std::iter::repeat_n(c, p));
+        class.extend(std::iter::repeat_n(1u8, n_even));
     }
-    if n_importance > 0 {
-        let mut acc = 0.0f64;
-        let cdf: Vec<f64> = pool
-            .sdf
-            .iter()
-            .map(|&d| {
-                if d.is_finite() {
-                    acc += ((-(d.abs() / sampling.sdf_tau_m)).exp() + sampling.importance_floor) as f64;
-                }
-                acc
-            })
-            .collect();
-        if acc.is_nan() || acc <= 0.0 {
-            return Err(DoaeError::Data {
-                what: "no drawn query has a positive importance weight (non-finite sdf?)".into(),
-            });
+    // Importance part: a pool of hair and bust queries in proportion to their counts (a window
+    // of the hair rows holds every hair bin in proportion), drawn from by weight.
+    let n_importance = total - out.len();
+    if n_importance == 0 {
+        return Ok((out, class));
+    }
+    let pool_size = ((n_importance as f64 * sampling.importance_pool as f64).ceil() as usize).max(1);
+    let share = apportion(pool_size, &[hair_rows, bust_rows]);
+    let mut pool = QueryRows::default();
+    let mut pool_class = Vec::with_capacity(share[0] + share[1]);
+    for (c, base, rows, k) in [(1u8, 0, hair_rows, share[0]), (0u8, hair_rows, bust_rows, share[1])] {
+        if k > 0 {
+            read_wrapped(rows, k, rng, |start, l| src.read_queries(base + start, l, &mut pool))?;
+            pool_class.extend(std::iter::repeat_n(c, k));
         }
-        for _ in 0..n_importance {
-            let u = rng.random::<f64>() * acc;
-            let k = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
-            push_rows(&mut out, &pool, k..k + 1);
-            class.push(pool_class[k]);
-        }
+    }
+    let mut acc = 0.0f64;
+    let cdf: Vec<f64> = pool
+        .sdf
+        .iter()
+        .map(|&d| {
+            if d.is_finite() {
+                acc += ((-(d.abs() / sampling.sdf_tau_m)).exp() + sampling.importance_floor) as f64;
+            }
+            acc
+        })
+        .collect();
+    if acc.is_nan() || acc <= 0.0 {
+        return Err(DoaeError::Data {
+            what: "no drawn query has a positive importance weight (non-finite sdf?)".into(),
+        });
+    }
+    for _ in 0..n_importance {
+        let u = rng.random::<f64>() * acc;
+        let k = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
+        push_rows(&mut out, &pool, k..k + 1);
+        class.push(pool_class[k]);
     }
     Ok((out, class))
 }
@@ -239,8 +231,8 @@ fn push_rows(out: &mut QueryRows, from: &QueryRows, range: std::ops::Range<usize
 }
 
 /// Up to `max` hair queries (all when `max` is 0) with their orientations, for evaluation: a
-/// window of every hair bin in proportion to its size (a uniform random sample of the hair
-/// queries); all of them are one read (the hair bins come first).
+/// window of the hair rows, which holds every hair bin in proportion to its size (a uniform
+/// random sample of the hair queries, stratified by bin); one read, two when it wraps.
 pub fn hair_queries(src: &mut dyn RowSource, max: usize, rng: &mut ChaCha8Rng) -> Result<QueryRows> {
     let offsets = src.bin_offsets().to_vec();
     let bust = offsets.len().saturating_sub(2);
@@ -250,12 +242,7 @@ pub fn hair_queries(src: &mut dyn RowSource, max: usize, rng: &mut ChaCha8Rng) -
         src.read_queries(0, hair_total, &mut out)?;
         return Ok(out);
     }
-    let sizes: Vec<usize> = (0..bust).map(|b| (offsets[b + 1] - offsets[b]) as usize).collect();
-    for (b, k) in apportion(max, &sizes).into_iter().enumerate() {
-        if k > 0 {
-            read_wrapped(sizes[b], k, rng, |start, l| src.read_queries(offsets[b] as usize + start, l, &mut out))?;
-        }
-    }
+    read_wrapped(hair_total, max, rng, |start, l| src.read_queries(start, l, &mut out))?;
     Ok(out)
 }
 
@@ -390,6 +377,39 @@ mod tests {
         assert!(class.iter().all(|&c| c == 1));
     }
 
+    /// The even part draws every query of a bin about equally often over many draws (the
+    /// even table cycles the bin; chi-square over the 22 queries of bin 5), and of the
+    /// dominant bin's 1 800 the table's 1 024 rounds.
+    #[test]
+    fn the_even_part_covers_each_bin_uniformly() {
+        let cfg = SamplingConfig { queries_per_iter: 1000, even_fraction: 1.0, ..Default::default() };
+        let t = skewed_tuple();
+        let mut src = TupleRows::new(&t).unwrap();
+        let mut counts = std::collections::BTreeMap::<u32, f64>::new();
+        let mut dominant = std::collections::BTreeSet::new();
+        for k in 0..300 {
+            let (q, _) = draw_queries(&mut src, &cfg, &mut stream_rng(9, k, 0)).unwrap();
+            for (p, o) in q.points.iter().zip(&q.orientation) {
+                let id = (p[0] * 1e4).round() as u32;
+                match o[0] as u16 {
+                    5 => *counts.entry(id).or_insert(0.0) += 1.0,
+                    0 => {
+                        dominant.insert(id);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let in_bin5 = t.queries.bin.iter().filter(|&&b| b == 5).count();
+        assert_eq!(counts.len(), in_bin5);
+        let n: f64 = counts.values().sum();
+        let e = n / in_bin5 as f64;
+        let chi2: f64 = counts.values().map(|&o| (o - e).powi(2) / e).sum();
+        // 21 degrees of freedom: the 99.9 % quantile is 46.8.
+        assert!(chi2 < 46.8, "chi2 {chi2}: {counts:?}");
+        assert_eq!(dominant.len(), 1024, "the even table's rounds of the dominant bin");
+    }
+
     #[test]
     fn without_even_sampling_the_dominant_bin_dominates_and_sdf_weights_apply() {
         let cfg = SamplingConfig { queries_per_iter: 1000, even_sampling: false, ..Default::default() };
@@ -495,7 +515,10 @@ mod tests {
         let some = hair_queries(&mut src, 500, &mut stream_rng(0, 0, 0)).unwrap();
         assert_eq!(some.len(), 500);
         assert!(some.orientation.iter().all(|o| o[0] < 64.0));
-        assert_eq!(bin_histogram(&some)[&0], 450, "in proportion to the bins");
+        // In proportion to the bins: 90 % of the hair queries are in bin 0; a window of the
+        // layout is within 1 + bins · share of its share (the layout's tests).
+        let in_bin0 = bin_histogram(&some)[&0] as f64;
+        assert!((in_bin0 - 450.0).abs() <= 1.0 + 10.0 * 0.9, "{in_bin0}");
         let rows = uniform_hair_rows(&mut src, 50, &mut stream_rng(0, 0, 0)).unwrap();
         assert_eq!(rows.len(), 50);
         assert_eq!(uniform_hair_rows(&mut src, 0, &mut stream_rng(0, 0, 0)).unwrap().len(), 300);

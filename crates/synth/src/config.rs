@@ -58,6 +58,10 @@ pub struct SynthConfig {
     /// thousand of them; the default keeps a DiffLocks-size tuple (5.1 M rows synthesised)
     /// under 40 MB.
     pub uniform_max_rows: usize,
+    /// Rounds of the even table of the tuple (one row of every non-empty hair bin per
+    /// round): even sampling reads one window of it per draw. A bin with more queries than
+    /// this lends only so many to the even part; each round costs 28 bytes per bin.
+    pub even_rounds: usize,
 }
 
 impl Default for SynthConfig {
@@ -87,6 +91,7 @@ impl Default for SynthConfig {
             test_fraction: 0.05,
             compression: 0,
             uniform_max_rows: 500_000,
+            even_rounds: hairtool_dataset::layout::DEFAULT_EVEN_ROUNDS,
         }
     }
 }
@@ -134,6 +139,13 @@ impl SynthConfig {
                 field: "kmeans_points",
                 value: self.kmeans_points.to_string(),
                 why: "needs at least 2",
+            });
+        }
+        if self.even_rounds == 0 {
+            return Err(ConfigError::Range {
+                field: "even_rounds",
+                value: "0".into(),
+                why: "must be positive (even sampling reads its windows from them)",
             });
         }
         if self.clusters == 0 || self.direction_bins == 0 || self.queries == 0 {

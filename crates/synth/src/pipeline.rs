@@ -337,8 +337,9 @@ pub fn synthesize_with(
         class,
         bin,
         bin_offsets: Vec::new(),
+        even: Vec::new(),
     };
-    queries.arrange(cfg.direction_bins, seed)?;
+    queries.arrange_with(cfg.direction_bins, seed, cfg.even_rounds)?;
     times.record("bins", t);
     let bust_rows = shared.bust_points.len();
     let (kept_hair, kept_bust) = kept_rows(hair_uniform, bust_rows, cfg.uniform_max_rows);

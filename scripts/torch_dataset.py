@@ -15,8 +15,8 @@ of `hairtool train` draws it (crates/doae/src/sampling.rs, docs/pytorch.md):
   one more round at bins picked at random); the rest drawn with replacement from a pool of
   `importance_pool` times as many — a window of the hair rows of `/query/rows` (interleaved so
   that it holds every bin in proportion) and one of the bust's, in proportion to their counts
-  (`/query/bin_counts`) — with weight `exp(-|sdf| / sdf_tau_m) + importance_floor`, computed
-  from the window itself.
+  (`/query/bin_counts`) — with weight `exp(-|sdf| / sdf_tau_m) + importance_floor` (systematic
+  resampling), computed from the window itself.
 
 The settings are the `[sampling]` keys of a training configuration (configs/train*.toml) and
 the model's `tokens`; `HairDataset.from_config` reads them from such a file. Draws are
@@ -231,7 +231,9 @@ def draw_queries(f, sampling, rng, want_rows=False):
         acc = cdf[-1]
         if not acc > 0:
             raise ValueError("no drawn query has a positive importance weight (non-finite sdf?)")
-        k = np.minimum(np.searchsorted(cdf, rng.random(n_importance) * acc, side="right"), len(cdf) - 1)
+        # Systematic resampling, as hairtool: one offset, evenly spaced points of the CDF.
+        u = (rng.random() + np.arange(n_importance)) / n_importance * acc
+        k = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
         parts.append(pool[k])
         rows.append(pool_rows[k])
         classes.append(pool_class[k])

@@ -24,8 +24,9 @@
 //!     queries (which the layout interleaves so that it holds every bin in proportion to its
 //!     size) and one of the bust's, in proportion to their counts — from which the part is
 //!     drawn with replacement with weight `exp(−|sdf|/sdf_tau_m) + importance_floor`
-//!     (sampling–importance–resampling), so queries near the surface dominate and the far field
-//!     keeps a share. The weights come from the window itself, so `sdf_tau_m` and
+//!     (sampling–importance–resampling, with systematic resampling: each pool query is drawn
+//!     within one of its expected count), so queries near the surface dominate and the far
+//!     field keeps a share. The weights come from the window itself, so `sdf_tau_m` and
 //!     `importance_floor` stay training settings.
 //!
 //! Every draw is a deterministic function of its RNG, which the trainer seeds from
@@ -215,9 +216,16 @@ pub fn draw_queries(
             what: "no drawn query has a positive importance weight (non-finite sdf?)".into(),
         });
     }
-    for _ in 0..n_importance {
-        let u = rng.random::<f64>() * acc;
-        let k = cdf.partition_point(|&c| c <= u).min(cdf.len() - 1);
+    // Systematic resampling: one random offset, then `n_importance` evenly spaced points of the
+    // weight's CDF, found in one sweep (each pool query is drawn ⌊m·w/Σw⌋ or ⌈m·w/Σw⌉ times;
+    // a binary search per draw was 8 % of the loader's time, bound by its dependent loads).
+    let u0 = rng.random::<f64>();
+    let mut k = 0;
+    for i in 0..n_importance {
+        let u = (u0 + i as f64) / n_importance as f64 * acc;
+        while k + 1 < cdf.len() && cdf[k] <= u {
+            k += 1;
+        }
         push_rows(&mut out, &pool, k..k + 1);
         class.push(pool_class[k]);
     }
@@ -295,19 +303,11 @@ pub fn splitmix64(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Standard normal samples (Box–Muller), deterministic in the RNG.
+/// Standard normal samples, deterministic in the RNG: `rand_distr`'s ziggurat, which draws
+/// the KL noise of a batch (batch × latent tokens × channels values, half a million at the tiny
+/// configuration) about four times as fast as Box–Muller's logarithm, square root and sine.
 pub fn standard_normal(n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
-    let mut out = Vec::with_capacity(n + 1);
-    while out.len() < n {
-        let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
-        let u2: f64 = rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let t = std::f64::consts::TAU * u2;
-        out.push((r * t.cos()) as f32);
-        out.push((r * t.sin()) as f32);
-    }
-    out.truncate(n);
-    out
+    (0..n).map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal)).collect()
 }
 
 /// The order in which epoch `epoch` visits `n` hairstyles (a seeded permutation).
@@ -543,6 +543,9 @@ mod tests {
         let mean = z.iter().sum::<f32>() / z.len() as f32;
         let var = z.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / z.len() as f32;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+        // The tails too: P(|z| > 2) = 0.0455, within 4 standard errors.
+        let tail = z.iter().filter(|v| v.abs() > 2.0).count() as f64 / z.len() as f64;
+        assert!((tail - 0.0455).abs() < 4.0 * (0.0455f64 * 0.9545 / 20_000.0).sqrt(), "{tail}");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 # wavy_10k-size hairstyles (10 000 strands × 100 points) → synth at the default storage budget
 # → the loader alone (crates/doae/examples/loader_bench.rs): samples per second and MB read per
 # sample with a cold page cache (every tuple evicted with posix_fadvise(DONTNEED) before each
-# pass), for window reads (layout 2, what `hairtool train` does) and, side by side, for reading
+# pass), for window reads (the sampling layout, what `hairtool train` does) and, side by side, for reading
 # each drawn hairstyle's whole training arrays as the first loader did (on full, unbudgeted
 # tuples of the same hairstyles); then the data wait as a share of a tiny-model training step
 # (`hairtool train`, cold cache, from metrics.jsonl). Every stage skips what is already there.

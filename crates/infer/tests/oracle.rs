@@ -14,6 +14,11 @@ const STEP_M: f32 = 0.001;
 
 /// Strands extracted from the oracle field of `truth` on a `cell_m` grid over its box.
 fn reconstruct(truth: &Hairstyle, cell_m: f32, keep_m: f32) -> Hairstyle {
+    reconstruct_with(truth, cell_m, keep_m, ExtractConfig::default())
+}
+
+/// [`reconstruct`] with another extraction configuration (`roots` is set to the truth's).
+fn reconstruct_with(truth: &Hairstyle, cell_m: f32, keep_m: f32, cfg: ExtractConfig) -> Hairstyle {
     let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
     for p in truth.points() {
         lo = lo.min(*p);
@@ -24,7 +29,7 @@ fn reconstruct(truth: &Hairstyle, cell_m: f32, keep_m: f32) -> Hairstyle {
     let field = oracle_field(spec, &nodes, truth, STEP_M, keep_m);
     let roots: Vec<Vec3> = truth.strands().filter_map(|s| s.first().copied()).collect();
     let no_bust = |_: Vec3| 1.0f32;
-    let cfg = ExtractConfig { roots: roots.len(), ..ExtractConfig::default() };
+    let cfg = ExtractConfig { roots: roots.len(), ..cfg };
     extract_strands(&field, &roots, &no_bust, &cfg).hairstyle
 }
 
@@ -81,6 +86,57 @@ fn ponytail_through_a_tie() {
         .filter(|s| s.iter().any(|p| (*p - tie).length() < 0.01) && s.last().is_some_and(|p| p.y < tie.y - 0.13))
         .count();
     assert!(through as f32 >= 0.8 * rec.num_strands() as f32, "{through} of {} through the tie", rec.num_strands());
+}
+
+/// A high ponytail: nape hair runs up the back of the head to the tie, turns over it and hangs
+/// down just behind the hair going up (6 mm apart, a grid cell and a half). Following the
+/// field's sign keeps a strand on its own flow through the turn and down the tail, and
+/// bending over a few steps takes it round the 3 mm turn; a line field (every node flipped to
+/// agree) lets it run back along the opposite flow beside it.
+#[test]
+fn ponytail_over_the_tie_and_down_beside_the_nape() {
+    let mut strands = Vec::new();
+    let turn_r = 0.003;
+    for i in 0..60 {
+        let a = (i as f32 / 59.0 - 0.5) * 2.0; // −1 … 1
+        let x = 0.004 * a;
+        let root = Vec3::new(0.04 * a, 1.62, -0.09);
+        let top = Vec3::new(x, 1.76, -0.10);
+        let mut s = polyline(root, top, 0.002);
+        // Over the tie: a half turn of radius 3 mm towards −z.
+        for k in 1..=12 {
+            let t = std::f32::consts::PI * k as f32 / 12.0;
+            s.push(top + Vec3::new(0.0, turn_r * t.sin(), -turn_r * (1.0 - t.cos())));
+        }
+        let down = top + Vec3::new(0.0, 0.0, -2.0 * turn_r);
+        let hang = polyline(down, down - Vec3::Y * 0.16, 0.002);
+        s.extend_from_slice(&hang[1..]);
+        strands.push(s);
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let signed = reconstruct(&truth, 0.004, 0.0035);
+    let unsigned =
+        reconstruct_with(&truth, 0.004, 0.0035, ExtractConfig { signed_advection: false, ..ExtractConfig::default() });
+    let stopping = reconstruct_with(&truth, 0.004, 0.0035, ExtractConfig { turn_steps: 0, ..ExtractConfig::default() });
+    let (a, b) = (strand_agreement(&signed, &truth, 5.0), strand_agreement(&unsigned, &truth, 5.0));
+    let down_the_tail = |h: &Hairstyle| {
+        h.strands().filter(|s| s.last().is_some_and(|p| p.y < 1.64 && p.z < -0.103)).count() as f32
+            / h.num_strands().max(1) as f32
+    };
+    assert!(down_the_tail(&signed) >= 0.8, "{} of the strands end down the tail", down_the_tail(&signed));
+    assert!(a.mean_deg.is_some_and(|d| d <= 10.0), "signed: orientation error {:?}°", a.mean_deg);
+    assert!(a.truth_points_near >= 0.9, "signed: {:.1} % of the truth within 5 mm", 100.0 * a.truth_points_near);
+    // What each switch buys, on the same field: without the sign, strands that went round the
+    // turn run back up along the nape hair (about half here); without the bends, they stop at
+    // the turn (none reach the tail).
+    assert!(
+        down_the_tail(&unsigned) < down_the_tail(&signed) - 0.2,
+        "line field: {} down the tail ({:?}°), signed: {}",
+        down_the_tail(&unsigned),
+        b.mean_deg,
+        down_the_tail(&signed)
+    );
+    assert!(down_the_tail(&stopping) < 0.2, "stopping at the turn: {} down the tail", down_the_tail(&stopping));
 }
 
 /// Radius and vertical pitch of a strand that winds about a vertical axis: the circle fitted

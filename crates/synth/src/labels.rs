@@ -33,6 +33,16 @@
 //! point found. On the pipeline's queries of `wavy_10k`, one thread: 0.70 → 0.49–0.50 s, the
 //! index 0.01 s longer to build.
 //!
+//! The tree stores no point: a leaf is [`WIDTH`] indices into the points where the caller
+//! keeps them ([`PointSource`]: the dense positions and the bust samples, for the labeller).
+//! A copy of the points and indices in leaf order made the leaves 16 bytes a point, 553 MB
+//! for a DiffLocks-size hairstyle (34.5 M dense points), allocated beside everything else at
+//! the end of the hair mesh stage: the run's peak. Indices are 4 bytes a point; the price is
+//! a scattered load per point looked at, so the near-cell search skips every leaf whose box
+//! (level 0 of the hierarchy) is farther than the best point so far. On that hairstyle the
+//! peak falls from 1.85 to 1.42 GB and the labels of the 300 k queries away from the surface
+//! take 0.36–0.47 s instead of 0.28–0.38 s (0.53–0.70 s without the leaf-box test).
+//!
 //! **Exact and deterministic**: the answer is the labelled point with the smallest
 //! `(d², index)`, `d²` in f32 as `(dx² + dy²) + dz²`, labelled points indexed dense first,
 //! then bust (hair wins exact ties). Box distances use the same rounding and are never above
@@ -201,6 +211,16 @@ impl BoxGroup {
         g
     }
 
+    /// The box around every lane.
+    fn bounds(&self) -> Aabb {
+        (0..WIDTH).fold(Aabb::EMPTY, |b, l| {
+            b.union(Aabb {
+                lo: [self.lo[0][l], self.lo[1][l], self.lo[2][l]],
+                hi: [self.hi[0][l], self.hi[1][l], self.hi[2][l]],
+            })
+        })
+    }
+
     /// Squared distance from `q` to every box (the labeller's `(dx² + dy²) + dz²`, lane by
     /// lane; queries are finite, boxes finite or the ±∞ of empty lanes).
     #[inline(always)]
@@ -209,22 +229,41 @@ impl BoxGroup {
     }
 }
 
-/// [`WIDTH`] points of a leaf, lane by lane, with their caller indices; missing lanes are
-/// NaN (never nearer than anything).
-#[derive(Debug, Clone, Copy)]
-#[repr(C, align(64))]
-struct PointGroup {
-    p: [[f32; WIDTH]; 3],
-    id: [u32; WIDTH],
+/// Where a [`PointTree`] reads its points: point `i` for `i < len()`, finite. The tree keeps
+/// only their order, so the points are never copied.
+pub trait PointSource: Sync {
+    /// Number of points.
+    fn len(&self) -> usize;
+    /// True without points.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Point `i < len()`.
+    fn point(&self, i: usize) -> [f32; 3];
 }
 
-/// Exact nearest-point search with tight boxes (see the module docs): points sorted along a
-/// Morton curve in leaves of [`WIDTH`], and a [`WIDTH`]-ary hierarchy of tight boxes over
-/// consecutive leaves.
+impl PointSource for &[[f32; 3]] {
+    #[inline]
+    fn len(&self) -> usize {
+        <[[f32; 3]]>::len(self)
+    }
+    #[inline(always)]
+    fn point(&self, i: usize) -> [f32; 3] {
+        self[i]
+    }
+}
+
+/// Exact nearest-point search with tight boxes (see the module docs): the points' indices
+/// sorted along a Morton curve in leaves of [`WIDTH`], and a [`WIDTH`]-ary hierarchy of tight
+/// boxes over consecutive leaves. The points stay where the source has them: a leaf is
+/// [`WIDTH`] indices (4 bytes a point instead of a 16-byte copy of point and index).
 #[derive(Debug, Clone)]
-pub struct PointTree {
-    /// Leaf `j` holds sorted points `WIDTH·j..`.
-    leaves: Vec<PointGroup>,
+pub struct PointTree<S> {
+    source: S,
+    /// Slot `s` holds the index of the `s`-th point along the Morton curve; leaf `j` is slots
+    /// `WIDTH·j..WIDTH·(j + 1)`. The last leaf is filled up with copies of its last index
+    /// (a repeated point changes no answer: ties go to the smaller index, never to itself).
+    order: Vec<u32>,
     /// `levels[k][g]` holds the boxes of level-`k` nodes `WIDTH·g..`; level-0 nodes are the
     /// leaves, the children of level-`k` node `j` are the level-`(k − 1)` nodes in
     /// `levels[k − 1][j]`; the last level is a single group.
@@ -234,61 +273,56 @@ pub struct PointTree {
     len: usize,
 }
 
-impl PointTree {
-    /// Builds the tree; `points` must be finite and fewer than `u32::MAX`. Point `i` is
-    /// reported as index `i`.
-    pub fn new(points: &[[f32; 3]]) -> Self {
-        Self::over(points.len(), |i| points[i])
+impl<'a> PointTree<&'a [[f32; 3]]> {
+    /// Builds the tree over `points`, which it borrows; they must be finite and fewer than
+    /// `u32::MAX`. Point `i` is reported as index `i`.
+    pub fn new(points: &'a [[f32; 3]]) -> Self {
+        Self::over(points)
     }
+}
 
-    /// [`Self::new`] over the points `point(0..n)`, read where they are (no copy).
-    pub fn over(n: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Self {
+impl<S: PointSource> PointTree<S> {
+    /// [`Self::new`] over the points of `source`, read where they are.
+    pub fn over(source: S) -> Self {
+        let n = source.len();
         if n == 0 {
-            return Self { leaves: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
+            return Self { source, order: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
         }
-        let bounds = bounds_of(n, &point);
+        let point = |i: usize| source.point(i);
+        let bounds = bounds_of(n, point);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order = morton_order(n, |i| (point(i), i as u32), bounds.lo, scale);
-        let cells = MortonCells::new(order.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
-        let leaves: Vec<PointGroup> = order
-            .par_chunks(WIDTH)
-            .map(|c| {
-                let mut g = PointGroup { p: [[f32::NAN; WIDTH]; 3], id: [u32::MAX; WIDTH] };
-                for (l, &key) in c.iter().enumerate() {
-                    let i = key as u32;
-                    for (a, v) in point(i as usize).iter().enumerate() {
-                        g.p[a][l] = *v;
-                    }
-                    g.id[l] = i;
-                }
-                g
+        let keys = morton_order(n, |i| (point(i), i as u32), bounds.lo, scale);
+        let cells = MortonCells::new(keys.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
+        let leaves = n.div_ceil(WIDTH);
+        let mut order = Vec::with_capacity(leaves * WIDTH);
+        order.par_extend(keys.par_iter().map(|&k| k as u32));
+        drop(keys);
+        let last = order[n - 1];
+        order.resize(leaves * WIDTH, last);
+        let leaf_box = |j: usize| {
+            order[WIDTH * j..WIDTH * (j + 1)].iter().fold(Aabb::EMPTY, |b, &i| {
+                let p = point(i as usize);
+                b.union(Aabb { lo: p, hi: p })
             })
-            .collect();
-        drop(order);
-        let mut boxes: Vec<Aabb> = leaves
-            .par_iter()
+        };
+        // Level 0 straight from the leaves, then each level from the bounds of the one below.
+        let mut level: Vec<BoxGroup> = (0..leaves.div_ceil(WIDTH))
+            .into_par_iter()
             .map(|g| {
-                let mut b = Aabb::EMPTY;
-                for l in 0..WIDTH {
-                    if g.id[l] != u32::MAX {
-                        b = b.union(Aabb {
-                            lo: [g.p[0][l], g.p[1][l], g.p[2][l]],
-                            hi: [g.p[0][l], g.p[1][l], g.p[2][l]],
-                        });
-                    }
-                }
-                b
+                let k = (leaves - WIDTH * g).min(WIDTH);
+                let boxes: [Aabb; WIDTH] =
+                    std::array::from_fn(|l| if l < k { leaf_box(WIDTH * g + l) } else { Aabb::EMPTY });
+                BoxGroup::new(&boxes[..k])
             })
             .collect();
         let mut levels = Vec::new();
-        loop {
-            levels.push(boxes.par_chunks(WIDTH).map(BoxGroup::new).collect::<Vec<_>>());
-            if boxes.len() <= WIDTH {
-                break;
-            }
-            boxes = boxes.par_chunks(WIDTH).map(|c| c.iter().fold(Aabb::EMPTY, |b, x| b.union(*x))).collect();
+        while level.len() > 1 {
+            let boxes: Vec<Aabb> = level.par_iter().map(BoxGroup::bounds).collect();
+            levels.push(level);
+            level = boxes.par_chunks(WIDTH).map(BoxGroup::new).collect();
         }
-        Self { leaves, levels, cells, len: n }
+        levels.push(level);
+        Self { source, order, levels, cells, len: n }
     }
 
     /// Number of points.
@@ -312,9 +346,26 @@ impl PointTree {
     /// certainly what [`Self::search_from`] would give (see [`crate::point_grid`]).
     pub fn search_near(&self, q: [f32; 3], best: &mut Found) -> bool {
         self.cells.as_ref().is_some_and(|cells| {
-            cells.search(q, best, |s| {
-                let (g, l) = (&self.leaves[s / WIDTH], s % WIDTH);
-                ([g.p[0][l], g.p[1][l], g.p[2][l]], g.id[l])
+            // The box distances of the last group of leaves seen: a cell's slots are a few
+            // consecutive leaves, most often of one group.
+            let mut group = (usize::MAX, [0f32; WIDTH]);
+            cells.search(q, best, |slots, best| {
+                let mut s = slots.start;
+                while s < slots.end {
+                    let leaf = s / WIDTH;
+                    let end = (WIDTH * (leaf + 1)).min(slots.end);
+                    if group.0 != leaf / WIDTH {
+                        group = (leaf / WIDTH, self.levels[0][leaf / WIDTH].distance2(q));
+                    }
+                    // A leaf whose box is farther than `best` holds nothing that beats it.
+                    if group.1[leaf % WIDTH] <= best.d2 {
+                        for &i in &self.order[s..end] {
+                            let p = self.source.point(i as usize);
+                            best.offer(distance2(p, q), i, p);
+                        }
+                    }
+                    s = end;
+                }
             })
         })
     }
@@ -357,18 +408,17 @@ impl PointTree {
                 continue;
             }
             if level == 0 {
-                let g = &self.leaves[j as usize];
-                let mut d = [0f32; WIDTH];
-                for (l, dl) in d.iter_mut().enumerate() {
-                    *dl = distance2([g.p[0][l], g.p[1][l], g.p[2][l]], q);
-                }
-                // Most leaves improve nothing: one packed minimum decides (NaN lanes lose).
+                let slots = WIDTH * j as usize;
+                let Some(ids) = self.order.get(slots..slots + WIDTH) else { continue };
+                let p: [[f32; 3]; WIDTH] = std::array::from_fn(|l| self.source.point(ids[l] as usize));
+                let d: [f32; WIDTH] = std::array::from_fn(|l| distance2(p[l], q));
+                // Most leaves improve nothing: one packed minimum decides.
                 let nearest = d.iter().fold(f32::INFINITY, |m, &x| if x < m { x } else { m });
                 if nearest > best.d2 {
                     continue;
                 }
-                for (l, (&dl, &id)) in d.iter().zip(&g.id).enumerate() {
-                    best.offer(dl, id, [g.p[0][l], g.p[1][l], g.p[2][l]]);
+                for l in 0..WIDTH {
+                    best.offer(d[l], ids[l], p[l]);
                 }
                 continue;
             }
@@ -393,12 +443,33 @@ enum HairTangents<'a> {
     Copied(Vec<Vec3>),
 }
 
+/// The labelled points: the hair points, then the bust samples.
+#[derive(Debug, Clone)]
+struct HairAndBust<'a> {
+    hair: Cow<'a, [Vec3]>,
+    bust: Vec<Vec3>,
+}
+
+impl PointSource for HairAndBust<'_> {
+    #[inline]
+    fn len(&self) -> usize {
+        self.hair.len() + self.bust.len()
+    }
+    #[inline(always)]
+    fn point(&self, i: usize) -> [f32; 3] {
+        match self.hair.get(i) {
+            Some(p) => p.to_array(),
+            None => self.bust[i - self.hair.len()].to_array(),
+        }
+    }
+}
+
 /// Nearest-labelled-point lookup over the dense hair points and the bust samples. It reads the
-/// dense tangents where they are (the usual case: every dense point finite) instead of copying
-/// 4 M of them.
+/// dense positions and tangents where they are (the usual case: every dense point finite)
+/// instead of copying 34 M of them for a DiffLocks-size hairstyle.
 #[derive(Debug, Clone)]
 pub struct Labeller<'a> {
-    tree: PointTree,
+    tree: PointTree<HairAndBust<'a>>,
     /// Tangent of labelled hair point `i < hair` (finite dense points, in order).
     tangents: HairTangents<'a>,
     /// Labelled points `0..hair` are hair (class 1), the rest bust samples (orientation 0,
@@ -425,13 +496,7 @@ impl<'a> Labeller<'a> {
         };
         let hair = positions.len();
         let bust: Vec<Vec3> = bust.iter().copied().filter(finite).take(cap - hair).collect();
-        let tree = PointTree::over(hair + bust.len(), |i| {
-            if i < hair {
-                positions[i].to_array()
-            } else {
-                bust[i - hair].to_array()
-            }
-        });
+        let tree = PointTree::over(HairAndBust { hair: positions, bust });
         Self { tree, tangents, hair }
     }
 

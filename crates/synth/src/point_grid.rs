@@ -21,9 +21,11 @@
 //! Morton coordinate and may sit a few ulps outside its geometric cell), so a skipped cell or
 //! an unvisited point can never hold the answer or a tie.
 
+use std::ops::Range;
+
 use hairtool_geometry::spatial::spread21;
 
-use crate::labels::{distance2, Found};
+use crate::labels::Found;
 
 /// Rings of cells searched before giving up (ring 2: the 5³ block).
 const MAX_RING: i64 = 2;
@@ -126,14 +128,15 @@ impl MortonCells {
     }
 
     /// Improves `best` (the smallest `(d², index)` so far, from anywhere) with the points near
-    /// `q`; `point(slot)` gives the position and index of a sorted point. True when `best` is
+    /// `q`; `scan(slots, best)` offers the sorted points in `slots` that may beat `best` (it
+    /// may skip any that cannot, e.g. by their bounding box). True when `best` is
     /// then certainly the nearest point, false when the caller must look further (the query
     /// lies outside the grid, or no point is near enough).
-    pub fn search(&self, q: [f32; 3], best: &mut Found, point: impl Fn(usize) -> ([f32; 3], u32)) -> bool {
+    pub fn search(&self, q: [f32; 3], best: &mut Found, mut scan: impl FnMut(Range<usize>, &mut Found)) -> bool {
         let Some(c) = self.cell_of(q) else { return false };
         let last = self.last();
         for r in 0..=MAX_RING {
-            self.scan_ring(q, c, r, best, &point);
+            self.scan_ring(q, c, r, best, &mut scan);
             // Points not looked at lie outside the block c ± r: at least this far.
             let mut radius = f32::INFINITY;
             for a in 0..3 {
@@ -153,7 +156,14 @@ impl MortonCells {
 
     /// Offers every point of the cells at Chebyshev distance `r` from cell `c` that may beat
     /// `best` (cells farther than `best` are skipped).
-    fn scan_ring(&self, q: [f32; 3], c: [i64; 3], r: i64, best: &mut Found, point: &impl Fn(usize) -> ([f32; 3], u32)) {
+    fn scan_ring(
+        &self,
+        q: [f32; 3],
+        c: [i64; 3],
+        r: i64,
+        best: &mut Found,
+        scan: &mut impl FnMut(Range<usize>, &mut Found),
+    ) {
         let last = self.last();
         let clip = |a: usize| ((c[a] - r).max(0), (c[a] + r).min(last));
         let ((x0, x1), (y0, y1), (z0, z1)) = (clip(0), clip(1), clip(2));
@@ -180,10 +190,7 @@ impl MortonCells {
                         return;
                     }
                     let m = (mxy | spread21(z as u64) << 2) as usize;
-                    for s in self.start[m] as usize..self.start[m + 1] as usize {
-                        let (p, id) = point(s);
-                        best.offer(distance2(p, q), id, p);
-                    }
+                    scan(self.start[m] as usize..self.start[m + 1] as usize, best);
                 };
                 if on_shell {
                     for z in z0..=z1 {

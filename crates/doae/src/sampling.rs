@@ -161,12 +161,11 @@ pub fn draw_queries(
     // Even part: whole rounds of the even table, one row of every non-empty hair bin each; the
     // remainder of the share from one more round, at bins chosen at random.
     let filled = hairtool_dataset::layout::filled_hair_bins(&offsets).len();
-    let even_rows = src.even_rows();
-    if sampling.even_sampling && filled > 0 && even_rows > 0 {
+    let table_rounds = src.even_rows().checked_div(filled).unwrap_or(0);
+    if sampling.even_sampling && table_rounds > 0 {
         let n_even = ((total as f64) * sampling.even_fraction as f64).round() as usize;
         let (per_bin, extra) = (n_even / filled, n_even % filled);
         let rounds = per_bin + usize::from(extra > 0);
-        let table_rounds = even_rows / filled;
         let mut window = QueryRows::default();
         let start = rng.random_range(0..table_rounds);
         let mut left = rounds;

@@ -259,9 +259,21 @@ struct LineField<'a> {
     /// Nodes whose orientation opposes the heading are left out of the blend (see
     /// [`ExtractConfig::signed_advection`]) instead of flipped.
     signed: bool,
+    /// Every orientation read negated: the field as seen tracing towards the root.
+    reversed: bool,
 }
 
 impl LineField<'_> {
+    /// Orientation of sample `s`, negated when the field is `reversed`.
+    fn orientation(&self, s: usize) -> Vec3 {
+        let o = self.orientation[s];
+        if self.reversed {
+            -o
+        } else {
+            o
+        }
+    }
+
     /// Trilinear blend over the hair nodes around `p`; each orientation flipped to agree with
     /// `heading` (or, `signed`, left out when it opposes it) unless `heading` is zero (then
     /// the signs are kept as they are). Unnormalised.
@@ -269,7 +281,7 @@ impl LineField<'_> {
         self.field
             .hair_corners(p)
             .map(|(s, w)| {
-                let o = self.orientation[s];
+                let o = self.orientation(s);
                 if heading == Vec3::ZERO || o.dot(heading) >= 0.0 {
                     w * o
                 } else if self.signed {
@@ -289,7 +301,7 @@ impl LineField<'_> {
                 None,
                 |best: Option<(usize, f32)>, (s, w)| if best.is_none_or(|b| w > b.1) { Some((s, w)) } else { best },
             );
-        heaviest.map(|(s, _)| self.orientation[s])
+        heaviest.map(|(s, _)| self.orientation(s))
     }
 
     /// Vote of the decoded signs of the hair nodes within `reach` nodes of `p` on the line
@@ -304,7 +316,7 @@ impl LineField<'_> {
                 for i in (gx - reach).max(0)..=(gx + reach).min(grid.dims[0] as i64 - 1) {
                     if let Some(s) = self.field.sample_at(i as usize, j as usize, k as usize) {
                         if self.field.hair[s] {
-                            vote += self.orientation[s].dot(o);
+                            vote += self.orientation(s).dot(o);
                         }
                     }
                 }
@@ -682,11 +694,10 @@ fn guides(
 ) -> (Vec<Vec<Vec3>>, Vec<bool>) {
     let mut covered = vec![false; roots.len()];
     let step_m = cfg.step_mm / 1000.0;
-    let lines = LineField { field, orientation: ms_orient, signed: cfg.signed_advection };
+    let lines = LineField { field, orientation: ms_orient, signed: cfg.signed_advection, reversed: false };
     let tracer = Tracer::new(lines, bust_sdf, cfg);
-    // Tracing towards the root follows the reversed field (the same line field unsigned).
-    let reversed: Vec<Vec3> = ms_orient.iter().map(|&o| -o).collect();
-    let back_tracer = Tracer::new(LineField { orientation: &reversed, ..lines }, bust_sdf, cfg);
+    // Tracing towards the root reads the reversed field (every orientation negated on read).
+    let back_tracer = Tracer::new(LineField { reversed: true, ..lines }, bust_sdf, cfg);
     let t = Instant::now();
 
     // Segment tracing.
@@ -928,7 +939,7 @@ pub fn extract_strands(
     };
 
     let t = Instant::now();
-    let lines = LineField { field, orientation: &field.orientation, signed: cfg.signed_advection };
+    let lines = LineField { field, orientation: &field.orientation, signed: cfg.signed_advection, reversed: false };
     let tracer = Tracer::new(lines, bust_sdf, cfg);
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);

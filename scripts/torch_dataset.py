@@ -238,8 +238,9 @@ def draw_queries(f, sampling, rng, want_rows=False):
         rows.append(pool_rows[k])
         classes.append(pool_class[k])
         # The bins of the pool's rows: the same windows of /query/bin.
-        pool_bins = np.concatenate([f["query/bin"][s : s + l] for s, l in _spans_of(np.unique(pool_rows))])
-        bins.append(pool_bins[np.searchsorted(np.unique(pool_rows), pool_rows[k])])
+        read = np.unique(pool_rows)
+        pool_bins = np.concatenate([f["query/bin"][s : s + l] for s, l in _spans_of(read)])
+        bins.append(pool_bins[np.searchsorted(read, pool_rows[k])])
     q = np.concatenate(parts).astype(np.float32, copy=False)
     out = dict(points=q[:, 0:3], orientation=q[:, 3:6], sdf=q[:, 6], query_class=np.concatenate(classes),
                bins=np.concatenate(bins).astype(np.int64), n_even=n_even)

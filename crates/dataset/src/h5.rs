@@ -401,7 +401,7 @@ fn write_rest<'a>(
             path: path.to_path_buf(),
         });
     }
-    let counts: Vec<u64> = t.queries.bin_offsets.windows(2).map(|w| w[1] - w[0]).collect();
+    let counts = crate::layout::bin_counts(&t.queries.bin_offsets);
     // A few hundred bytes: written through HDF5 at once, never a deferred raw piece.
     let mut small = Vec::new();
     write_1d(&q, "bin_counts", &counts, 0, &mut small, path)?;
@@ -697,12 +697,10 @@ pub fn read_tuple(path: &Path, parts: Parts) -> Result<Tuple, DatasetError> {
             bin: read_1d(&file, "query/bin", path)?,
             bin_offsets: if file.link_exists("query/bin_counts") {
                 let counts: Vec<u64> = read_1d(&file, "query/bin_counts", path)?;
-                std::iter::once(0)
-                    .chain(counts.iter().scan(0u64, |at, &c| {
-                        *at += c;
-                        Some(*at)
-                    }))
-                    .collect()
+                crate::layout::running_counts(&counts).ok_or_else(|| DatasetError::Invalid {
+                    what: "/query/bin_counts overflow when summed".into(),
+                    path: path.to_path_buf(),
+                })?
             } else if file.link_exists("query/bin_offsets") {
                 read_1d(&file, "query/bin_offsets", path)?
             } else {

@@ -159,13 +159,8 @@ impl Queries {
             }
             counts[b] += 1;
         }
-        let mut offsets = Vec::with_capacity(bust_bin + 2);
-        let mut at = 0u64;
-        for c in &counts {
-            offsets.push(at);
-            at += c;
-        }
-        offsets.push(at);
+        // At most `n` in all: no overflow.
+        let offsets = running_counts(&counts).unwrap_or_default();
         // Random order, then a counting sort by bin (stable: random within a bin). `by_bin`
         // holds bin b's rows at `offsets[b]..offsets[b + 1]`, their rank in the bin after that.
         let mut order: Vec<u32> = (0..n as u32).collect();
@@ -257,6 +252,22 @@ impl Queries {
     pub fn filled_hair_bins(&self) -> Vec<u16> {
         filled_hair_bins(&self.bin_offsets)
     }
+}
+
+/// The running sums of the bin counts `counts` (`/query/bin_counts`): `[0, c0, c0 + c1, …]`,
+/// what [`Queries::bin_offsets`] holds; `None` when they overflow (a lying file).
+pub fn running_counts(counts: &[u64]) -> Option<Vec<u64>> {
+    let mut offsets = Vec::with_capacity(counts.len() + 1);
+    offsets.push(0u64);
+    for &c in counts {
+        offsets.push(offsets[offsets.len() - 1].checked_add(c)?);
+    }
+    Some(offsets)
+}
+
+/// The bin counts of the running sums `offsets` (the inverse of [`running_counts`]).
+pub fn bin_counts(offsets: &[u64]) -> Vec<u64> {
+    offsets.windows(2).map(|w| w[1] - w[0]).collect()
 }
 
 /// The hair bins with queries of the running counts `offsets` (the last bin is the bust's),

@@ -222,8 +222,8 @@ impl TupleIndex {
                 path,
             ));
         }
-        let total = bin_counts.iter().try_fold(0u64, |a, &c| a.checked_add(c));
-        if bin_counts.len() < 2 || total != Some(q) {
+        let bin_offsets = crate::layout::running_counts(&bin_counts).unwrap_or_default();
+        if bin_counts.len() < 2 || bin_offsets.last() != Some(&q) {
             return Err(invalid(
                 format!(
                     "/query/bin_counts ({} bins) does not count the {q} queries in at least one hair bin and the bust's",
@@ -231,11 +231,6 @@ impl TupleIndex {
                 ),
                 path,
             ));
-        }
-        let mut bin_offsets = Vec::with_capacity(bin_counts.len() + 1);
-        bin_offsets.push(0);
-        for c in &bin_counts {
-            bin_offsets.push(bin_offsets[bin_offsets.len() - 1] + c);
         }
         let filled = crate::layout::filled_hair_bins(&bin_offsets).len() as u64;
         if (filled == 0) != (even.rows == 0) || (filled > 0 && !even.rows.is_multiple_of(filled)) {

@@ -152,9 +152,8 @@ impl FrameSpec {
 
 /// Applies an affine transform to every point.
 pub fn apply_transform(hair: &mut Hairstyle, transform: &Affine3A) {
-    for p in hair.points_mut() {
-        *p = transform.transform_point3(*p);
-    }
+    use rayon::prelude::*;
+    hair.points_mut().par_iter_mut().for_each(|p| *p = transform.transform_point3(*p));
 }
 
 /// Parses 16 numbers, row-major, separated by commas and/or whitespace (brackets ignored),

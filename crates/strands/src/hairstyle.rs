@@ -111,15 +111,40 @@ impl Hairstyle {
         &self.offsets
     }
 
-    /// Keeps the strands for which `keep(index, strand)` is true.
-    pub fn retain_strands(&mut self, mut keep: impl FnMut(usize, &[Vec3]) -> bool) {
-        let mut out = Self::with_capacity(self.num_strands(), self.num_points());
-        for (i, s) in self.strands().enumerate() {
-            if keep(i, s) {
-                out.push_strand(s);
-            }
+    /// Strands of `points_per_strand` points each, from their points in order; `None` when the
+    /// points do not divide into such strands (or `points_per_strand` is 0 and points remain).
+    pub fn from_equal_strands(points: Vec<Vec3>, points_per_strand: usize) -> Option<Self> {
+        if points_per_strand == 0 {
+            return points.is_empty().then(Self::new);
         }
-        *self = out;
+        if !points.len().is_multiple_of(points_per_strand) {
+            return None;
+        }
+        let offsets = (0..=points.len() / points_per_strand).map(|i| i * points_per_strand).collect();
+        Some(Self { points, offsets })
+    }
+
+    /// Keeps the strands for which `keep(index, strand)` is true, in place: points move only
+    /// behind a dropped strand, so keeping every strand copies nothing (a DiffLocks-size
+    /// hairstyle is 307 MB of points).
+    pub fn retain_strands(&mut self, mut keep: impl FnMut(usize, &[Vec3]) -> bool) {
+        let (mut written, mut kept, mut start) = (0, 0, 0);
+        for i in 0..self.num_strands() {
+            // Read before anything is written at `i + 1` (only `kept <= i + 1` is written, and
+            // `kept == i + 1` means nothing was dropped, so the value is the same).
+            let end = self.offsets[i + 1];
+            if keep(i, &self.points[start..end]) {
+                if written != start {
+                    self.points.copy_within(start..end, written);
+                }
+                written += end - start;
+                kept += 1;
+                self.offsets[kept] = written;
+            }
+            start = end;
+        }
+        self.points.truncate(written);
+        self.offsets.truncate(kept + 1);
     }
 
     /// Applies `f` to every point.
@@ -161,5 +186,38 @@ mod tests {
         assert_eq!(Hairstyle::default(), Hairstyle::new());
         assert_eq!(Hairstyle::default().num_strands(), 0);
         assert!(Hairstyle::default().is_empty());
+    }
+
+    proptest::proptest! {
+        /// In-place retain against the copy of the kept strands, for any lengths and any mask.
+        #[test]
+        fn retain_in_place_equals_copying_the_kept_strands(
+            strands in proptest::collection::vec((0usize..5, proptest::bool::ANY), 0..40),
+        ) {
+            let mut h = Hairstyle::new();
+            for (i, &(n, _)) in strands.iter().enumerate() {
+                h.push_strand_iter((0..n).map(|k| Vec3::new(i as f32, k as f32, 0.0)));
+            }
+            let expect = Hairstyle::from_strands(h.strands().zip(&strands).filter(|(_, k)| k.1).map(|(s, _)| s.to_vec()));
+            let mut seen = Vec::new();
+            h.retain_strands(|i, s| {
+                seen.push((i, s.len()));
+                strands[i].1
+            });
+            proptest::prop_assert_eq!(&h, &expect);
+            // Every strand offered once, in order, as it was.
+            proptest::prop_assert_eq!(seen, strands.iter().enumerate().map(|(i, s)| (i, s.0)).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn equal_strands_from_flat_points() {
+        let points: Vec<Vec3> = (0..6).map(|k| Vec3::splat(k as f32)).collect();
+        let h = Hairstyle::from_equal_strands(points.clone(), 3).unwrap();
+        assert_eq!(h, Hairstyle::from_strands([&points[..3], &points[3..]]));
+        assert_eq!(Hairstyle::from_equal_strands(points.clone(), 4), None);
+        assert_eq!(Hairstyle::from_equal_strands(points, 0), None);
+        assert_eq!(Hairstyle::from_equal_strands(Vec::new(), 0), Some(Hairstyle::new()));
+        assert_eq!(Hairstyle::from_equal_strands(Vec::new(), 3), Some(Hairstyle::new()));
     }
 }

@@ -22,6 +22,7 @@
 //!   length from the crown), `long` above.
 
 use glam::{DVec3, Vec3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::stats::{arc_length, median_sorted};
@@ -176,10 +177,13 @@ pub fn strand_curliness(strand: &[Vec3]) -> Option<f64> {
 
 /// Style tags of a hairstyle in metres; `None` when no strand has two points.
 pub fn style_tags(hair: &Hairstyle) -> Option<StyleTags> {
-    let mut lengths: Vec<f64> = hair.strands().filter(|s| s.len() >= 2).map(arc_length).collect();
+    // In parallel over the strands (a DiffLocks-size hairstyle: 100 000 strands, 0.8 s on one
+    // core); each strand's figure is the same wherever it is computed, and both are sorted.
+    let strands = || (0..hair.num_strands()).into_par_iter().map(|i| hair.strand(i));
+    let mut lengths: Vec<f64> = strands().filter(|s| s.len() >= 2).map(arc_length).collect();
     lengths.sort_unstable_by(f64::total_cmp);
     let median_length_m = median_sorted(&lengths)?;
-    let mut curl: Vec<f64> = hair.strands().filter_map(strand_curliness).collect();
+    let mut curl: Vec<f64> = strands().filter_map(strand_curliness).collect();
     curl.sort_unstable_by(f64::total_cmp);
     let curliness_rad_per_m = median_sorted(&curl).unwrap_or(0.0);
     Some(StyleTags {

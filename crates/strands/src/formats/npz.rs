@@ -4,8 +4,10 @@
 //!
 //! Reading accepts little- or big-endian `f2`, `f4` and `f8` arrays in C or Fortran order;
 //! `f8` is rounded to f32. Allocation is bounded by the file: the `.npy` shape must fit in the
-//! entry's declared uncompressed size, and the data is read as it decompresses, never
-//! reserved from a count. A shape with P = 0 and N > 0 (strands without points) is refused.
+//! entry's declared uncompressed size. A stored entry (what `np.savez` and DiffLocks write) is
+//! decoded from the file's bytes in place, its CRC-32 checked beside the decoding; a deflated
+//! one is read as it decompresses, never reserved from a count. A shape with P = 0 and N > 0
+//! (strands without points) is refused.
 //!
 //! Writing stores `positions.npy` as `<f4`, C order, uncompressed (what `np.savez` writes, so
 //! `np.load(f)["positions"]` reads it). Every strand must have the same number of points, at
@@ -14,6 +16,7 @@
 use std::io::{Cursor, Read, Write};
 
 use glam::Vec3;
+use rayon::prelude::*;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, ZipArchive, ZipWriter};
 
@@ -37,6 +40,8 @@ pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
         stored: entry.compression() == CompressionMethod::Stored,
     };
     let declared = entry.size();
+    let (crc, stored_size) = (entry.crc32(), entry.compressed_size());
+    let stored_start = entry.data_start().filter(|_| at.stored);
     let header = read_npy_header(&mut entry, &at)?;
     let layout = Layout::from_header(&header, &at)?;
     let need = layout.data_bytes();
@@ -50,10 +55,54 @@ pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
             ),
         ));
     }
-    // A stored entry holds its bytes as they are; deflate expands at most about 1 032 times.
-    let at_most = if at.stored { entry.compressed_size() } else { entry.compressed_size().saturating_mul(1032) };
+    if let Some(start) = stored_start {
+        // The bytes in place: no copy of the array (307 MB for a DiffLocks-size file), the
+        // CRC-32 checked beside the decoding.
+        let entry = stored_bytes(bytes, start, stored_size, &at)?;
+        let data = array_bytes(&entry[header.data_offset.min(entry.len())..], need, header.data_offset, &at)?;
+        let (hair, found) = rayon::join(|| layout.strands(data, header.dtype), || crc32fast::hash(entry));
+        if found != crc {
+            return Err(at.error(
+                0,
+                "positions.npy entry",
+                format!(
+                    "the CRC-32 the archive records, {crc:08x}; the stored bytes give {found:08x} (a damaged file)"
+                ),
+            ));
+        }
+        return Ok(hair);
+    }
+    // Deflate expands at most about 1 032 times.
+    let at_most = entry.compressed_size().saturating_mul(1032);
     let data = read_data(&mut entry, need, header.data_offset, &at, at_most)?;
     Ok(layout.strands(&data, header.dtype))
+}
+
+/// The stored bytes of an entry, as the file holds them.
+fn stored_bytes<'a>(bytes: &'a [u8], start: u64, size: u64, at: &EntryOffsets) -> Result<&'a [u8], ParseError> {
+    let range =
+        usize::try_from(start).ok().zip(usize::try_from(size).ok()).and_then(|(s, n)| Some(s..s.checked_add(n)?));
+    range.and_then(|r| bytes.get(r)).ok_or_else(|| {
+        at.error(0, "positions.npy entry", format!("{size} stored bytes, the file ends at byte {}", bytes.len()))
+    })
+}
+
+/// Exactly the array's `need` bytes of a stored entry's data (`data`: the entry after the
+/// header), which must end there.
+fn array_bytes<'a>(data: &'a [u8], need: u64, data_offset: usize, at: &EntryOffsets) -> Result<&'a [u8], ParseError> {
+    match (data.len() as u64).cmp(&need) {
+        std::cmp::Ordering::Less => Err(at.error(
+            data_offset,
+            "positions.npy data",
+            format!("{need} bytes, the entry ends after {}", data.len()),
+        )),
+        std::cmp::Ordering::Greater => Err(at.error(
+            data_offset + need as usize,
+            "positions.npy data",
+            "the end of the entry after the array's data",
+        )),
+        std::cmp::Ordering::Equal => Ok(data),
+    }
 }
 
 /// The name of the positions array inside the archive (`positions.npy`, or `positions`).
@@ -258,11 +307,10 @@ impl Layout {
                 let f = |k: usize| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]);
                 Vec3::new(f(0), f(1), f(2))
             };
-            let mut hair = Hairstyle::with_capacity(self.strands, self.strands * self.points);
-            for strand in data.chunks_exact(12 * self.points).take(self.strands) {
-                hair.push_strand_iter(strand.chunks_exact(12).map(point));
+            let points: Vec<Vec3> = data[..12 * self.points * self.strands].par_chunks_exact(12).map(point).collect();
+            if let Some(hair) = Hairstyle::from_equal_strands(points, self.points) {
+                return hair;
             }
-            return hair;
         }
         let value = |e: usize| decode(&data[e * self.item_bytes..(e + 1) * self.item_bytes], dtype, self.big_endian);
         let mut hair = Hairstyle::with_capacity(self.strands, self.strands * self.points);
@@ -597,5 +645,32 @@ mod tests {
         bytes[at..at + 6].copy_from_slice(b"(9, 9,");
         let e = read(&bytes).unwrap_err();
         assert!(e.expected.contains("fit in the entry"), "{e}");
+    }
+
+    /// Stored entries are decoded from the file's bytes in place; the zip crate's own reader
+    /// (the streaming path, which also checks the CRC) is the oracle.
+    #[test]
+    fn stored_bytes_in_place_equal_the_zip_readers_stream() {
+        let hair = grid(7, 5);
+        let bytes = write(&hair).unwrap();
+        let mut archive = ZipArchive::new(Cursor::new(&bytes[..])).unwrap();
+        let mut entry = archive.by_name(POSITIONS_ENTRY).unwrap();
+        let at = EntryOffsets { data_start: entry.data_start().unwrap(), stored: true };
+        let header = read_npy_header(&mut entry, &at).unwrap();
+        let layout = Layout::from_header(&header, &at).unwrap();
+        let streamed = read_data(&mut entry, layout.data_bytes(), header.data_offset, &at, u64::MAX).unwrap();
+        assert_eq!(layout.strands(&streamed, header.dtype), hair);
+        assert_eq!(read(&bytes).unwrap(), hair);
+    }
+
+    #[test]
+    fn a_damaged_stored_array_fails_its_crc() {
+        let mut bytes = write(&grid(3, 4)).unwrap();
+        // The last point's z (0.5 as little-endian f32) sits just before the central directory.
+        let z = 0.5f32.to_le_bytes();
+        let at = bytes.windows(4).rposition(|w| w == z).unwrap();
+        bytes[at] ^= 1;
+        let e = read(&bytes).unwrap_err();
+        assert!(e.expected.contains("CRC-32"), "{e}");
     }
 }

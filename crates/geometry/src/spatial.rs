@@ -57,22 +57,32 @@ pub const SORT_BUCKETS: usize = 1 << 10;
 pub fn sort_by_buckets<T: Ord + Copy + Send + Sync + Default>(
     items: &mut Vec<T>,
     buckets: usize,
-    bucket: impl Fn(&T) -> usize,
+    bucket: impl Fn(&T) -> usize + Sync,
 ) {
     let v = &*items;
     *items = sorted_by_buckets(v.len(), |i| v[i], buckets, bucket);
 }
 
-/// The items `item(0..len)` sorted ascending, with `bucket` as in [`sort_by_buckets`]: one
+/// Items per task of the counting and placing passes of [`sorted_by_buckets`].
+const PLACE_CHUNK: usize = 1 << 17;
+/// At most this many (chunk, bucket) output slices (16 bytes each) in [`sorted_by_buckets`].
+const MAX_SLICES: usize = 1 << 18;
+
+/// The items `item(0..len)` sorted ascending, with `bucket` as in [`sort_by_buckets`]: a
 /// counting pass into the buckets, a pass that places each item in its bucket, then every
-/// bucket sorted on its own in parallel. The order of a full sort; 2–3× faster than
+/// bucket sorted on its own, each pass in parallel. The order of a full sort; 2–3× faster than
 /// `par_sort_unstable` on Morton codes, whose top bits spread over the occupied buckets. The
-/// items are made twice, never stored unsorted.
-pub fn sorted_by_buckets<T: Ord + Copy + Send + Default>(
+/// items are made twice, never stored unsorted (a caller that computes them needs no buffer of
+/// unsorted items: 276 MB for the label index of a DiffLocks-size hairstyle).
+///
+/// Both passes split the items into the same chunks; the placing pass writes each chunk's
+/// items of bucket `d` into the chunk's own slice of that bucket (bucket-major, chunk-minor),
+/// so every bucket holds its items in index order before its sort, whatever the schedule.
+pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
     len: usize,
-    item: impl Fn(usize) -> T,
+    item: impl Fn(usize) -> T + Sync,
     buckets: usize,
-    bucket: impl Fn(&T) -> usize,
+    bucket: impl Fn(&T) -> usize + Sync,
 ) -> Vec<T> {
     if len < 1 << 12 || buckets < 2 {
         let mut v: Vec<T> = (0..len).map(item).collect();
@@ -80,26 +90,45 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Default>(
         return v;
     }
     let bucket = |x: &T| bucket(x).min(buckets - 1);
-    let mut start = vec![0usize; buckets + 1];
-    for i in 0..len {
-        start[bucket(&item(i)) + 1] += 1;
-    }
-    for d in 0..buckets {
-        start[d + 1] += start[d];
-    }
+    let chunks = len.div_ceil(PLACE_CHUNK).min((MAX_SLICES / buckets).max(1));
+    let per = len.div_ceil(chunks);
+    let range = |c: usize| c * per..((c + 1) * per).min(len);
+    let counts: Vec<Vec<usize>> = (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            let mut h = vec![0usize; buckets];
+            for i in range(c) {
+                h[bucket(&item(i))] += 1;
+            }
+            h
+        })
+        .collect();
     let mut sorted = vec![T::default(); len];
-    let mut fill = start.clone();
-    for i in 0..len {
-        let x = item(i);
-        let d = bucket(&x);
-        sorted[fill[d]] = x;
-        fill[d] += 1;
-    }
-    drop(fill);
-    let mut groups = Vec::with_capacity(buckets);
+    let mut slots: Vec<Vec<&mut [T]>> = (0..chunks).map(|_| Vec::with_capacity(buckets)).collect();
+    let mut sizes = Vec::with_capacity(buckets);
     let mut rest = sorted.as_mut_slice();
     for d in 0..buckets {
-        let (head, tail) = rest.split_at_mut(start[d + 1] - start[d]);
+        sizes.push(counts.iter().map(|h| h[d]).sum::<usize>());
+        for (c, h) in counts.iter().enumerate() {
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(h[d]);
+            slots[c].push(head);
+            rest = tail;
+        }
+    }
+    drop(counts);
+    slots.into_par_iter().enumerate().for_each(|(c, mut slots)| {
+        let mut fill = vec![0usize; buckets];
+        for i in range(c) {
+            let x = item(i);
+            let d = bucket(&x);
+            slots[d][fill[d]] = x;
+            fill[d] += 1;
+        }
+    });
+    let mut groups = Vec::with_capacity(buckets);
+    let mut rest = sorted.as_mut_slice();
+    for n in sizes {
+        let (head, tail) = rest.split_at_mut(n);
         groups.push(head);
         rest = tail;
     }
@@ -127,7 +156,8 @@ mod tests {
             x ^= x << 17;
             x
         };
-        for (n, bits) in [(10usize, 63u32), (5000, 63), (100_000, 63), (100_000, 30), (70_000, 12)] {
+        // 400 000 items: four chunks of the counting and placing passes.
+        for (n, bits) in [(10usize, 63u32), (5000, 63), (100_000, 63), (100_000, 30), (70_000, 12), (400_000, 40)] {
             // Keys clustered in a few top buckets (like hair in its box), with repeats.
             let pairs: Vec<(u64, u32)> =
                 (0..n).map(|i| ((next() % (1u64 << bits)) >> (i % 3 * 4) | (i as u64 % 7), i as u32)).collect();

@@ -53,7 +53,7 @@
 use std::borrow::Cow;
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, morton3, sort_by_buckets, SORT_BUCKETS};
+use hairtool_geometry::spatial::{box_distance2, morton3, sorted_by_buckets, SORT_BUCKETS};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -156,17 +156,14 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
 /// sorts).
 fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
-    let mut keys: Vec<u64> = (0..len)
-        .into_par_iter()
-        .map(|k| {
-            let (p, i) = item(k);
-            (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
-        })
-        .collect();
-    // Keys are unique (the index is in the low bits), so the order is fully determined.
+    let key = |k: usize| {
+        let (p, i) = item(k);
+        (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
+    };
+    // Keys are unique (the index is in the low bits), so the order is fully determined. Made
+    // twice by the sort, never stored unsorted.
     let shift = 32 + 3 * MORTON_BITS - 10;
-    sort_by_buckets(&mut keys, SORT_BUCKETS, |k| (k >> shift) as usize);
-    keys
+    sorted_by_buckets(len, key, SORT_BUCKETS, |k| (k >> shift) as usize)
 }
 
 /// Bounding box of the points `point(0..len)`.

@@ -106,12 +106,9 @@ pub fn hairstyle_seed(run_seed: u64, name: &str) -> u64 {
 
 /// What the pipeline computes beside the union (see [`synthesize`]).
 struct Away {
-    salient: Vec<[f32; 7]>,
-    salient_ids: Vec<usize>,
     /// The hair cells, then the bust samples.
     uniform: Arc<Vec<[f32; 7]>>,
     hair_uniform: usize,
-    tags: serde_json::Value,
     /// Labels of the queries away from the surface.
     labels: (Vec<[f32; 3]>, Vec<u8>),
     times: StageTimes,
@@ -235,21 +232,42 @@ pub fn synthesize_with(
     let Prepared { hair, cleaning, dense, started, mut times } = prepared;
     let seed = hairstyle_seed(cfg.seed, name);
     let mut t = Instant::now();
-    on_stage("hair mesh");
-    // The label index beside the hair mesh, whose marching cubes run on one thread.
-    let (m_hair, (labeller, t_index)) = rayon::join(
-        || hair_surface(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
-        || timed(|| Labeller::new(&dense, &shared.bust_points)),
+    on_stage("hair mesh + label index + salient");
+    // The label index beside the hair mesh, whose marching cubes run on one thread, and the
+    // salient strands beside both (they need only the strands): the k-means fills the cores
+    // the other two leave idle (the label index's sort, the mesh's serial steps).
+    let ((m_hair, (labeller, t_index)), ((salient_ids, salient), t_salient, tags)) = rayon::join(
+        || {
+            rayon::join(
+                || hair_surface(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
+                || timed(|| Labeller::new(&dense, &shared.bust_points)),
+            )
+        },
+        || {
+            let (salient, t) = timed(|| {
+                let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
+                let mut points = salient_points(&hair, &ids, cfg.salient_points);
+                arrange_salient(&mut points, seed);
+                (ids, points)
+            });
+            let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
+            (salient, t, tags)
+        },
     );
+    // The strands are not read again: their 307 MB (a DiffLocks-size hairstyle) go back to the
+    // allocator for the stages below.
+    let strands = hair.num_strands();
+    drop(hair);
     let m_hair = m_hair.map_err(|e| SynthError::HairMesh(e.to_string()))?;
     times.push("label_index", t_index);
+    times.push("salient", t_salient);
     t = times.record("hair_mesh", t);
 
     // Two branches. The union (manifold3d, one thread), then what needs its surface: the
     // signed-distance index and, beside it, the near-surface queries with their labels, then
-    // the signed distances of all queries. Beside that, everything else: the salient and
-    // uniform sampling, the style tags, and the labels of the queries away from the surface.
-    on_stage("union + salient + uniform + labels");
+    // the signed distances of all queries. Beside that, everything else: the uniform
+    // sampling and the labels of the queries away from the surface.
+    on_stage("union + uniform + labels");
     // The queries away from the surface need no surface: drawn now, their signed distances
     // are computed in the union's branch and their labels in the other.
     let away_queries = away_points(&dense.positions, cfg, seed);
@@ -280,12 +298,6 @@ pub fn synthesize_with(
         },
         || {
             let mut times = StageTimes::default();
-            let (salient_ids, salient) = times.time("salient", || {
-                let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
-                let mut points = salient_points(&hair, &ids, cfg.salient_points);
-                arrange_salient(&mut points, seed);
-                (ids, points)
-            });
             let (uniform, hair_uniform) = times.time("uniform", || {
                 let (rows, hair_rows) = uniform_cloud(
                     &dense,
@@ -302,9 +314,8 @@ pub fn synthesize_with(
             if let Some(early) = early {
                 early.uniform(&uniform);
             }
-            let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
             let labels = times.time("away_labels", || labeller.label(&away_queries));
-            Away { salient, salient_ids, uniform, hair_uniform, tags, labels, times }
+            Away { uniform, hair_uniform, labels, times }
         },
     );
     let Near {
@@ -315,7 +326,7 @@ pub fn synthesize_with(
         values: sdf_values,
         times: near_times,
     } = near?;
-    let Away { salient, salient_ids, uniform, hair_uniform, tags, labels: away_labels, times: away_times } = away;
+    let Away { uniform, hair_uniform, labels: away_labels, times: away_times } = away;
     if let Some(early) = early {
         early.settle();
     }
@@ -345,7 +356,7 @@ pub fn synthesize_with(
     let (kept_hair, kept_bust) = kept_rows(hair_uniform, bust_rows, cfg.uniform_max_rows);
 
     let counts = serde_json::json!({
-        "strands": hair.num_strands(),
+        "strands": strands,
         "cleaning": cleaning,
         "dense": dense.len(),
         "hair_mesh_faces": m_hair.mesh.faces.len(),

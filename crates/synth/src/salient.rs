@@ -75,19 +75,30 @@ pub fn cluster_strands(
     seed: u64,
 ) -> StrandClusters {
     let dim = 3 * kmeans_points;
-    let resampled: Vec<(usize, Vec<Vec3>)> = hair
-        .strands()
+    // Resampled straight into the rows (in parallel, one row per strand), then the rows of the
+    // strands that could not be resampled squeezed out, in place.
+    let mut rows = vec![0f32; hair.num_strands() * dim];
+    let usable: Vec<bool> = rows
+        .par_chunks_mut(dim.max(1))
         .enumerate()
-        .collect::<Vec<_>>()
-        .into_par_iter()
-        .map(|(i, s)| (i, resample_count(s, kmeans_points)))
-        .filter(|(_, r)| r.len() == kmeans_points && kmeans_points > 0)
+        .map(|(i, row)| {
+            let r = resample_count(hair.strand(i), kmeans_points);
+            let ok = r.len() == kmeans_points && kmeans_points > 0;
+            if ok {
+                for (out, p) in row.chunks_exact_mut(3).zip(&r) {
+                    out.copy_from_slice(&p.to_array());
+                }
+            }
+            ok
+        })
         .collect();
-    let strands: Vec<usize> = resampled.iter().map(|(i, _)| *i).collect();
-    let mut rows = Vec::with_capacity(strands.len() * dim);
-    for (_, r) in &resampled {
-        rows.extend(r.iter().flat_map(|p| p.to_array()));
+    let strands: Vec<usize> = (0..usable.len()).filter(|&i| usable[i]).collect();
+    for (r, &i) in strands.iter().enumerate() {
+        if r != i {
+            rows.copy_within(i * dim..(i + 1) * dim, r * dim);
+        }
     }
+    rows.truncate(strands.len() * dim);
     let km = kmeans(&rows, dim, clusters, max_iter, seed);
     let k = km.k(dim);
     let mut best: Vec<Option<(f32, usize)>> = vec![None; k];

@@ -178,6 +178,10 @@ impl Slab {
     }
 }
 
+/// One bucketing chunk of the scatter: per slab, the indices of its points that reach it and
+/// their bounding box `(lo, hi)`.
+type ChunkBuckets = (Vec<Vec<u32>>, Vec<(Vec3, Vec3)>);
+
 /// Runs the scatter of the module docs: dense points bucketed by the x slabs they reach, then
 /// every slab, in parallel, takes the minima of its points in a dense array over its own
 /// bounding box (no atomics, a few MB at a time) and keeps the reached cells.
@@ -192,35 +196,37 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
 
     // Bucket the points by slab (a point reaches one or two slabs), chunk by chunk in
     // parallel; a slab's points are its lists of every chunk in turn, ascending index.
-    let parts: Vec<Vec<Vec<u32>>> = dense
+    // Each chunk also keeps the bounding box of its points per slab (the slab's y/z box comes
+    // from them, without a pass over the slab's points).
+    let parts: Vec<ChunkBuckets> = dense
         .par_chunks(BUCKET_CHUNK)
         .enumerate()
         .map(|(c, chunk)| {
             let mut per = vec![Vec::new(); slabs];
+            let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); slabs];
             for (j, p) in chunk.iter().enumerate() {
                 if let Some([a, b]) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
-                    for list in &mut per[a / SLAB..=b / SLAB] {
-                        list.push((c * BUCKET_CHUNK + j) as u32);
+                    for s in a / SLAB..=b / SLAB {
+                        per[s].push((c * BUCKET_CHUNK + j) as u32);
+                        boxes[s] = (boxes[s].0.min(*p), boxes[s].1.max(*p));
                     }
                 }
             }
-            per
+            (per, boxes)
         })
         .collect();
 
     (0..slabs)
         .into_par_iter()
-        .filter(|&s| parts.iter().any(|per| !per[s].is_empty()))
+        .filter(|&s| parts.iter().any(|(per, _)| !per[s].is_empty()))
         .map(|s| {
-            let members = || parts.iter().flat_map(move |per| per[s].iter().copied());
+            let members = || parts.iter().flat_map(move |(per, _)| per[s].iter().copied());
             let x0 = s * SLAB;
             let nx = SLAB.min(grid.dims[0] - x0);
             // The slab's y/z box: the reach of its points' bounding box.
-            let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
-            for i in members() {
-                lo = lo.min(dense[i as usize]);
-                hi = hi.max(dense[i as usize]);
-            }
+            let (lo, hi) = parts
+                .iter()
+                .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), (_, b)| (lo.min(b[s].0), hi.max(b[s].1)));
             let range = |a: usize| {
                 let l = grid.reach_axis(lo[a], a, keep_cells).map_or(0, |r| r[0]);
                 let h = grid.reach_axis(hi[a], a, keep_cells).map_or(grid.dims[a] - 1, |r| r[1]);

@@ -225,3 +225,41 @@ fn helix_bundle_radius_and_pitch() {
     assert!((r / radius - 1.0).abs() <= 0.1, "curl radius {} mm vs {} mm", r * 1000.0, radius * 1000.0);
     assert!((p / pitch - 1.0).abs() <= 0.1, "pitch {} mm vs {} mm", p * 1000.0, pitch * 1000.0);
 }
+
+/// What the field cannot say (issue 18, strands of straight, wavy and short hair 18–31 % too
+/// long): where one strand ends when another goes on along the same path. Strands of equal
+/// length (150 mm) in two rows, rooted 100 mm apart in height, the lower row starting among the
+/// upper row's strands and hanging 100 mm below their tips. The oracle field there is hair all
+/// along, with the same orientation, so the strands from the upper roots run on to the lower
+/// row's tips (about 250 mm, +67 %) while those from the lower roots end at their own (150 mm):
+/// the extraction stops at the end of the hair volume, and no rule on an occupancy and
+/// orientation field alone tells the two rows apart.
+#[test]
+fn strands_on_the_same_path_run_to_the_end_of_the_hair_volume() {
+    let mut strands = Vec::new();
+    for i in 0..60 {
+        let x = -0.03 + i as f32 * 0.001;
+        for (root_y, z) in [(1.80, 0.0), (1.70, 0.001)] {
+            let root = Vec3::new(x, root_y, z);
+            strands.push(polyline(root, root - Vec3::Y * 0.15, 0.002));
+        }
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let rec = reconstruct(&truth, 0.004, 0.0035);
+    let a = strand_agreement(&rec, &truth, 5.0);
+    assert!(a.truth_points_near >= 0.9, "{:.1} % of the truth within 5 mm", 100.0 * a.truth_points_near);
+    let lengths_mm = |upper: bool| -> Vec<f64> {
+        let mut l: Vec<f64> = rec
+            .strands()
+            .filter(|s| s.len() >= 2 && (s[0].y > 1.75) == upper)
+            .map(|s| 1000.0 * hairtool_strands::stats::arc_length(s))
+            .collect();
+        l.sort_by(f64::total_cmp);
+        l
+    };
+    let (upper, lower) = (lengths_mm(true), lengths_mm(false));
+    assert!(upper.len() >= 50 && lower.len() >= 50, "{} upper, {} lower strands", upper.len(), lower.len());
+    let median = |l: &[f64]| l[l.len() / 2];
+    assert!((median(&lower) - 150.0).abs() <= 10.0, "lower roots: median {} mm (truth 150)", median(&lower));
+    assert!((median(&upper) - 250.0).abs() <= 10.0, "upper roots: median {} mm (truth 150)", median(&upper));
+}

@@ -12,7 +12,7 @@ use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
 use crate::densify::tangents;
-use crate::kmeans::{kmeans, squared_distance, KMeans};
+use crate::kmeans::{kmeans_with, squared_distance, KMeans, Objective};
 
 /// `n` points at `linspace(0, L, n)` of the arc length of `strand` (linear interpolation
 /// between its points, f64 arithmetic, like `np.interp`); empty when the strand has fewer than
@@ -74,6 +74,18 @@ pub fn cluster_strands(
     max_iter: usize,
     seed: u64,
 ) -> StrandClusters {
+    cluster_strands_with(hair, kmeans_points, clusters, max_iter, seed, Objective::Track)
+}
+
+/// [`cluster_strands`], with the k-means objective tracked or not.
+fn cluster_strands_with(
+    hair: &Hairstyle,
+    kmeans_points: usize,
+    clusters: usize,
+    max_iter: usize,
+    seed: u64,
+    objective: Objective,
+) -> StrandClusters {
     let dim = 3 * kmeans_points;
     // Resampled straight into the rows (in parallel, one row per strand), then the rows of the
     // strands that could not be resampled squeezed out, in place.
@@ -99,7 +111,7 @@ pub fn cluster_strands(
         }
     }
     rows.truncate(strands.len() * dim);
-    let km = kmeans(&rows, dim, clusters, max_iter, seed);
+    let km = kmeans_with(&rows, dim, clusters, max_iter, seed, objective);
     let k = km.k(dim);
     let mut best: Vec<Option<(f32, usize)>> = vec![None; k];
     if dim > 0 {
@@ -125,7 +137,7 @@ pub fn salient_strands(
     max_iter: usize,
     seed: u64,
 ) -> Vec<usize> {
-    cluster_strands(hair, kmeans_points, clusters, max_iter, seed).ids
+    cluster_strands_with(hair, kmeans_points, clusters, max_iter, seed, Objective::Skip).ids
 }
 
 /// The salient cloud `P_salient`: each strand of `ids` resampled by arc length to

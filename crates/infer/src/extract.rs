@@ -49,7 +49,9 @@
 //! turns by that angle instead, for up to `turn_steps` consecutive steps (a tight bend such as
 //! the hair's turn at a ponytail's tie), and the trace stops after that. It stops too when it
 //! has been outside the hair volume (the nearest node is not a hair sample) for more than
-//! `max_gap_mm` (the part outside is then dropped), when the next point
+//! `max_gap_mm` (the part outside is then dropped; `lookahead_gap_mm` instead where, as it
+//! leaves the hair, a hair node agreeing with the heading lies ahead on it within that
+//! distance: a hole the hair goes on beyond), when the next point
 //! is inside the bust (`bust_sdf < 0`), where the field is absent, or at `max_points`. Tracing towards the tip,
 //! a next point less than half a voxel inside the bust is pushed back onto its surface
 //! (along the gradient of `bust_sdf`) instead: near the scalp the corrected field is
@@ -124,6 +126,14 @@ pub struct ExtractConfig {
     /// 4 mm grid; 8 mm (two such cells) raised the demo model's short case from IoU 0.46 to
     /// 0.57 and the truth covered within 5 mm from 47 % to 63 %.
     pub max_gap_mm: f32,
+    /// A trace leaving the hair may cross a gap up to this long instead of `max_gap_mm` when
+    /// hair agreeing with its heading (see `lookahead_min_dot`) lies ahead on the heading
+    /// within this distance: the holes of a ponytail's tie on a 4 mm grid, crossed by hair
+    /// that goes on beyond them. Not longer than `max_gap_mm`: off.
+    pub lookahead_gap_mm: f32,
+    /// Hair ahead agrees with the heading when its node's orientation · the heading is at
+    /// least this (with `signed_advection`; otherwise its absolute value, as lines).
+    pub lookahead_min_dot: f32,
     /// Advection follows the field's sign (root → tip): nodes whose orientation opposes the
     /// current heading are left out of the blend instead of flipped, so a strand does not run
     /// backwards along hair flowing the other way beside it (the nape hair going up to a
@@ -157,6 +167,8 @@ impl Default for ExtractConfig {
             scalp_snap_mm: 4.0,
             coverage_radius_mm: 2.0,
             max_gap_mm: 8.0,
+            lookahead_gap_mm: 0.0,
+            lookahead_min_dot: 0.9,
             signed_advection: true,
             turn_steps: 3,
             seed: 0,
@@ -325,6 +337,15 @@ impl LineField<'_> {
         vote
     }
 
+    /// `true` when `p` rounds to a hair node whose orientation agrees with `heading` (unit)
+    /// by at least `min_dot` (as lines unless `signed`).
+    fn agrees_at(&self, p: Vec3, heading: Vec3, min_dot: f32) -> bool {
+        self.field.nearest_sample(p).is_some_and(|s| {
+            let c = self.orientation(s).dot(heading);
+            self.field.hair[s] && if self.signed { c } else { c.abs() } >= min_dot
+        })
+    }
+
     /// Unit line-field direction at `p` agreeing with `heading`.
     fn aligned(&self, p: Vec3, heading: Vec3) -> Option<Vec3> {
         let acc = self.blend(p, heading);
@@ -349,6 +370,9 @@ struct Tracer<'a> {
     /// near), so a gap between hair nodes does not end a strand; what it has traced outside
     /// the hair when it stops is dropped.
     gap_m: f32,
+    /// The longer gap crossed where agreeing hair lies ahead within it, and the agreement.
+    lookahead_m: f32,
+    lookahead_min_dot: f32,
     /// Consecutive steps that may turn by the limit instead of stopping.
     turn_steps: usize,
 }
@@ -378,7 +402,23 @@ impl<'a> Tracer<'a> {
             min_dot: cfg.min_dot,
             glide_m: 0.5 * lines.field.grid.cell_m,
             gap_m: cfg.max_gap_mm / 1000.0,
+            lookahead_m: cfg.lookahead_gap_mm / 1000.0,
+            lookahead_min_dot: cfg.lookahead_min_dot,
             turn_steps: cfg.turn_steps,
+        }
+    }
+
+    /// Steps a trace leaving the hair at `p` with heading `t` (unit) may take outside it: the
+    /// look-ahead gap's where a hair node agreeing with `t` lies on the heading within it,
+    /// `gap_m`'s otherwise.
+    fn gap_steps(&self, p: Vec3, t: Vec3) -> usize {
+        let short = (self.gap_m / self.step_m).floor() as usize;
+        let long = (self.lookahead_m / self.step_m).floor() as usize;
+        let ahead = |k: usize| self.lines.agrees_at(p + t * (k as f32 * self.step_m), t, self.lookahead_min_dot);
+        if long > short && t != Vec3::ZERO && (1..=long).any(ahead) {
+            long
+        } else {
+            short
         }
     }
 
@@ -404,7 +444,8 @@ impl<'a> Tracer<'a> {
         let in_grace = |q: Vec3| grace.is_some_and(|(root, r)| (q - root).length() <= r);
         // Points traced since the trace last was in the hair (dropped if it ends out there).
         let mut outside = 0usize;
-        let gap_steps = (self.gap_m / h).floor() as usize;
+        // Steps allowed outside in the gap being crossed, decided where the trace leaves the hair.
+        let mut gap_steps = None;
         // Consecutive steps turned at the limit.
         let mut bends = 0usize;
         let stop = |points: &mut Vec<Vec3>, outside: usize, why: StopReason| {
@@ -431,7 +472,9 @@ impl<'a> Tracer<'a> {
                         o2
                     }
                 }
-                None if (in_grace(p) || outside < gap_steps) && t != Vec3::ZERO => {
+                None if t != Vec3::ZERO
+                    && (in_grace(p) || outside < *gap_steps.get_or_insert_with(|| self.gap_steps(p, t))) =>
+                {
                     blind = true;
                     t
                 }
@@ -461,7 +504,8 @@ impl<'a> Tracer<'a> {
             }
             if (self.lines.field.is_hair_at(next) && !blind) || in_grace(next) {
                 outside = 0;
-            } else if outside < gap_steps {
+                gap_steps = None;
+            } else if outside < *gap_steps.get_or_insert_with(|| self.gap_steps(p, dir)) {
                 outside += 1;
             } else {
                 return stop(points, outside, StopReason::LeftHair);

@@ -19,13 +19,29 @@ fn reconstruct(truth: &Hairstyle, cell_m: f32, keep_m: f32) -> Hairstyle {
 
 /// [`reconstruct`] with another extraction configuration (`roots` is set to the truth's).
 fn reconstruct_with(truth: &Hairstyle, cell_m: f32, keep_m: f32, cfg: ExtractConfig) -> Hairstyle {
+    reconstruct_with_hole(truth, cell_m, keep_m, cfg, |_| false)
+}
+
+/// [`reconstruct_with`] on a field without the nodes where `hole` holds (no field there).
+fn reconstruct_with_hole(
+    truth: &Hairstyle,
+    cell_m: f32,
+    keep_m: f32,
+    cfg: ExtractConfig,
+    hole: impl Fn(Vec3) -> bool,
+) -> Hairstyle {
     let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
     for p in truth.points() {
         lo = lo.min(*p);
         hi = hi.max(*p);
     }
     let spec = GridSpec::covering(lo - Vec3::splat(0.01), hi + Vec3::splat(0.01), cell_m, 1);
-    let nodes: Vec<u32> = (0..spec.len() as u32).collect();
+    let nodes: Vec<u32> = (0..spec.len() as u32)
+        .filter(|&n| {
+            let [i, j, k] = spec.unindex(n as usize);
+            !hole(spec.node_position(i, j, k))
+        })
+        .collect();
     let field = oracle_field(spec, &nodes, truth, STEP_M, keep_m);
     let roots: Vec<Vec3> = truth.strands().filter_map(|s| s.first().copied()).collect();
     let no_bust = |_: Vec3| 1.0f32;
@@ -262,4 +278,56 @@ fn strands_on_the_same_path_run_to_the_end_of_the_hair_volume() {
     let median = |l: &[f64]| l[l.len() / 2];
     assert!((median(&lower) - 150.0).abs() <= 10.0, "lower roots: median {} mm (truth 150)", median(&lower));
     assert!((median(&upper) - 250.0).abs() <= 10.0, "upper roots: median {} mm (truth 150)", median(&upper));
+}
+
+/// Issue 18, ponytail strands stopping at the tie: around a tie the hair on a 4 mm grid has
+/// holes longer than `max_gap_mm`. A sheet of strands 200 mm straight down whose field has a
+/// hole of three node layers (12 mm outside the hair) 100 mm below the roots: with
+/// `lookahead_gap_mm` 16 the strands cross it, the hair beyond agreeing with their heading;
+/// without, they stop above it; with the rule but the hair beyond the hole running across
+/// (a second sheet, horizontal), they stop above it too, where a blanket 16 mm `max_gap_mm`
+/// runs them on into it.
+#[test]
+fn lookahead_gap_crosses_a_hole_where_agreeing_hair_lies_ahead() {
+    let sheet = |x: f32, z: f32| polyline(Vec3::new(x, 1.8, z), Vec3::new(x, 1.6, z), 0.002);
+    let across = |y: f32, z: f32| polyline(Vec3::new(-0.04, y, z), Vec3::new(0.04, y, z), 0.002);
+    // The node layers at y 1.694, 1.698 and 1.702 (both grids' nodes lie at 1.59 m + k · 4 mm).
+    let hole = |p: Vec3| (1.693..1.705).contains(&p.y);
+    let on = ExtractConfig { lookahead_gap_mm: 16.0, ..ExtractConfig::default() };
+    let off = ExtractConfig { lookahead_gap_mm: 0.0, ..ExtractConfig::default() };
+    // Median length (mm) of the strands rooted at the top and the share of them ending below
+    // the hole.
+    let downward = |rec: &Hairstyle| {
+        let mut l: Vec<f64> = rec
+            .strands()
+            .filter(|s| s.len() >= 2 && s[0].y > 1.79)
+            .map(|s| 1000.0 * hairtool_strands::stats::arc_length(s))
+            .collect();
+        l.sort_by(f64::total_cmp);
+        assert!(l.len() >= 50, "{} strands from the top", l.len());
+        let below = rec.strands().filter(|s| s[0].y > 1.79 && s.last().is_some_and(|p| p.y < 1.69)).count();
+        (l[l.len() / 2], below as f64 / l.len() as f64)
+    };
+    let mut strands = Vec::new();
+    for i in 0..60 {
+        for layer in 0..2 {
+            strands.push(sheet(-0.03 + i as f32 * 0.001, layer as f32 * 0.002));
+        }
+    }
+    let truth = Hairstyle::from_strands(strands.clone());
+    let (crossed, crossed_below) = downward(&reconstruct_with_hole(&truth, 0.004, 0.0035, on.clone(), hole));
+    let (stopped, stopped_below) = downward(&reconstruct_with_hole(&truth, 0.004, 0.0035, off, hole));
+    assert!((crossed - 200.0).abs() <= 10.0 && crossed_below >= 0.9, "rule: {crossed} mm, {crossed_below} below");
+    assert!(stopped <= 100.0 && stopped_below == 0.0, "no rule: {stopped} mm, {stopped_below} below");
+    // Below the hole the hair runs across (the sheet's lower half replaced by a horizontal one).
+    let mut crossing: Vec<Vec<Vec3>> =
+        strands.iter().map(|s| s.iter().copied().filter(|p| p.y > 1.7).collect()).collect();
+    crossing.extend((0..20).map(|k| across(1.69 - k as f32 * 0.002, 0.001)));
+    let truth = Hairstyle::from_strands(crossing);
+    let (across_len, across_below) = downward(&reconstruct_with_hole(&truth, 0.004, 0.0035, on, hole));
+    assert!(across_len <= 100.0 && across_below == 0.0, "across: {across_len} mm, {across_below} below");
+    // A blanket `max_gap_mm` as long runs them on into the hair across (about 150 mm).
+    let blanket = ExtractConfig { max_gap_mm: 16.0, ..ExtractConfig::default() };
+    let (_, blanket_below) = downward(&reconstruct_with_hole(&truth, 0.004, 0.0035, blanket, hole));
+    assert!(blanket_below >= 0.9, "blanket gap: {blanket_below} below");
 }

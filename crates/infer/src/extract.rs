@@ -129,7 +129,9 @@ pub struct ExtractConfig {
     /// A trace leaving the hair may cross a gap up to this long instead of `max_gap_mm` when
     /// hair agreeing with its heading (see `lookahead_min_dot`) lies ahead on the heading
     /// within this distance: the holes of a ponytail's tie on a 4 mm grid, crossed by hair
-    /// that goes on beyond them. Not longer than `max_gap_mm`: off.
+    /// that goes on beyond them (16 mm: the oracle ponytails' median strand lengths from 26 and
+    /// 22 % short of the truth's to 17 and 15 %, IoU and coverage elsewhere kept; a blanket
+    /// 16 mm `max_gap_mm` lost coverage). Not longer than `max_gap_mm`: off.
     pub lookahead_gap_mm: f32,
     /// Hair ahead agrees with the heading when its node's orientation · the heading is at
     /// least this (with `signed_advection`; otherwise its absolute value, as lines).
@@ -167,7 +169,7 @@ impl Default for ExtractConfig {
             scalp_snap_mm: 4.0,
             coverage_radius_mm: 2.0,
             max_gap_mm: 8.0,
-            lookahead_gap_mm: 0.0,
+            lookahead_gap_mm: 16.0,
             lookahead_min_dot: 0.9,
             signed_advection: true,
             turn_steps: 3,

@@ -448,7 +448,7 @@ fn linked_segments_bridge_a_band_of_noise_that_stops_advection() {
 /// A vertical bundle of hair (a 12 mm square column, 120 mm tall) cut by a 4 mm layer of
 /// non-hair halfway down: with `max_gap_mm` 8 the advected strands cross the gap and reach the
 /// bottom; with 0 they stop at it; a gap wider than the allowance stops them, without a tail
-/// left in the gap.
+/// left in the gap (the look-ahead gap off: the column goes on below every gap).
 #[test]
 fn traces_cross_gaps_up_to_max_gap() {
     let cell = 0.004;
@@ -466,7 +466,12 @@ fn traces_cross_gaps_up_to_max_gap() {
     };
     let roots = vec![Vec3::new(0.0, 1.74, 0.0), Vec3::new(0.004, 1.74, 0.0)];
     let no_bust = |_: Vec3| 1.0f32;
-    let cfg = |gap_mm: f32| ExtractConfig { guide_strands: false, max_gap_mm: gap_mm, ..ExtractConfig::default() };
+    let cfg = |gap_mm: f32| ExtractConfig {
+        guide_strands: false,
+        max_gap_mm: gap_mm,
+        lookahead_gap_mm: 0.0,
+        ..ExtractConfig::default()
+    };
     let lowest =
         |r: &ExtractResult| r.hairstyle.strands().map(|s| s.last().map_or(f32::MAX, |p| p.y)).fold(f32::MAX, f32::min);
     let highest_end =

@@ -216,8 +216,12 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
         })
         .collect();
 
+    // One task per slab (`with_max_len(1)`): the slabs through the middle of the hair hold most
+    // of its points, and a thread left with a run of them would finish alone (measured: the
+    // last 0.5 s of a DiffLocks-size cloud on one core while the other branch was done).
     (0..slabs)
         .into_par_iter()
+        .with_max_len(1)
         .filter(|&s| parts.iter().any(|(per, _)| !per[s].is_empty()))
         .map(|s| {
             let members = || parts.iter().flat_map(move |(per, _)| per[s].iter().copied());
@@ -288,7 +292,7 @@ fn emit_all<T: Send + Copy + Default>(
         parts.push(head);
         rest = tail;
     }
-    parts.into_par_iter().zip(slabs.par_iter()).for_each(|(part, slab)| {
+    parts.into_par_iter().zip(slabs.par_iter()).with_max_len(1).for_each(|(part, slab)| {
         for (o, &(l, v)) in part.iter_mut().zip(&slab.kept) {
             *o = make(slab.cell(l), v as u32, f32::from_bits((v >> 32) as u32));
         }

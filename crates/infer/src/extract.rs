@@ -1004,8 +1004,8 @@ pub fn extract_strands(
             Some((points, stop))
         })
         .collect();
-    let mut strands: Vec<Vec<Vec3>> = guide_strands;
-    let guide_count = strands.len();
+    let guide_count = guide_strands.len();
+    let mut hairstyle = Hairstyle::from_strands(&guide_strands);
     let mut extra_count = 0;
     for (points, stop) in extra.into_iter().flatten() {
         if points.is_empty() {
@@ -1017,14 +1017,10 @@ pub fn extract_strands(
             continue;
         }
         report.extra_stops.add(stop);
-        strands.push(points);
+        hairstyle.push_strand(&points);
         extra_count += 1;
     }
     report.extra_ms = t.elapsed().as_secs_f64() * 1000.0;
-    let mut hairstyle = Hairstyle::new();
-    for s in &strands {
-        hairstyle.push_strand(s);
-    }
     report.points = hairstyle.num_points();
     ExtractResult { hairstyle, guide_count, extra_count, report }
 }

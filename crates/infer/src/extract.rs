@@ -121,6 +121,14 @@ pub struct ExtractConfig {
     pub scalp_snap_mm: f32,
     /// Scalp roots this close to a guide's root get no extra strand.
     pub coverage_radius_mm: f32,
+    /// A chain whose root end snaps to a root a longer guide has claimed is kept as well when
+    /// its tip is farther than this from the tip of every guide kept at that root (0: never):
+    /// the chains through a ponytail's tail grow back through the tie to a few roots, and one
+    /// guide per root left most of a wide tail empty (oracle twin-ponytails_0004: truth within
+    /// 5 mm 83 → 98 %, IoU 0.88 → 0.94 at 8 mm).
+    pub duplicate_tip_mm: f32,
+    /// Most guides kept at one scalp root (with `duplicate_tip_mm`).
+    pub max_guides_per_root: usize,
     /// A trace crosses gaps of the hair volume up to this long (0: it stops where it leaves
     /// the hair). Thin hair (a layer on the scalp, a ponytail) is hair at only some nodes of a
     /// 4 mm grid; 8 mm (two such cells) raised the demo model's short case from IoU 0.46 to
@@ -168,6 +176,8 @@ impl Default for ExtractConfig {
             connect_max_angle_deg: 30.0,
             scalp_snap_mm: 4.0,
             coverage_radius_mm: 2.0,
+            duplicate_tip_mm: 8.0,
+            max_guides_per_root: 4,
             max_gap_mm: 8.0,
             lookahead_gap_mm: 16.0,
             lookahead_min_dot: 0.9,
@@ -238,6 +248,8 @@ pub struct ExtractReport {
     pub chains_unrooted: usize,
     /// Chains dropped because a longer guide claimed the same root.
     pub chains_duplicate: usize,
+    /// Chains kept beside a longer guide at the same root (`duplicate_tip_mm`).
+    pub chains_duplicate_kept: usize,
     /// Roots covered by the guides (no extra strand).
     pub roots_covered_by_guides: usize,
     /// Roots with no hair around them (no strand).
@@ -900,6 +912,9 @@ fn guides(
     // Longest first: each scalp root is claimed by at most one guide.
     grown.sort_by_key(|g| std::cmp::Reverse(g.0.len()));
     let mut claimed = vec![false; roots.len()];
+    // The tips of the guides kept at each claimed root (with `duplicate_tip_mm`).
+    let mut tips: std::collections::HashMap<u32, Vec<Vec3>> = std::collections::HashMap::new();
+    let (dup_m, per_root) = (cfg.duplicate_tip_mm / 1000.0, cfg.max_guides_per_root.max(1));
     let cover_m = cfg.coverage_radius_mm / 1000.0;
     let mut out = Vec::new();
     for (poly, root) in grown {
@@ -911,9 +926,20 @@ fn guides(
             report.chains_unrooted += 1;
             continue;
         }
+        let tip = poly[poly.len() - 1];
         if claimed[r as usize] {
-            report.chains_duplicate += 1;
+            let kept = tips.entry(r).or_default();
+            if dup_m > 0.0 && kept.len() < per_root && kept.iter().all(|t| (*t - tip).length() > dup_m) {
+                kept.push(tip);
+                report.chains_duplicate_kept += 1;
+                out.push(poly);
+            } else {
+                report.chains_duplicate += 1;
+            }
             continue;
+        }
+        if dup_m > 0.0 {
+            tips.insert(r, vec![tip]);
         }
         claimed[r as usize] = true;
         covered[r as usize] = true;

@@ -331,3 +331,31 @@ fn lookahead_gap_crosses_a_hole_where_agreeing_hair_lies_ahead() {
     let (_, blanket_below) = downward(&reconstruct_with_hole(&truth, 0.004, 0.0035, blanket, hole));
     assert!(blanket_below >= 0.9, "blanket gap: {blanket_below} below");
 }
+
+/// A tail fanning out below a tie from few roots: 10 root positions (15 strands each) gather
+/// at a tie, then every strand runs down its own ray of a fan 60 mm wide and 20 mm deep. The
+/// chains through the fan all grow back to those few roots; one guide per root leaves most of
+/// the fan empty, keeping the chains whose tips lie apart (`duplicate_tip_mm`) fills it.
+#[test]
+fn a_fanned_tail_from_few_roots_is_filled_by_the_chains_sharing_them() {
+    let tie = Vec3::new(0.0, 1.78, 0.0);
+    let mut strands = Vec::new();
+    for r in 0..10 {
+        let root = Vec3::new(-0.03 + r as f32 * 0.0067, 1.84, 0.0);
+        for k in 0..15 {
+            let u = (r * 15 + k) as f32 / 149.0; // 0 … 1 over all strands
+            let at_tie = tie + Vec3::new(0.004 * (u - 0.5), 0.0, 0.0);
+            let tip = at_tie + Vec3::new(0.06 * (u - 0.5), -0.16, 0.02 * ((k % 5) as f32 / 4.0 - 0.5));
+            let mut s = polyline(root, at_tie, 0.002);
+            s.extend_from_slice(&polyline(at_tie, tip, 0.002)[1..]);
+            strands.push(s);
+        }
+    }
+    let truth = Hairstyle::from_strands(strands);
+    let one = reconstruct_with(&truth, 0.004, 0.0035, ExtractConfig { duplicate_tip_mm: 0.0, ..ExtractConfig::default() });
+    let shared = reconstruct(&truth, 0.004, 0.0035);
+    let (a, b) = (strand_agreement(&one, &truth, 5.0), strand_agreement(&shared, &truth, 5.0));
+    // Measured: 86.9 % with one guide per root, 98.4 % with the shared roots.
+    assert!(b.truth_points_near >= 0.9, "{:.1} % of the truth within 5 mm", 100.0 * b.truth_points_near);
+    assert!(a.truth_points_near + 0.1 < b.truth_points_near, "{} vs {}", a.truth_points_near, b.truth_points_near);
+}

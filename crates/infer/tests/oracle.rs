@@ -352,7 +352,8 @@ fn a_fanned_tail_from_few_roots_is_filled_by_the_chains_sharing_them() {
         }
     }
     let truth = Hairstyle::from_strands(strands);
-    let one = reconstruct_with(&truth, 0.004, 0.0035, ExtractConfig { duplicate_tip_mm: 0.0, ..ExtractConfig::default() });
+    let one =
+        reconstruct_with(&truth, 0.004, 0.0035, ExtractConfig { duplicate_tip_mm: 0.0, ..ExtractConfig::default() });
     let shared = reconstruct(&truth, 0.004, 0.0035);
     let (a, b) = (strand_agreement(&one, &truth, 5.0), strand_agreement(&shared, &truth, 5.0));
     // Measured: 86.9 % with one guide per root, 98.4 % with the shared roots.

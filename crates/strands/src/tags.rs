@@ -175,18 +175,11 @@ pub fn strand_curliness(strand: &[Vec3]) -> Option<f64> {
     Some(turning_angle_sum(&resample_by_arc_length(strand, CURL_STEP_M)) / length)
 }
 
-/// Strands [`style_tags`] measures at most (an even stride over the hairstyle).
-pub const MEASURED_STRANDS: usize = 20_000;
-
-/// Style tags of a hairstyle in metres, measured on at most [`MEASURED_STRANDS`] strands
-/// (every `n / MEASURED_STRANDS`-th); `None` when no measured strand has two points.
+/// Style tags of a hairstyle in metres; `None` when no strand has two points.
 pub fn style_tags(hair: &Hairstyle) -> Option<StyleTags> {
-    // At most `MEASURED_STRANDS`, an even stride (a DiffLocks-size hairstyle: 100 000 strands,
-    // 0.8 s on one core for all of them; the median of 20 000 is as good a tag), in parallel;
-    // each strand's figure is the same wherever it is computed, and both are sorted.
-    let n = hair.num_strands();
-    let measured = n.min(MEASURED_STRANDS);
-    let strands = || (0..measured).into_par_iter().map(|k| hair.strand(k * n / measured));
+    // In parallel over the strands (a DiffLocks-size hairstyle: 100 000 strands, 0.8 s on one
+    // core); each strand's figure is the same wherever it is computed, and both are sorted.
+    let strands = || (0..hair.num_strands()).into_par_iter().map(|i| hair.strand(i));
     let mut lengths: Vec<f64> = strands().filter(|s| s.len() >= 2).map(arc_length).collect();
     lengths.sort_unstable_by(f64::total_cmp);
     let median_length_m = median_sorted(&lengths)?;
@@ -251,17 +244,6 @@ mod tests {
         assert!((coarse - fine).abs() < 0.05 * fine, "{coarse} vs {fine}");
         assert_eq!(straight, 0.0);
         assert!(strand_curliness(&line(0.01, 5)).is_none());
-    }
-
-    #[test]
-    fn a_large_hairstyle_is_measured_on_an_even_stride() {
-        // 30 000 strands, lengths 0.1 .. 0.4 m rising with the index: the stride spans them
-        // all, so the median of the measured ones is the hairstyle's (within a stride step).
-        let n = 30_000;
-        let hair = Hairstyle::from_strands((0..n).map(|i| line(0.1 + 0.3 * i as f32 / n as f32, 4)));
-        let t = style_tags(&hair).unwrap();
-        assert_eq!(t.strands_measured, MEASURED_STRANDS);
-        assert!((t.median_length_m - 0.25).abs() < 1e-4, "{t:?}");
     }
 
     #[test]

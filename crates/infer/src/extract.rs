@@ -32,7 +32,10 @@
 //!    that is normally the scalp: growing towards the root stops at the bust, it does not
 //!    glide). The root is the end nearer a scalp root; a chain becomes a guide when that end
 //!    is within `scalp_snap_mm` of a scalp root not claimed by a longer guide (longest
-//!    first: complete strands beat fragments). Guides cover the scalp roots within
+//!    first: complete strands beat fragments), or of one claimed already when its tip lies
+//!    more than `duplicate_tip_mm` from the tip of every guide there (at most
+//!    `max_guides_per_root`: the chains through a ponytail's tail all grow back through the
+//!    tie to a few roots, and they are the tail). Guides cover the scalp roots within
 //!    `coverage_radius_mm` of their own root. Guide roots are where the growing met the
 //!    scalp, not moved onto the root they claim.
 //! 4. **Extra strands.** From every root not covered, forward advection in the field as given
@@ -909,7 +912,8 @@ fn guides(
             (poly, root)
         })
         .collect();
-    // Longest first: each scalp root is claimed by at most one guide.
+    // Longest first: the longest chain to a scalp root claims it; shorter ones to the same
+    // root are kept when their tips lie apart (`duplicate_tip_mm`).
     grown.sort_by_key(|g| std::cmp::Reverse(g.0.len()));
     let mut claimed = vec![false; roots.len()];
     // The tips of the guides kept at each claimed root (with `duplicate_tip_mm`).

@@ -132,6 +132,14 @@ pub struct ExtractConfig {
     pub duplicate_tip_mm: f32,
     /// Most guides kept at one scalp root (with `duplicate_tip_mm`).
     pub max_guides_per_root: usize,
+    /// An extra strand that leaves the hair (or the field) within this distance of a guide
+    /// point heading its way (see `join_min_dot`) goes on along that guide's remaining path,
+    /// kept at its offset (0: never): guided growing past the holes a guide got through (at
+    /// 4 mm, one grid cell, the oracle ponytails' median lengths from −18 and −15 % of the
+    /// truth's to −13 and −12 %).
+    pub join_guide_mm: f32,
+    /// A guide heads the strand's way when its tangent · the strand's heading is at least this.
+    pub join_min_dot: f32,
     /// A trace crosses gaps of the hair volume up to this long (0: it stops where it leaves
     /// the hair). Thin hair (a layer on the scalp, a ponytail) is hair at only some nodes of a
     /// 4 mm grid; 8 mm (two such cells) raised the demo model's short case from IoU 0.46 to
@@ -181,6 +189,8 @@ impl Default for ExtractConfig {
             coverage_radius_mm: 2.0,
             duplicate_tip_mm: 8.0,
             max_guides_per_root: 4,
+            join_guide_mm: 4.0,
+            join_min_dot: 0.9,
             max_gap_mm: 8.0,
             lookahead_gap_mm: 16.0,
             lookahead_min_dot: 0.9,
@@ -253,6 +263,8 @@ pub struct ExtractReport {
     pub chains_duplicate: usize,
     /// Chains kept beside a longer guide at the same root (`duplicate_tip_mm`).
     pub chains_duplicate_kept: usize,
+    /// Extra strands that went on along a guide (`join_guide_mm`).
+    pub extra_joined: usize,
     /// Roots covered by the guides (no extra strand).
     pub roots_covered_by_guides: usize,
     /// Roots with no hair around them (no strand).
@@ -959,6 +971,88 @@ fn guides(
     (out, covered)
 }
 
+/// The guides' points (but each guide's last) in a [`PointHash`] of `join_m`, as
+/// `(guide, point)`.
+struct GuideHash {
+    hash: PointHash,
+    refs: Vec<(u32, u32)>,
+    points: Vec<Vec3>,
+    join_m: f32,
+}
+
+impl GuideHash {
+    fn new(guides: &[Vec<Vec3>], join_m: f32) -> Self {
+        let mut refs = Vec::new();
+        let mut points = Vec::new();
+        if join_m > 0.0 {
+            for (g, s) in guides.iter().enumerate() {
+                for (k, &p) in s.iter().enumerate().take(s.len().saturating_sub(1)) {
+                    refs.push((g as u32, k as u32));
+                    points.push(p);
+                }
+            }
+        }
+        Self { hash: PointHash::new(points.iter().copied(), join_m), refs, points, join_m }
+    }
+}
+
+/// Continues `points` (an extra strand that stopped) along the nearest guide point within
+/// `join_guide_mm` whose tangent agrees with the strand's heading (`join_min_dot`), at the
+/// offset between them, up to `max_points`, the bust, or a stretch out of `field`'s hair longer
+/// than `max_gap_mm` (the points out of the hair at its end are dropped); true when it did.
+fn join_guide(
+    points: &mut Vec<Vec3>,
+    guides: &[Vec<Vec3>],
+    hash: &GuideHash,
+    field: &Field,
+    bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
+    cfg: &ExtractConfig,
+    max_points: usize,
+) -> bool {
+    let n = points.len();
+    if hash.join_m <= 0.0 || n < 2 || n >= max_points {
+        return false;
+    }
+    let p = points[n - 1];
+    let heading = (p - points[n - 2]).normalize_or_zero();
+    let mut best: Option<(u32, f32)> = None;
+    hash.hash.for_each_near(p, |i| {
+        let (g, k) = hash.refs[i as usize];
+        let s = &guides[g as usize];
+        let tangent = (s[k as usize + 1] - s[k as usize]).normalize_or_zero();
+        let d = (hash.points[i as usize] - p).length();
+        if d <= hash.join_m && tangent.dot(heading) >= cfg.join_min_dot && best.is_none_or(|(_, bd)| d < bd) {
+            best = Some((i, d));
+        }
+    });
+    let Some((i, _)) = best else { return false };
+    let (g, k) = hash.refs[i as usize];
+    let s = &guides[g as usize];
+    let offset = p - s[k as usize];
+    let before = points.len();
+    let max_gap_m = cfg.max_gap_mm.max(0.0) / 1000.0;
+    // Points pushed since the last one in the hair, and their length.
+    let (mut out, mut gap_m) = (0usize, 0.0f32);
+    for &q in &s[k as usize + 1..] {
+        let q = q + offset;
+        if points.len() >= max_points || bust_sdf(q) < 0.0 {
+            break;
+        }
+        if field.is_hair_at(q) {
+            (out, gap_m) = (0, 0.0);
+        } else {
+            gap_m += (q - points[points.len() - 1]).length();
+            out += 1;
+            if gap_m > max_gap_m {
+                break;
+            }
+        }
+        points.push(q);
+    }
+    points.truncate(points.len() - out);
+    points.len() > before
+}
+
 /// Initial heading at `root` (see the module docs), or `None` without hair nearby.
 fn root_heading(lines: LineField<'_>, bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync), root: Vec3) -> Option<Vec3> {
     let cell = lines.field.grid.cell_m;
@@ -1015,11 +1109,12 @@ pub fn extract_strands(
     };
 
     let t = Instant::now();
+    let guide_hash = GuideHash::new(&guide_strands, cfg.join_guide_mm / 1000.0);
     let lines = LineField { field, orientation: &field.orientation, signed: cfg.signed_advection, reversed: false };
     let tracer = Tracer::new(lines, bust_sdf, cfg);
     let grace_m = 2.0 * field.grid.cell_m;
     let max_points = cfg.max_points.max(1);
-    let extra: Vec<Option<(Vec<Vec3>, StopReason)>> = roots
+    let extra: Vec<Option<(Vec<Vec3>, StopReason, bool)>> = roots
         .par_iter()
         .zip(covered.par_iter())
         .map(|(&root, &cov)| {
@@ -1027,17 +1122,19 @@ pub fn extract_strands(
                 return None;
             }
             let Some(heading) = root_heading(lines, bust_sdf, root) else {
-                return Some((Vec::new(), StopReason::NoField));
+                return Some((Vec::new(), StopReason::NoField, false));
             };
             let mut points = vec![root];
             let stop = tracer.trace(&mut points, heading, max_points, Some((root, grace_m)), true);
-            Some((points, stop))
+            let joined = matches!(stop, StopReason::LeftHair | StopReason::NoField)
+                && join_guide(&mut points, &guide_strands, &guide_hash, field, bust_sdf, cfg, max_points);
+            Some((points, stop, joined))
         })
         .collect();
     let guide_count = guide_strands.len();
     let mut hairstyle = Hairstyle::from_strands(&guide_strands);
     let mut extra_count = 0;
-    for (points, stop) in extra.into_iter().flatten() {
+    for (points, stop, joined) in extra.into_iter().flatten() {
         if points.is_empty() {
             report.roots_without_hair += 1;
             continue;
@@ -1047,10 +1144,79 @@ pub fn extract_strands(
             continue;
         }
         report.extra_stops.add(stop);
+        report.extra_joined += usize::from(joined);
         hairstyle.push_strand(&points);
         extra_count += 1;
     }
     report.extra_ms = t.elapsed().as_secs_f64() * 1000.0;
     report.points = hairstyle.num_points();
     ExtractResult { hairstyle, guide_count, extra_count, report }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(from: Vec3, to: Vec3, n: usize) -> Vec<Vec3> {
+        (0..n).map(|k| from.lerp(to, k as f32 / (n - 1) as f32)).collect()
+    }
+
+    /// A 4 mm field over x, z ∈ ±20 mm, y ∈ [−250, 20] mm, hair (heading −y) where `hair` holds.
+    fn field(hair: impl Fn(Vec3) -> bool) -> Field {
+        let spec = hairtool_geometry::grid::GridSpec::covering(
+            Vec3::new(-0.02, -0.25, -0.02),
+            Vec3::new(0.02, 0.02, 0.02),
+            0.004,
+            1,
+        );
+        let samples = (0..spec.len() as u32)
+            .map(|n| {
+                let [i, j, k] = spec.unindex(n as usize);
+                (n, Vec3::NEG_Y, hair(spec.node_position(i, j, k)))
+            })
+            .collect();
+        Field::new(spec, samples)
+    }
+
+    #[test]
+    fn a_stopped_strand_goes_on_along_a_guide_heading_its_way_at_its_offset() {
+        // A guide 200 mm straight down; a strand 3 mm beside it stopped after 50 mm.
+        let guides = vec![line(Vec3::ZERO, Vec3::new(0.0, -0.2, 0.0), 101)];
+        let cfg = ExtractConfig::default();
+        let hash = GuideHash::new(&guides, cfg.join_guide_mm / 1000.0);
+        let no_bust = |_: Vec3| 1.0f32;
+        let all = field(|_| true);
+        let beside = Vec3::new(0.003, 0.0, 0.0);
+        let stopped = line(beside, beside + Vec3::new(0.0, -0.05, 0.0), 26);
+        let mut s = stopped.clone();
+        assert!(join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 300));
+        assert_eq!(s.len(), 26 + 75);
+        assert!((s[s.len() - 1] - Vec3::new(0.003, -0.2, 0.0)).length() < 1e-5, "{:?}", s.last());
+        // Capped by max_points; stopped at the bust.
+        let mut s = stopped.clone();
+        assert!(join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 40));
+        assert_eq!(s.len(), 40);
+        let floor = |p: Vec3| p.y + 0.1;
+        let mut s = stopped.clone();
+        assert!(join_guide(&mut s, &guides, &hash, &all, &floor, &cfg, 300));
+        assert!(s.iter().all(|p| p.y >= -0.1) && s[s.len() - 1].y < -0.097, "{:?}", s.last());
+        // The hair ends at y = −150 mm: the continuation ends on its last point in the hair,
+        // after crossing a hole shorter than max_gap_mm (the node at y = −82 mm).
+        let ends = field(|p| p.y > -0.15 && !(-0.084..-0.080).contains(&p.y));
+        let mut s = stopped.clone();
+        assert!(join_guide(&mut s, &guides, &hash, &ends, &no_bust, &cfg, 300));
+        let tip = s[s.len() - 1];
+        assert!(ends.is_hair_at(tip) && tip.y < -0.145 && tip.y > -0.155, "{tip:?}");
+        // Heading the other way, farther than join_guide_mm, or off: no join.
+        let mut up: Vec<Vec3> = stopped.iter().rev().copied().collect();
+        assert!(!join_guide(&mut up, &guides, &hash, &all, &no_bust, &cfg, 300));
+        let far = Vec3::new(0.006, 0.0, 0.0);
+        let mut s = line(far, far + Vec3::new(0.0, -0.05, 0.0), 26);
+        assert!(!join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 300));
+        assert_eq!(s.len(), 26);
+        let off = ExtractConfig { join_guide_mm: 0.0, ..cfg.clone() };
+        let mut s = stopped.clone();
+        assert!(!join_guide(&mut s, &guides, &GuideHash::new(&guides, 0.0), &all, &no_bust, &off, 300));
+        assert_eq!(s, stopped);
+    }
 }

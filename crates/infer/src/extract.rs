@@ -999,7 +999,8 @@ impl GuideHash {
 /// Continues `points` (an extra strand that stopped) along the nearest guide point within
 /// `join_guide_mm` whose tangent agrees with the strand's heading (`join_min_dot`), at the
 /// offset between them, up to `max_points`, the bust, or a stretch out of `field`'s hair longer
-/// than `max_gap_mm` (the points out of the hair at its end are dropped); true when it did.
+/// than `max_gap_mm` or `lookahead_gap_mm` (the guide is the hair ahead; the points out of the
+/// hair at its end are dropped); true when it did.
 fn join_guide(
     points: &mut Vec<Vec3>,
     guides: &[Vec<Vec3>],
@@ -1030,7 +1031,8 @@ fn join_guide(
     let s = &guides[g as usize];
     let offset = p - s[k as usize];
     let before = points.len();
-    let max_gap_m = cfg.max_gap_mm.max(0.0) / 1000.0;
+    // The guide went on through the hair here: gaps up to the look-ahead's are crossed.
+    let max_gap_m = cfg.max_gap_mm.max(cfg.lookahead_gap_mm).max(0.0) / 1000.0;
     // Points pushed since the last one in the hair, and their length.
     let (mut out, mut gap_m) = (0usize, 0.0f32);
     for &q in &s[k as usize + 1..] {

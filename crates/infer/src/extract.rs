@@ -135,8 +135,8 @@ pub struct ExtractConfig {
     /// An extra strand that leaves the hair (or the field) within this distance of a guide
     /// point heading its way (see `join_min_dot`) goes on along that guide's remaining path,
     /// kept at its offset (0: never): guided growing past the holes a guide got through (at
-    /// 4 mm, one grid cell, the oracle ponytails' median lengths from −18 and −15 % of the
-    /// truth's to −13 and −12 %).
+    /// 4 mm, one grid cell, the oracle ponytails' median lengths from −17.8 and −15.4 % of the
+    /// truth's to −16.4 and −15.0 %).
     pub join_guide_mm: f32,
     /// A guide heads the strand's way when its tangent · the strand's heading is at least this.
     pub join_min_dot: f32,

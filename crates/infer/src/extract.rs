@@ -583,10 +583,22 @@ impl PointHash {
 
     /// Nearest of `points` to `p` within `radius_m` (≤ the cell).
     fn nearest_within(&self, points: &[Vec3], p: Vec3, radius_m: f32) -> Option<(u32, f32)> {
+        self.nearest_where(p, radius_m, |i| points[i as usize], |_| true)
+    }
+
+    /// Nearest point `i` (at `point(i)`) to `p` within `radius_m` (≤ the cell) for which
+    /// `keep(i)` holds (asked only of points nearer than the best so far).
+    fn nearest_where(
+        &self,
+        p: Vec3,
+        radius_m: f32,
+        point: impl Fn(u32) -> Vec3,
+        keep: impl Fn(u32) -> bool,
+    ) -> Option<(u32, f32)> {
         let mut best: Option<(u32, f32)> = None;
         self.for_each_near(p, |i| {
-            let d = (points[i as usize] - p).length();
-            if d <= radius_m && best.is_none_or(|(_, bd)| d < bd) {
+            let d = (point(i) - p).length();
+            if d <= radius_m && best.is_none_or(|(_, bd)| d < bd) && keep(i) {
                 best = Some((i, d));
             }
         });
@@ -927,9 +939,8 @@ fn guides(
     // Longest first: the longest chain to a scalp root claims it; shorter ones to the same
     // root are kept when their tips lie apart (`duplicate_tip_mm`).
     grown.sort_by_key(|g| std::cmp::Reverse(g.0.len()));
-    let mut claimed = vec![false; roots.len()];
-    // The tips of the guides kept at each claimed root (with `duplicate_tip_mm`).
-    let mut tips: std::collections::HashMap<u32, Vec<Vec3>> = std::collections::HashMap::new();
+    // The tips of the guides kept at each root (a root is claimed when it has one).
+    let mut tips: Vec<Vec<Vec3>> = vec![Vec::new(); roots.len()];
     let (dup_m, per_root) = (cfg.duplicate_tip_mm / 1000.0, cfg.max_guides_per_root.max(1));
     let cover_m = cfg.coverage_radius_mm / 1000.0;
     let mut out = Vec::new();
@@ -943,8 +954,8 @@ fn guides(
             continue;
         }
         let tip = poly[poly.len() - 1];
-        if claimed[r as usize] {
-            let kept = tips.entry(r).or_default();
+        let kept = &mut tips[r as usize];
+        if !kept.is_empty() {
             if dup_m > 0.0 && kept.len() < per_root && kept.iter().all(|t| (*t - tip).length() > dup_m) {
                 kept.push(tip);
                 report.chains_duplicate_kept += 1;
@@ -954,10 +965,7 @@ fn guides(
             }
             continue;
         }
-        if dup_m > 0.0 {
-            tips.insert(r, vec![tip]);
-        }
-        claimed[r as usize] = true;
+        kept.push(tip);
         covered[r as usize] = true;
         root_hash.for_each_near(poly[0], |i| {
             if (roots[i as usize] - poly[0]).length() <= cover_m {
@@ -972,27 +980,31 @@ fn guides(
 }
 
 /// The guides' points (but each guide's last) in a [`PointHash`] of `join_m`, as
-/// `(guide, point)`.
-struct GuideHash {
+/// `(guide, point)` references into the guides.
+struct GuideHash<'a> {
+    guides: &'a [Vec<Vec3>],
     hash: PointHash,
     refs: Vec<(u32, u32)>,
-    points: Vec<Vec3>,
     join_m: f32,
 }
 
-impl GuideHash {
-    fn new(guides: &[Vec<Vec3>], join_m: f32) -> Self {
-        let mut refs = Vec::new();
-        let mut points = Vec::new();
-        if join_m > 0.0 {
-            for (g, s) in guides.iter().enumerate() {
-                for (k, &p) in s.iter().enumerate().take(s.len().saturating_sub(1)) {
-                    refs.push((g as u32, k as u32));
-                    points.push(p);
-                }
-            }
-        }
-        Self { hash: PointHash::new(points.iter().copied(), join_m), refs, points, join_m }
+impl<'a> GuideHash<'a> {
+    fn new(guides: &'a [Vec<Vec3>], join_m: f32) -> Self {
+        let refs: Vec<(u32, u32)> = if join_m > 0.0 {
+            (0..guides.len() as u32)
+                .flat_map(|g| (0..guides[g as usize].len().saturating_sub(1) as u32).map(move |k| (g, k)))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let point = |&(g, k): &(u32, u32)| guides[g as usize][k as usize];
+        Self { guides, hash: PointHash::new(refs.iter().map(point), join_m), refs, join_m }
+    }
+
+    /// The guide of reference `i` and the index of its point.
+    fn guide_point(&self, i: u32) -> (&'a [Vec3], usize) {
+        let (g, k) = self.refs[i as usize];
+        (&self.guides[g as usize], k as usize)
     }
 }
 
@@ -1003,8 +1015,7 @@ impl GuideHash {
 /// hair at its end are dropped); true when it did.
 fn join_guide(
     points: &mut Vec<Vec3>,
-    guides: &[Vec<Vec3>],
-    hash: &GuideHash,
+    hash: &GuideHash<'_>,
     field: &Field,
     bust_sdf: &(dyn Fn(Vec3) -> f32 + Sync),
     cfg: &ExtractConfig,
@@ -1016,26 +1027,23 @@ fn join_guide(
     }
     let p = points[n - 1];
     let heading = (p - points[n - 2]).normalize_or_zero();
-    let mut best: Option<(u32, f32)> = None;
-    hash.hash.for_each_near(p, |i| {
-        let (g, k) = hash.refs[i as usize];
-        let s = &guides[g as usize];
-        let tangent = (s[k as usize + 1] - s[k as usize]).normalize_or_zero();
-        let d = (hash.points[i as usize] - p).length();
-        if d <= hash.join_m && tangent.dot(heading) >= cfg.join_min_dot && best.is_none_or(|(_, bd)| d < bd) {
-            best = Some((i, d));
-        }
-    });
-    let Some((i, _)) = best else { return false };
-    let (g, k) = hash.refs[i as usize];
-    let s = &guides[g as usize];
-    let offset = p - s[k as usize];
+    let point = |i: u32| {
+        let (s, k) = hash.guide_point(i);
+        s[k]
+    };
+    let heads_our_way = |i: u32| {
+        let (s, k) = hash.guide_point(i);
+        (s[k + 1] - s[k]).normalize_or_zero().dot(heading) >= cfg.join_min_dot
+    };
+    let Some((i, _)) = hash.hash.nearest_where(p, hash.join_m, point, heads_our_way) else { return false };
+    let (s, k) = hash.guide_point(i);
+    let offset = p - s[k];
     let before = points.len();
     // The guide went on through the hair here: gaps up to the look-ahead's are crossed.
     let max_gap_m = cfg.max_gap_mm.max(cfg.lookahead_gap_mm).max(0.0) / 1000.0;
     // Points pushed since the last one in the hair, and their length.
     let (mut out, mut gap_m) = (0usize, 0.0f32);
-    for &q in &s[k as usize + 1..] {
+    for &q in &s[k + 1..] {
         let q = q + offset;
         if points.len() >= max_points || bust_sdf(q) < 0.0 {
             break;
@@ -1129,7 +1137,7 @@ pub fn extract_strands(
             let mut points = vec![root];
             let stop = tracer.trace(&mut points, heading, max_points, Some((root, grace_m)), true);
             let joined = matches!(stop, StopReason::LeftHair | StopReason::NoField)
-                && join_guide(&mut points, &guide_strands, &guide_hash, field, bust_sdf, cfg, max_points);
+                && join_guide(&mut points, &guide_hash, field, bust_sdf, cfg, max_points);
             Some((points, stop, joined))
         })
         .collect();
@@ -1191,34 +1199,34 @@ mod tests {
         let beside = Vec3::new(0.003, 0.0, 0.0);
         let stopped = line(beside, beside + Vec3::new(0.0, -0.05, 0.0), 26);
         let mut s = stopped.clone();
-        assert!(join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 300));
+        assert!(join_guide(&mut s, &hash, &all, &no_bust, &cfg, 300));
         assert_eq!(s.len(), 26 + 75);
         assert!((s[s.len() - 1] - Vec3::new(0.003, -0.2, 0.0)).length() < 1e-5, "{:?}", s.last());
         // Capped by max_points; stopped at the bust.
         let mut s = stopped.clone();
-        assert!(join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 40));
+        assert!(join_guide(&mut s, &hash, &all, &no_bust, &cfg, 40));
         assert_eq!(s.len(), 40);
         let floor = |p: Vec3| p.y + 0.1;
         let mut s = stopped.clone();
-        assert!(join_guide(&mut s, &guides, &hash, &all, &floor, &cfg, 300));
+        assert!(join_guide(&mut s, &hash, &all, &floor, &cfg, 300));
         assert!(s.iter().all(|p| p.y >= -0.1) && s[s.len() - 1].y < -0.097, "{:?}", s.last());
         // The hair ends at y = −150 mm: the continuation ends on its last point in the hair,
         // after crossing a hole shorter than max_gap_mm (the node at y = −82 mm).
         let ends = field(|p| p.y > -0.15 && !(-0.084..-0.080).contains(&p.y));
         let mut s = stopped.clone();
-        assert!(join_guide(&mut s, &guides, &hash, &ends, &no_bust, &cfg, 300));
+        assert!(join_guide(&mut s, &hash, &ends, &no_bust, &cfg, 300));
         let tip = s[s.len() - 1];
         assert!(ends.is_hair_at(tip) && tip.y < -0.145 && tip.y > -0.155, "{tip:?}");
         // Heading the other way, farther than join_guide_mm, or off: no join.
         let mut up: Vec<Vec3> = stopped.iter().rev().copied().collect();
-        assert!(!join_guide(&mut up, &guides, &hash, &all, &no_bust, &cfg, 300));
+        assert!(!join_guide(&mut up, &hash, &all, &no_bust, &cfg, 300));
         let far = Vec3::new(0.006, 0.0, 0.0);
         let mut s = line(far, far + Vec3::new(0.0, -0.05, 0.0), 26);
-        assert!(!join_guide(&mut s, &guides, &hash, &all, &no_bust, &cfg, 300));
+        assert!(!join_guide(&mut s, &hash, &all, &no_bust, &cfg, 300));
         assert_eq!(s.len(), 26);
         let off = ExtractConfig { join_guide_mm: 0.0, ..cfg.clone() };
         let mut s = stopped.clone();
-        assert!(!join_guide(&mut s, &guides, &GuideHash::new(&guides, 0.0), &all, &no_bust, &off, 300));
+        assert!(!join_guide(&mut s, &GuideHash::new(&guides, 0.0), &all, &no_bust, &off, 300));
         assert_eq!(s, stopped);
     }
 }

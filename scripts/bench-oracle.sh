@@ -9,6 +9,9 @@
 # occluded by the bust), the 3D orientation error, the truth's points within 5 mm of ours and the
 # reverse, strand-length median and p90 against the truth's, and whether the case meets the
 # bound (IoU >= 0.90, Ori-Err <= 10 deg, truth within 5 mm >= 90 %, median length within 15 %).
+# With RUN=CHECKPOINT (a training run, e.g. the learning benchmark's), every case also gets a
+# "model" row: the same case reconstructed by that model (no oracle), the same figures and
+# pictures, so that what the model loses against the oracle shows case by case.
 set -euo pipefail
 HAIRTOOL="${HAIRTOOL:-${CARGO_TARGET_DIR:-target}/release/hairtool}"
 OUT="$1"; PER="${2:-2}"; STRANDS="${3:-10000}"; shift $(( $# < 3 ? $# : 3 ))
@@ -22,41 +25,51 @@ for n in $names; do
   c="$OUT/$n/case"
   [ -f "$c/truth.json" ] || "$HAIRTOOL" case --strands "$OUT/collection/$n.data" --tuple "$OUT/synth/tuples/$n.h5" --out "$c" --seed 1 > /dev/null
   [ -f "$OUT/$n/truth_views.png" ] || "$HAIRTOOL" render "$c/truth.data" -o "$OUT/$n/truth_views.png" --size 256 > /dev/null
-  o="$OUT/$n/oracle"
-  if [ ! -f "$o/report.json" ]; then
-    "$HAIRTOOL" infer --mesh "$c/lrm.obj" --strand-map "$c/strand_map.png" --mask "$c/mask.png" --camera "$c/camera.json" \
-      --oracle-strands "$c/truth.data" --out "$o" --quiet "$@" > "$o.log" 2>&1 || { echo "infer failed: $o.log"; continue; }
-  fi
-  "$HAIRTOOL" compare --strands "$o/strands.data" --truth "$c/truth.data" --strand-map "$c/strand_map.png" \
-    --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json"
+  for v in oracle ${RUN:+model}; do
+    o="$OUT/$n/$v"
+    if [ "$v" = oracle ]; then field=(--oracle-strands "$c/truth.data"); else field=(--checkpoint "$RUN"); fi
+    if [ ! -f "$o/report.json" ]; then
+      "$HAIRTOOL" infer --mesh "$c/lrm.obj" --strand-map "$c/strand_map.png" --mask "$c/mask.png" --camera "$c/camera.json" \
+        "${field[@]}" --out "$o" --quiet "$@" > "$o.log" 2>&1 || { echo "infer failed: $o.log"; continue; }
+    fi
+    "$HAIRTOOL" compare --strands "$o/strands.data" --truth "$c/truth.data" --strand-map "$c/strand_map.png" \
+      --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json"
+  done
 done
-python3 - "$OUT" $names <<'PY'
+python3 - "$OUT" ${RUN:+--model} $names <<'PY'
 import json, sys, os
 out, names = sys.argv[1], sys.argv[2:]
-head = ("| case | IoU | Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
-lines, met = [head], 0
+variants = ["oracle"]
+if names and names[0] == "--model":
+    names, variants = names[1:], ["oracle", "model"]
+head = ("| case | field | IoU | Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+lines, met = [head], {v: 0 for v in variants}
 for n in names:
-    d = os.path.join(out, n, "oracle")
-    try:
-        a = json.load(open(os.path.join(d, "report.json")))["image_agreement"]
-        s = json.load(open(os.path.join(d, "compare.json")))["strands_3d"]
-    except Exception:
-        lines.append(f"| {n} | failed |"); continue
-    rl, tl = s["reconstructed_length_mm"] or {}, s["truth_length_mm"] or {}
-    ori = a["orientation_error_deg"]
-    ok = (a["iou"] >= 0.9 and ori is not None and ori <= 10 and s["truth_points_near"] >= 0.9
-          and rl and tl and abs(rl["median"] / tl["median"] - 1) <= 0.15)
-    met += ok
-    f = lambda v, k=1: "–" if v is None else f"{v:.{k}f}"
-    lines.append(f"| {n} | {a['iou']:.3f} | {f(ori)} | {f(s['mean_deg'])} | {100*s['truth_points_near']:.1f} | {100*s['reconstructed_points_near']:.1f} | "
-                 f"{f(rl.get('median'),0)} | {f(tl.get('median'),0)} | {f(rl.get('p90'),0)} | {f(tl.get('p90'),0)} | {rl.get('strands', 0)} | {'met' if ok else 'not met'} |")
-lines.append(f"\n{met} of {len(names)} cases meet the bound.")
+    for v in variants:
+        d = os.path.join(out, n, v)
+        try:
+            a = json.load(open(os.path.join(d, "report.json")))["image_agreement"]
+            s = json.load(open(os.path.join(d, "compare.json")))["strands_3d"]
+        except Exception:
+            lines.append(f"| {n} | {v} | failed |"); continue
+        rl, tl = s["reconstructed_length_mm"] or {}, s["truth_length_mm"] or {}
+        ori = a["orientation_error_deg"]
+        ok = (a["iou"] >= 0.9 and ori is not None and ori <= 10 and s["truth_points_near"] >= 0.9
+              and rl and tl and abs(rl["median"] / tl["median"] - 1) <= 0.15)
+        met[v] += ok
+        f = lambda x, k=1: "–" if x is None else f"{x:.{k}f}"
+        lines.append(f"| {n} | {v} | {a['iou']:.3f} | {f(ori)} | {f(s['mean_deg'])} | {100*s['truth_points_near']:.1f} | {100*s['reconstructed_points_near']:.1f} | "
+                     f"{f(rl.get('median'),0)} | {f(tl.get('median'),0)} | {f(rl.get('p90'),0)} | {f(tl.get('p90'),0)} | {rl.get('strands', 0)} | {'met' if ok else 'not met'} |")
+lines.append("")
+lines += [f"{met[v]} of {len(names)} cases meet the bound with the {v} field." for v in variants]
 print("\n".join(lines))
 md = ["# The extraction's upper bound (oracle field)", ""] + lines
 for n in names:
     md += ["", f"## {n}", "", "The truth (front, side, back), then the reconstruction from its oracle field (front, left, back, right):", "",
            f"![truth]({n}/truth_views.png)", "", f"![oracle]({n}/oracle/preview_views.png)"]
+    if "model" in variants:
+        md += ["", "The reconstruction by the model:", "", f"![model]({n}/model/preview_views.png)"]
 open(os.path.join(out, "report.md"), "w").write("\n".join(md) + "\n")
 print(f"report: {os.path.join(out, 'report.md')}")
 PY

@@ -34,6 +34,7 @@
 //!   f64 in point order, the objective their sum in cluster order. Results are the same for
 //!   any thread count.
 
+use multiversion::multiversion;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -64,23 +65,50 @@ impl KMeans {
 
 /// Squared Euclidean distance in f32 with 8 independent lane accumulators and a fixed
 /// reduction order (vectorised by the compiler; identical results for any SIMD width).
-#[inline]
+#[inline(always)]
 pub fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            let d = x[l] - y[l];
-            acc[l] += d * d;
+    squared_distances(a, [b])[0]
+}
+
+/// [`squared_distance`] from `a` to each of `N` rows at once (rows as long as `a`): the same
+/// lanes and reduction order per row, so every value is the one computed alone. The rows'
+/// chains of dependent additions interleave, which is what makes four at once faster: one
+/// distance is bound by the latency of its accumulators, not by the width of the vector unit.
+#[inline(always)]
+fn squared_distances<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
+    let rows = rows.map(|r| &r[..a.len()]);
+    let full = a.len() / 8 * 8;
+    let mut acc = [[0f32; 8]; N];
+    for k in (0..full).step_by(8) {
+        let x = &a[k..k + 8];
+        for (acc, row) in acc.iter_mut().zip(&rows) {
+            for (l, (x, y)) in x.iter().zip(&row[k..k + 8]).enumerate() {
+                let d = x - y;
+                acc[l] += d * d;
+            }
         }
     }
-    let mut tail = 0f32;
-    for (x, y) in ra.iter().zip(rb) {
-        let d = x - y;
-        tail += d * d;
+    std::array::from_fn(|r| {
+        let mut tail = 0f32;
+        for (x, y) in a[full..].iter().zip(&rows[r][full..]) {
+            let d = x - y;
+            tail += d * d;
+        }
+        let c = &acc[r];
+        (((c[0] + c[4]) + (c[2] + c[6])) + ((c[1] + c[5]) + (c[3] + c[7]))) + tail
+    })
+}
+
+/// Adds the rows `members` of `data` to `sums` (f64, in member order). Compiled also for
+/// AVX2, chosen at run time: the same additions in the same order, four lanes to a register
+/// instead of two.
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn sum_rows(data: &[f32], dim: usize, members: &[u32], sums: &mut [f64]) {
+    for &i in members {
+        for (acc, v) in sums.iter_mut().zip(row(data, dim, i as usize)) {
+            *acc += *v as f64;
+        }
     }
-    (((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))) + tail
 }
 
 /// Per-point state: the label and an upper bound of the distance (not squared) to its centre.
@@ -290,64 +318,86 @@ fn first_bounds(centres: &[f32], dim: usize, groups: &Groups, states: Vec<PointS
 fn assign(data: &[f32], dim: usize, centres: &[f32], groups: &Groups, b: &mut Bounds) -> usize {
     let t = b.t;
     b.states
-        .par_iter_mut()
-        .zip(b.lower.par_chunks_mut(t))
-        .zip(data.par_chunks_exact(dim))
-        .map_init(
-            || vec![(0f32, 0u32, 0f32); t],
-            |scan, ((st, lo), x)| {
-                let global = lo.iter().fold(f32::INFINITY, |m, &l| m.min(l)) * (1.0 - MARGIN);
-                if st.upper < global {
-                    return 0;
-                }
-                let a = st.label as usize;
-                let da = squared_distance(x, row(centres, dim, a));
-                let mut u = da.sqrt();
-                st.upper = u;
-                if u < global {
-                    return 0;
-                }
-                let (mut best, mut best_d) = (a, da);
-                // Per group: (smallest d², its centre, second smallest d²); centre u32::MAX
-                // when skipped.
-                for (g, members) in groups.members.iter().enumerate() {
-                    if u < lo[g] * (1.0 - MARGIN) {
-                        scan[g].1 = u32::MAX;
-                        continue;
-                    }
-                    let (mut d1, mut j1, mut d2) = (f32::INFINITY, u32::MAX, f32::INFINITY);
-                    for &j in members {
-                        let d = if j as usize == a { da } else { squared_distance(x, row(centres, dim, j as usize)) };
-                        if d < d1 {
-                            (d2, d1, j1) = (d1, d, j);
-                        } else if d < d2 {
-                            d2 = d;
-                        }
-                        if d < best_d || (d == best_d && (j as usize) < best) {
-                            (best, best_d) = (j as usize, d);
-                            u = best_d.sqrt();
-                        }
-                    }
-                    scan[g] = (d1, j1, d2);
-                }
-                for (g, (l, &(d1, j1, d2))) in lo.iter_mut().zip(scan.iter()).enumerate() {
-                    if j1 == u32::MAX {
-                        // Skipped: its bound holds; the old centre joins it if the point left.
-                        if g == groups.of[a] as usize && best != a {
-                            *l = l.min(da.sqrt());
-                        }
-                    } else {
-                        // Measured: its nearest centre other than the new own one (`j1` is the
-                        // own one exactly when the own one is in the group: both are the first
-                        // index at the smallest d²).
-                        *l = if j1 as usize == best { d2 } else { d1 }.sqrt();
-                    }
-                }
-                *st = PointState { label: best as u32, upper: best_d.sqrt() };
-                (best != a) as usize
-            },
-        )
+        .par_chunks_mut(ASSIGN_CHUNK)
+        .zip(b.lower.par_chunks_mut(t * ASSIGN_CHUNK))
+        .zip(data.par_chunks(dim * ASSIGN_CHUNK))
+        .map(|((states, lower), x)| assign_chunk(x, dim, centres, groups, states, lower, t))
         .sum()
+}
+
+/// Points per task of [`assign`].
+const ASSIGN_CHUNK: usize = 256;
+
+/// [`assign`] of the points `x` (rows of `dim`), their states and bounds (`t` per point).
+/// Compiled also for AVX2, chosen at run time: the distances are the same sums of the same
+/// products in the same order (no fused multiply-add), twice as wide.
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn assign_chunk(
+    x: &[f32],
+    dim: usize,
+    centres: &[f32],
+    groups: &Groups,
+    states: &mut [PointState],
+    lower: &mut [f32],
+    t: usize,
+) -> usize {
+    // Per group: (smallest d², its centre, second smallest d²); centre u32::MAX when skipped.
+    let mut scan = vec![(0f32, 0u32, 0f32); t];
+    let mut changed = 0;
+    for ((st, lo), x) in states.iter_mut().zip(lower.chunks_mut(t)).zip(x.chunks_exact(dim)) {
+        let global = lo.iter().fold(f32::INFINITY, |m, &l| m.min(l)) * (1.0 - MARGIN);
+        if st.upper < global {
+            continue;
+        }
+        let a = st.label as usize;
+        let da = squared_distance(x, row(centres, dim, a));
+        let mut u = da.sqrt();
+        st.upper = u;
+        if u < global {
+            continue;
+        }
+        let (mut best, mut best_d) = (a, da);
+        for (g, members) in groups.members.iter().enumerate() {
+            if u < lo[g] * (1.0 - MARGIN) {
+                scan[g].1 = u32::MAX;
+                continue;
+            }
+            let (mut d1, mut j1, mut d2) = (f32::INFINITY, u32::MAX, f32::INFINITY);
+            let quads = members.chunks_exact(4);
+            let rest = quads.remainder();
+            let distances = quads
+                .flat_map(|q| squared_distances(x, std::array::from_fn::<_, 4, _>(|i| row(centres, dim, q[i] as usize))))
+                .chain(rest.iter().map(|&j| squared_distance(x, row(centres, dim, j as usize))));
+            for (&j, d) in members.iter().zip(distances) {
+                if d < d1 {
+                    (d2, d1, j1) = (d1, d, j);
+                } else if d < d2 {
+                    d2 = d;
+                }
+                if d < best_d || (d == best_d && (j as usize) < best) {
+                    (best, best_d) = (j as usize, d);
+                    u = best_d.sqrt();
+                }
+            }
+            scan[g] = (d1, j1, d2);
+        }
+        for (g, (l, &(d1, j1, d2))) in lo.iter_mut().zip(scan.iter()).enumerate() {
+            if j1 == u32::MAX {
+                // Skipped: its bound holds; the old centre joins it if the point left.
+                if g == groups.of[a] as usize && best != a {
+                    *l = l.min(da.sqrt());
+                }
+            } else {
+                // Measured: its nearest centre other than the new own one (`j1` is the own one
+                // exactly when the own one is in the group: both are the first index at the
+                // smallest d²).
+                *l = if j1 as usize == best { d2 } else { d1 }.sqrt();
+            }
+        }
+        *st = PointState { label: best as u32, upper: best_d.sqrt() };
+        changed += (best != a) as usize;
+    }
+    changed
 }
 
 /// Re-seeds empty clusters from the farthest points (see the module docs); returns how many.
@@ -429,11 +479,7 @@ fn update_centres(
             let members = &points[start[j]..start[j + 1]];
             if !members.is_empty() {
                 let mut sums = vec![0f64; dim];
-                for &i in members {
-                    for (acc, v) in sums.iter_mut().zip(row(data, dim, i as usize)) {
-                        *acc += *v as f64;
-                    }
-                }
+                sum_rows(data, dim, members, &mut sums);
                 let old = c.to_vec();
                 let inv = 1.0 / members.len() as f64;
                 for (c, s) in c.iter_mut().zip(&sums) {
@@ -594,6 +640,16 @@ mod tests {
                 .enumerate()
                 .fold((0, f32::INFINITY), |b, (j, d)| if d < b.1 { (j as u32, d) } else { b });
             assert_eq!(km.labels[i], want.0, "point {i}");
+        }
+    }
+
+    #[test]
+    fn distances_at_once_equal_one_at_a_time() {
+        for dim in [1usize, 7, 8, 13, 96] {
+            let data = random_data(5, dim, dim as u64);
+            let rows: [&[f32]; 4] = std::array::from_fn(|r| row(&data, dim, r + 1));
+            let want = rows.map(|b| squared_distance(row(&data, dim, 0), b));
+            assert_eq!(squared_distances(row(&data, dim, 0), rows).map(f32::to_bits), want.map(f32::to_bits), "dim {dim}");
         }
     }
 

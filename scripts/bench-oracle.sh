@@ -36,12 +36,9 @@ for n in $names; do
       --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json"
   done
 done
-python3 - "$OUT" ${RUN:+--model} $names <<'PY'
+python3 - "$OUT" "oracle${RUN:+ model}" $names <<'PY'
 import json, sys, os
-out, names = sys.argv[1], sys.argv[2:]
-variants = ["oracle"]
-if names and names[0] == "--model":
-    names, variants = names[1:], ["oracle", "model"]
+out, variants, names = sys.argv[1], sys.argv[2].split(), sys.argv[3:]
 head = ("| case | field | IoU | Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
 lines, met = [head], {v: 0 for v in variants}

@@ -50,7 +50,11 @@
 //! agrees (or none is hair) the step goes straight on, counted as outside the hair. Where the
 //! field turns from the heading by more than `acos(min_dot)` (MonoHair's 0.8) the heading
 //! turns by that angle instead, for up to `turn_steps` consecutive steps (a tight bend such as
-//! the hair's turn at a ponytail's tie), and the trace stops after that. It stops too when it
+//! the hair's turn at a ponytail's tie), and the trace stops after that. A next point outside
+//! the hair is first moved sideways towards hair agreeing with the heading within
+//! `recentre_mm` of its line, by at most `step_mm · tan(recentre_max_deg)` a step, unless the
+//! hair around lies behind it (it leaves through the end of the hair): a thin layer's field
+//! holds nothing that pulls a drifting strand back onto it. It stops too when it
 //! has been outside the hair volume (the nearest node is not a hair sample) for more than
 //! `max_gap_mm` (the part outside is then dropped; `lookahead_gap_mm` instead where, as it
 //! leaves the hair, a hair node agreeing with the heading lies ahead on it within that
@@ -155,6 +159,25 @@ pub struct ExtractConfig {
     /// Hair ahead agrees with the heading when its node's orientation · the heading is at
     /// least this (with `signed_advection`; otherwise its absolute value, as lines).
     pub lookahead_min_dot: f32,
+    /// A step that would leave the hair is moved sideways (perpendicular to the heading)
+    /// towards the nearest hair node within this distance of its line that agrees with the
+    /// heading by `lookahead_min_dot` (0: never; 4 mm, one cell of the default grid). The field
+    /// follows a thin layer (the hair lying on the scalp towards a ponytail's tie, one or two
+    /// nodes thick) but holds nothing that pulls a strand back onto it: a step along it drifts
+    /// off the layer's nodes though the hair goes on beside it (the oracle twin-ponytails_0010:
+    /// half of the strands ended 20–80 mm before the tie, 2 mm from a hair node, heading along
+    /// the field, where the truth goes on).
+    pub recentre_mm: f32,
+    /// No sideways move where the hair nodes around the step lie behind it: where the
+    /// direction to their centroid · the heading is below −this, the strand leaves through the
+    /// end of the hair (the tips of a hanging bundle, the outer surface short hair points out
+    /// of), not off the side of a layer, and stops as before.
+    pub recentre_end_dot: f32,
+    /// The sideways move of one step is at most `step_mm · tan(recentre_max_deg)`: a strand
+    /// off the layer comes back over a few steps (crossing the gap meanwhile) instead of
+    /// jumping a node's distance, which kinks it. 15°: half a cell of the default grid is made
+    /// up within `max_gap_mm` (tan 15° ≈ 2 mm / 8 mm).
+    pub recentre_max_deg: f32,
     /// Advection follows the field's sign (root → tip): nodes whose orientation opposes the
     /// current heading are left out of the blend instead of flipped, so a strand does not run
     /// backwards along hair flowing the other way beside it (the nape hair going up to a
@@ -194,6 +217,9 @@ impl Default for ExtractConfig {
             max_gap_mm: 8.0,
             lookahead_gap_mm: 16.0,
             lookahead_min_dot: 0.9,
+            recentre_mm: 4.0,
+            recentre_end_dot: 0.5,
+            recentre_max_deg: 15.0,
             signed_advection: true,
             turn_steps: 3,
             seed: 0,
@@ -366,13 +392,17 @@ impl LineField<'_> {
         vote
     }
 
+    /// `true` when sample `s`'s orientation agrees with `heading` (unit) by at least `min_dot`
+    /// (as lines unless `signed`).
+    fn agrees(&self, s: usize, heading: Vec3, min_dot: f32) -> bool {
+        let c = self.orientation(s).dot(heading);
+        (if self.signed { c } else { c.abs() }) >= min_dot
+    }
+
     /// `true` when `p` rounds to a hair node whose orientation agrees with `heading` (unit)
     /// by at least `min_dot` (as lines unless `signed`).
     fn agrees_at(&self, p: Vec3, heading: Vec3, min_dot: f32) -> bool {
-        self.field.nearest_sample(p).is_some_and(|s| {
-            let c = self.orientation(s).dot(heading);
-            self.field.hair[s] && if self.signed { c } else { c.abs() } >= min_dot
-        })
+        self.field.nearest_sample(p).is_some_and(|s| self.field.hair[s] && self.agrees(s, heading, min_dot))
     }
 
     /// Unit line-field direction at `p` agreeing with `heading`.
@@ -402,6 +432,12 @@ struct Tracer<'a> {
     /// The longer gap crossed where agreeing hair lies ahead within it, and the agreement.
     lookahead_m: f32,
     lookahead_min_dot: f32,
+    /// Steps leaving the hair are moved up to this far sideways onto it (see [`Tracer::recentre`]).
+    recentre_m: f32,
+    /// No move where the hair around lies behind the step by more than this (see [`Tracer::recentre`]).
+    recentre_end_dot: f32,
+    /// The longest sideways move of one step (`step · tan(recentre_max_deg)`).
+    recentre_cap_m: f32,
     /// Consecutive steps that may turn by the limit instead of stopping.
     turn_steps: usize,
 }
@@ -433,6 +469,9 @@ impl<'a> Tracer<'a> {
             gap_m: cfg.max_gap_mm / 1000.0,
             lookahead_m: cfg.lookahead_gap_mm / 1000.0,
             lookahead_min_dot: cfg.lookahead_min_dot,
+            recentre_m: cfg.recentre_mm.max(0.0) / 1000.0,
+            recentre_end_dot: cfg.recentre_end_dot,
+            recentre_cap_m: cfg.step_mm / 1000.0 * cfg.recentre_max_deg.clamp(0.0, 89.0).to_radians().tan(),
             turn_steps: cfg.turn_steps,
         }
     }
@@ -449,6 +488,67 @@ impl<'a> Tracer<'a> {
         } else {
             short
         }
+    }
+
+    /// `q`, a step with heading `t` (unit) that left the hair, moved perpendicular to `t`
+    /// towards the nearest of the hair nodes around it that agrees with `t` (by
+    /// `lookahead_min_dot`) and lies within `recentre_m` of the line through `q` along `t`,
+    /// by at most `recentre_cap_m`, staying outside the bust. `None` where no such node is
+    /// near, or where the hair around lies behind `q` (`recentre_end_dot`: the strand leaves
+    /// through the end of the hair, not off its side).
+    fn recentre(&self, q: Vec3, t: Vec3) -> Option<Vec3> {
+        if self.recentre_m <= 0.0 || t == Vec3::ZERO {
+            return None;
+        }
+        let field = self.lines.field;
+        let g = field.grid.grid_from_world(q).round();
+        if !g.is_finite() {
+            return None;
+        }
+        let reach = (self.recentre_m / field.grid.cell_m).ceil() as i64;
+        let mut near: Vec<(f32, Vec3)> = Vec::new();
+        let (mut centroid, mut hair) = (Vec3::ZERO, 0usize);
+        for dz in -reach..=reach {
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
+                    let (i, j, k) = (g.x as i64 + dx, g.y as i64 + dy, g.z as i64 + dz);
+                    if i < 0 || j < 0 || k < 0 {
+                        continue;
+                    }
+                    let Some(s) = field.sample_at(i as usize, j as usize, k as usize) else { continue };
+                    if !field.hair[s] {
+                        continue;
+                    }
+                    let off = field.position(s) - q;
+                    centroid += off;
+                    hair += 1;
+                    let perp = off - off.dot(t) * t;
+                    if perp.length() <= self.recentre_m && self.lines.agrees(s, t, self.lookahead_min_dot) {
+                        near.push((perp.length(), perp));
+                    }
+                }
+            }
+        }
+        // The hair around lies behind: the strand leaves through the end of the hair (the tips
+        // of a hanging bundle, short hair's outer surface), not off the side of a layer.
+        if hair == 0 || (centroid / hair as f32).normalize_or_zero().dot(t) < -self.recentre_end_dot {
+            return None;
+        }
+        // Nearest first (a node straight ahead or behind gives no move and the next is tried):
+        // the least move of at most `recentre_cap_m` that puts `q` in the hair, or, where none
+        // does, that much of the way towards the nearest node, so the strand comes back over
+        // a few steps (crossing the gap meanwhile) without a kink.
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let cap = self.recentre_cap_m;
+        let capped = |perp: Vec3| if perp.length() > cap { perp * (cap / perp.length()) } else { perp };
+        let inside = |c: Vec3| field.is_hair_at(c) && (self.bust_sdf)(c) >= 0.0;
+        let landed = near.iter().find_map(|&(_, perp)| {
+            [0.25f32, 0.5, 0.75, 1.0].into_iter().map(|f| q + capped(f * perp)).find(|&c| inside(c))
+        });
+        landed.or_else(|| {
+            let c = q + capped(near.first()?.1);
+            ((self.bust_sdf)(c) >= 0.0).then_some(c)
+        })
     }
 
     /// Extends `points` (non-empty; its last point is the current one, `heading` the current
@@ -529,6 +629,13 @@ impl<'a> Tracer<'a> {
                     clearance = 0.0;
                 } else {
                     clearance = SDF_SAFETY * sdf;
+                }
+            }
+            if !in_grace(next) && !self.lines.field.is_hair_at(next) {
+                if let Some(moved) = self.recentre(next, dir) {
+                    next = moved;
+                    // The sideways move was checked against the bust itself.
+                    clearance = 0.0;
                 }
             }
             if (self.lines.field.is_hair_at(next) && !blind) || in_grace(next) {

@@ -75,6 +75,8 @@ fn scalp_roots(n: usize) -> Vec<Vec3> {
 
 struct Checks {
     in_hair: f32,
+    /// Points with a hair node among the 8 grid nodes around them.
+    near_hair: f32,
     min_sdf: f32,
     mean_angle_deg: f32,
     forward: f32,
@@ -87,7 +89,7 @@ fn check(result: &ExtractResult, field: &Field, roots: &[Vec3], cfg: &ExtractCon
     let hair = &result.hairstyle;
     assert_eq!(hair.num_strands(), result.guide_count + result.extra_count);
     let step = cfg.step_mm / 1000.0;
-    let (mut points, mut in_hair, mut min_sdf) = (0usize, 0usize, f32::MAX);
+    let (mut points, mut in_hair, mut near_hair, mut min_sdf) = (0usize, 0usize, 0usize, f32::MAX);
     let (mut angle_sum, mut forward, mut segs) = (0.0f64, 0usize, 0usize);
     let mut ends_ok = 0usize;
     for s in hair.strands() {
@@ -95,6 +97,7 @@ fn check(result: &ExtractResult, field: &Field, roots: &[Vec3], cfg: &ExtractCon
         for &p in s {
             points += 1;
             in_hair += field.is_hair_at(p) as usize;
+            near_hair += field.hair_corners(p).next().is_some() as usize;
             min_sdf = min_sdf.min(head_sdf(p));
         }
         for w in s.windows(2) {
@@ -131,6 +134,7 @@ fn check(result: &ExtractResult, field: &Field, roots: &[Vec3], cfg: &ExtractCon
     let n = hair.num_strands().max(1) as f32;
     Checks {
         in_hair: in_hair as f32 / points.max(1) as f32,
+        near_hair: near_hair as f32 / points.max(1) as f32,
         min_sdf,
         mean_angle_deg: (angle_sum / segs.max(1) as f64) as f32,
         forward: forward as f32 / segs.max(1) as f32,
@@ -157,15 +161,19 @@ fn run(field: &Field, roots: &[Vec3], cfg: &ExtractConfig) -> ExtractResult {
 
 fn assert_checks(c: &Checks, label: &str) {
     eprintln!(
-        "{label}: in hair {:.4}, min sdf {:.2} mm, mean angle {:.2}°, forward {:.4}, ends at boundary {:.4}, roots covered {:.4}",
+        "{label}: in hair {:.4} (within a cell {:.4}), min sdf {:.2} mm, mean angle {:.2}°, forward {:.4}, ends at boundary {:.4}, roots covered {:.4}",
         c.in_hair,
+        c.near_hair,
         c.min_sdf * 1000.0,
         c.mean_angle_deg,
         c.forward,
         c.ends_at_boundary,
         c.roots_covered
     );
-    assert!(c.in_hair >= 0.99, "{label}: {} of the points in hair voxels", c.in_hair);
+    // A strand off the hair is moved back onto it over a few steps (`recentre_max_deg`), so
+    // a few points lie beside the hair voxels, never farther than a cell.
+    assert!(c.in_hair >= 0.98, "{label}: {} of the points in hair voxels", c.in_hair);
+    assert!(c.near_hair >= 0.999, "{label}: {} of the points within a cell of hair", c.near_hair);
     assert!(c.min_sdf >= -CELL_M, "{label}: a point {} mm inside the head", -c.min_sdf * 1000.0);
     assert!(c.mean_angle_deg < 10.0, "{label}: mean angle {}°", c.mean_angle_deg);
     assert!(c.forward >= 0.95, "{label}: {} of the segments root → tip", c.forward);
@@ -484,4 +492,57 @@ fn traces_cross_gaps_up_to_max_gap() {
     let wide = extract_strands(&field_with_gap(0.02), &roots, &no_bust, &cfg(8.0));
     // The gap spans 1.67..1.69: strands end above it, nothing traced into it is kept.
     assert!(lowest(&wide) > 1.69 - 1e-3, "{}", lowest(&wide));
+}
+
+/// A thin layer of hair lying on the head (one node of a 4 mm grid thick) down to
+/// `MAX_POLAR_DEG`, its orientation along the meridians but tilted 3° outwards (as the
+/// nearest-strand tangents of real hair lie off the layer's own curve): a step along the field
+/// climbs off the layer's nodes, so without `recentre_mm` the strands stop a few centimetres
+/// down; moved back sideways onto the layer they run on to its lower edge (the length from the
+/// root's polar angle down to `MAX_POLAR_DEG` along the sphere), staying in the hair and
+/// outside the head.
+#[test]
+fn strands_stay_on_a_thin_layer_over_the_head() {
+    let cell = 0.004;
+    let grid = GridSpec::covering(Vec3::splat(-R - 0.02), Vec3::splat(R + 0.02), cell, 2);
+    let mut samples = Vec::new();
+    for idx in 0..grid.len() {
+        let [i, j, k] = grid.unindex(idx);
+        let p = grid.node_position(i, j, k);
+        let r = p.length();
+        if (R - 2.0 * cell..=R + 3.0 * cell).contains(&r) {
+            let hair = (R..R + cell).contains(&r) && polar_deg(p) <= MAX_POLAR_DEG;
+            samples.push((idx as u32, analytic(p, 0.05), hair));
+        }
+    }
+    let field = Field::new(grid, samples);
+    let roots = scalp_roots(1000);
+    let ratios = |cfg: &ExtractConfig| {
+        let result = extract_strands(&field, &roots, &head_sdf, cfg);
+        let (mut near_hair, mut points, mut min_sdf) = (0usize, 0usize, f32::MAX);
+        let mut ratio: Vec<f32> = result
+            .hairstyle
+            .strands()
+            .map(|s| {
+                points += s.len();
+                near_hair += s.iter().filter(|&&p| field.hair_corners(p).next().is_some()).count();
+                min_sdf = s.iter().map(|&p| head_sdf(p)).fold(min_sdf, f32::min);
+                let length: f32 = s.windows(2).map(|w| (w[1] - w[0]).length()).sum();
+                let reach = (MAX_POLAR_DEG - polar_deg(s[0])).to_radians() * R;
+                length / reach
+            })
+            .collect();
+        ratio.sort_by(f32::total_cmp);
+        let median = ratio.get(ratio.len() / 2).copied().unwrap_or(0.0);
+        (median, near_hair as f32 / points.max(1) as f32, min_sdf)
+    };
+    let (off, _, _) = ratios(&ExtractConfig { recentre_mm: 0.0, ..ExtractConfig::default() });
+    let (on, near_hair, min_sdf) = ratios(&ExtractConfig::default());
+    eprintln!("median length / the layer's length from the root: recentring off {off:.3}, on {on:.3}");
+    assert!(off < 0.7, "without recentring the strands stop early: {off}");
+    assert!(on >= 0.9, "recentred strands run to the layer's edge: {on}");
+    // One cell thick, the layer has holes on its lattice: points are kept in them (and beside it while a
+    // strand comes back), never farther than a cell from its hair.
+    assert!(near_hair >= 0.999, "{near_hair} of the points within a cell of hair");
+    assert!(min_sdf >= -cell, "a point {} mm inside the head", -min_sdf * 1000.0);
 }

@@ -366,7 +366,9 @@ fn assign_chunk(
             let quads = members.chunks_exact(4);
             let rest = quads.remainder();
             let distances = quads
-                .flat_map(|q| squared_distances(x, std::array::from_fn::<_, 4, _>(|i| row(centres, dim, q[i] as usize))))
+                .flat_map(|q| {
+                    squared_distances(x, std::array::from_fn::<_, 4, _>(|i| row(centres, dim, q[i] as usize)))
+                })
                 .chain(rest.iter().map(|&j| squared_distance(x, row(centres, dim, j as usize))));
             for (&j, d) in members.iter().zip(distances) {
                 if d < d1 {
@@ -649,7 +651,11 @@ mod tests {
             let data = random_data(5, dim, dim as u64);
             let rows: [&[f32]; 4] = std::array::from_fn(|r| row(&data, dim, r + 1));
             let want = rows.map(|b| squared_distance(row(&data, dim, 0), b));
-            assert_eq!(squared_distances(row(&data, dim, 0), rows).map(f32::to_bits), want.map(f32::to_bits), "dim {dim}");
+            assert_eq!(
+                squared_distances(row(&data, dim, 0), rows).map(f32::to_bits),
+                want.map(f32::to_bits),
+                "dim {dim}"
+            );
         }
     }
 

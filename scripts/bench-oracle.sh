@@ -8,7 +8,9 @@
 # and writes to OUT/report.md with the pictures, per case: Table 2 (IoU, Ori-Err, input view,
 # occluded by the bust), the 3D orientation error, the truth's points within 5 mm of ours and the
 # reverse, strand-length median and p90 against the truth's, and whether the case meets the
-# bound (IoU >= 0.90, Ori-Err <= 10 deg, truth within 5 mm >= 90 %, median length within 15 %).
+# bound (IoU >= 0.90, Ori-Err <= 10 deg, truth within 5 mm >= 90 %, median length within 15 %),
+# and the Ori-Err floor of the metric on that hairstyle: the truth's odd strands against the
+# strand map of its even strands (two disjoint, correct halves).
 # With RUN=CHECKPOINT (a training run, e.g. the learning benchmark's), every case also gets a
 # "model" row: the same case reconstructed by that model (no oracle), the same figures and
 # pictures, so that what the model loses against the oracle shows case by case.
@@ -25,6 +27,26 @@ for n in $names; do
   c="$OUT/$n/case"
   [ -f "$c/truth.json" ] || "$HAIRTOOL" case --strands "$OUT/collection/$n.data" --tuple "$OUT/synth/tuples/$n.h5" --out "$c" --seed 1 > /dev/null
   [ -f "$OUT/$n/truth_views.png" ] || "$HAIRTOOL" render "$c/truth.data" -o "$OUT/$n/truth_views.png" --size 256 > /dev/null
+  # The metric's floor: the truth's odd strands against the strand map of its even ones (two
+  # disjoint halves of one hairstyle, both correct), same camera and line width.
+  h="$OUT/$n/halves"
+  if [ ! -f "$h/floor.json" ]; then
+    mkdir -p "$h"
+    python3 - "$c/truth.data" "$h" <<'PY'
+import struct, sys
+data = open(sys.argv[1], "rb").read()
+(count,), at, strands = struct.unpack_from("<i", data, 0), 4, []
+for _ in range(count):
+    (k,) = struct.unpack_from("<i", data, at)
+    strands.append(data[at:at + 4 + 12 * k]); at += 4 + 12 * k
+for name, part in (("even", strands[0::2]), ("odd", strands[1::2])):
+    open(f"{sys.argv[2]}/{name}.data", "wb").write(struct.pack("<i", len(part)) + b"".join(part))
+PY
+    "$HAIRTOOL" compare --strands "$h/even.data" --strand-map "$c/strand_map.png" --mask "$c/mask.png" \
+      --camera "$c/camera_bust.json" --rendered-map "$h/even_map.png" --json > /dev/null
+    "$HAIRTOOL" compare --strands "$h/odd.data" --strand-map "$h/even_map.png" --camera "$c/camera_bust.json" \
+      --json > "$h/floor.json"
+  fi
   for v in oracle ${RUN:+model}; do
     o="$OUT/$n/$v"
     if [ "$v" = oracle ]; then field=(--oracle-strands "$c/truth.data"); else field=(--checkpoint "$RUN"); fi
@@ -39,8 +61,8 @@ done
 python3 - "$OUT" "oracle${RUN:+ model}" $names <<'PY'
 import json, sys, os
 out, variants, names = sys.argv[1], sys.argv[2].split(), sys.argv[3:]
-head = ("| case | field | IoU | Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+head = ("| case | field | IoU | Ori-Err (°) | truth halves' Ori-Err (°) | 3D ori err (°) | truth ≤ 5 mm (%) | ours ≤ 5 mm (%) | median length (mm) | truth median | p90 | truth p90 | strands | bound |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
 lines, met = [head], {v: 0 for v in variants}
 for n in names:
     for v in variants:
@@ -51,12 +73,16 @@ for n in names:
         except Exception:
             lines.append(f"| {n} | {v} | failed |"); continue
         rl, tl = s["reconstructed_length_mm"] or {}, s["truth_length_mm"] or {}
+        try:
+            floor = json.load(open(os.path.join(out, n, "halves", "floor.json")))["image"]["orientation_error_deg"]
+        except Exception:
+            floor = None
         ori = a["orientation_error_deg"]
         ok = (a["iou"] >= 0.9 and ori is not None and ori <= 10 and s["truth_points_near"] >= 0.9
               and rl and tl and abs(rl["median"] / tl["median"] - 1) <= 0.15)
         met[v] += ok
         f = lambda x, k=1: "–" if x is None else f"{x:.{k}f}"
-        lines.append(f"| {n} | {v} | {a['iou']:.3f} | {f(ori)} | {f(s['mean_deg'])} | {100*s['truth_points_near']:.1f} | {100*s['reconstructed_points_near']:.1f} | "
+        lines.append(f"| {n} | {v} | {a['iou']:.3f} | {f(ori)} | {f(floor)} | {f(s['mean_deg'])} | {100*s['truth_points_near']:.1f} | {100*s['reconstructed_points_near']:.1f} | "
                      f"{f(rl.get('median'),0)} | {f(tl.get('median'),0)} | {f(rl.get('p90'),0)} | {f(tl.get('p90'),0)} | {rl.get('strands', 0)} | {'met' if ok else 'not met'} |")
 lines.append("")
 lines += [f"{met[v]} of {len(names)} cases meet the bound with the {v} field." for v in variants]

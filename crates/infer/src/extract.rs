@@ -374,22 +374,7 @@ impl LineField<'_> {
     /// Vote of the decoded signs of the hair nodes within `reach` nodes of `p` on the line
     /// `o`: positive when most agree with `o` (each weighted by how parallel it is).
     fn sign_vote(&self, p: Vec3, o: Vec3, reach: i64) -> f32 {
-        let grid = &self.field.grid;
-        let g = grid.grid_from_world(p).round();
-        let (gx, gy, gz) = (g.x as i64, g.y as i64, g.z as i64);
-        let mut vote = 0.0;
-        for k in (gz - reach).max(0)..=(gz + reach).min(grid.dims[2] as i64 - 1) {
-            for j in (gy - reach).max(0)..=(gy + reach).min(grid.dims[1] as i64 - 1) {
-                for i in (gx - reach).max(0)..=(gx + reach).min(grid.dims[0] as i64 - 1) {
-                    if let Some(s) = self.field.sample_at(i as usize, j as usize, k as usize) {
-                        if self.field.hair[s] {
-                            vote += self.orientation(s).dot(o);
-                        }
-                    }
-                }
-            }
-        }
-        vote
+        self.field.hair_within(p, reach).map(|s| self.orientation(s).dot(o)).sum()
     }
 
     /// `true` when sample `s`'s orientation agrees with `heading` (unit) by at least `min_dot`
@@ -501,32 +486,16 @@ impl<'a> Tracer<'a> {
             return None;
         }
         let field = self.lines.field;
-        let g = field.grid.grid_from_world(q).round();
-        if !g.is_finite() {
-            return None;
-        }
         let reach = (self.recentre_m / field.grid.cell_m).ceil() as i64;
         let mut near: Vec<(f32, Vec3)> = Vec::new();
         let (mut centroid, mut hair) = (Vec3::ZERO, 0usize);
-        for dz in -reach..=reach {
-            for dy in -reach..=reach {
-                for dx in -reach..=reach {
-                    let (i, j, k) = (g.x as i64 + dx, g.y as i64 + dy, g.z as i64 + dz);
-                    if i < 0 || j < 0 || k < 0 {
-                        continue;
-                    }
-                    let Some(s) = field.sample_at(i as usize, j as usize, k as usize) else { continue };
-                    if !field.hair[s] {
-                        continue;
-                    }
-                    let off = field.position(s) - q;
-                    centroid += off;
-                    hair += 1;
-                    let perp = off - off.dot(t) * t;
-                    if perp.length() <= self.recentre_m && self.lines.agrees(s, t, self.lookahead_min_dot) {
-                        near.push((perp.length(), perp));
-                    }
-                }
+        for s in field.hair_within(q, reach) {
+            let off = field.position(s) - q;
+            centroid += off;
+            hair += 1;
+            let perp = off - off.dot(t) * t;
+            if perp.length() <= self.recentre_m && self.lines.agrees(s, t, self.lookahead_min_dot) {
+                near.push((perp.length(), perp));
             }
         }
         // The hair around lies behind: the strand leaves through the end of the hair (the tips

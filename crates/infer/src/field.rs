@@ -89,6 +89,23 @@ impl Field {
         self.nearest_sample(p).is_some()
     }
 
+    /// The stored hair samples at the grid nodes within `reach` nodes (on every axis) of the
+    /// node `p` rounds to; none for a non-finite `p`.
+    pub fn hair_within(&self, p: Vec3, reach: i64) -> impl Iterator<Item = usize> + '_ {
+        let g = self.grid.grid_from_world(p).round();
+        let (finite, gx, gy, gz) = (g.is_finite(), g.x as i64, g.y as i64, g.z as i64);
+        let axis = move |c: i64, a: usize| {
+            let hi = if finite { (c + reach).min(self.grid.dims[a] as i64 - 1) } else { -1 };
+            (c - reach).max(0)..=hi
+        };
+        axis(gz, 2).flat_map(move |k| {
+            axis(gy, 1).flat_map(move |j| {
+                axis(gx, 0)
+                    .filter_map(move |i| self.sample_at(i as usize, j as usize, k as usize).filter(|&s| self.hair[s]))
+            })
+        })
+    }
+
     /// The stored hair samples among the 8 grid nodes around `p`, each with its trilinear
     /// weight (none for a non-finite `p`).
     pub fn hair_corners(&self, p: Vec3) -> impl Iterator<Item = (usize, f32)> + '_ {
@@ -157,5 +174,34 @@ mod tests {
         assert_eq!(f.len(), 2);
         assert_eq!(f.hair_count(), 0);
         assert_eq!(f.orientation[1], Vec3::ZERO);
+    }
+
+    /// `hair_within` against every stored sample filtered by node distance, at the grid's
+    /// corners and middle and outside it.
+    #[test]
+    fn hair_within_is_the_hair_of_the_box_of_nodes() {
+        let g = grid();
+        // Every third node stored, every other stored one hair.
+        let samples = (0..g.len() as u32).step_by(3).map(|n| (n, Vec3::Z, n % 2 == 0)).collect();
+        let f = Field::new(g, samples);
+        for p in [Vec3::ZERO, Vec3::splat(0.016), Vec3::new(0.03, 0.0, 0.029), Vec3::splat(0.5), Vec3::splat(-0.04)] {
+            for reach in 0..3i64 {
+                let c = f.grid.grid_from_world(p).round();
+                let mut want: Vec<usize> = (0..f.len())
+                    .filter(|&s| {
+                        let [i, j, k] = f.grid.unindex(f.nodes[s] as usize);
+                        f.hair[s]
+                            && (i as f32 - c.x).abs() <= reach as f32
+                            && (j as f32 - c.y).abs() <= reach as f32
+                            && (k as f32 - c.z).abs() <= reach as f32
+                    })
+                    .collect();
+                let mut got: Vec<usize> = f.hair_within(p, reach).collect();
+                want.sort_unstable();
+                got.sort_unstable();
+                assert_eq!(got, want, "p {p}, reach {reach}");
+            }
+        }
+        assert_eq!(f.hair_within(Vec3::NAN, 2).count(), 0);
     }
 }

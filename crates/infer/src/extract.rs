@@ -510,10 +510,15 @@ impl<'a> Tracer<'a> {
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         let cap = self.recentre_cap_m;
         let capped = |perp: Vec3| if perp.length() > cap { perp * (cap / perp.length()) } else { perp };
+        // A quarter, half, three quarters or all of the way, up to the first that the cap
+        // shortens (the fractions after it would end at the same point).
+        let moves = |perp: Vec3| {
+            let len = perp.length();
+            let capped_from = [0.25f32, 0.5, 0.75].iter().position(|&f| f * len > cap).unwrap_or(3);
+            [0.25f32, 0.5, 0.75, 1.0][..=capped_from].iter().map(move |&f| capped(f * perp))
+        };
         let inside = |c: Vec3| field.is_hair_at(c) && (self.bust_sdf)(c) >= 0.0;
-        let landed = near.iter().find_map(|&(_, perp)| {
-            [0.25f32, 0.5, 0.75, 1.0].into_iter().map(|f| q + capped(f * perp)).find(|&c| inside(c))
-        });
+        let landed = near.iter().find_map(|&(_, perp)| moves(perp).map(|m| q + m).find(|&c| inside(c)));
         landed.or_else(|| {
             let c = q + capped(near.first()?.1);
             ((self.bust_sdf)(c) >= 0.0).then_some(c)
@@ -600,14 +605,16 @@ impl<'a> Tracer<'a> {
                     clearance = SDF_SAFETY * sdf;
                 }
             }
-            if !in_grace(next) && !self.lines.field.is_hair_at(next) {
+            let (mut hair_here, mut grace_here) = (self.lines.field.is_hair_at(next), in_grace(next));
+            if !hair_here && !grace_here {
                 if let Some(moved) = self.recentre(next, dir) {
                     next = moved;
+                    (hair_here, grace_here) = (self.lines.field.is_hair_at(next), in_grace(next));
                     // The sideways move was checked against the bust itself.
                     clearance = 0.0;
                 }
             }
-            if (self.lines.field.is_hair_at(next) && !blind) || in_grace(next) {
+            if (hair_here && !blind) || grace_here {
                 outside = 0;
                 gap_steps = None;
             } else if outside < *gap_steps.get_or_insert_with(|| self.gap_steps(p, dir)) {

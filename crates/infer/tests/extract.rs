@@ -39,22 +39,36 @@ fn polar_deg(p: Vec3) -> f32 {
 /// [`analytic`], decoded signs flipped with probability `flip`; a thin layer of non-hair
 /// (bust) samples inside. About 290 k hair voxels.
 fn shell_field(tilt: f32, flip: f32, seed: u64) -> Field {
-    let grid = GridSpec::covering(Vec3::splat(-R - SHELL_M), Vec3::splat(R + SHELL_M), CELL_M, 2);
+    sphere_field(CELL_M, R - 4.0 * CELL_M..=R + SHELL_M, |r| r >= R - CELL_M, tilt, flip, seed)
+}
+
+/// Samples at the nodes of a `cell` grid over the head whose radius lies in `stored`, hair
+/// where `hair(radius)` holds above `MAX_POLAR_DEG`, orientation [`analytic`] with `tilt`,
+/// decoded signs flipped with probability `flip`.
+fn sphere_field(
+    cell: f32,
+    stored: std::ops::RangeInclusive<f32>,
+    hair: impl Fn(f32) -> bool,
+    tilt: f32,
+    flip: f32,
+    seed: u64,
+) -> Field {
+    let grid = GridSpec::covering(Vec3::splat(-R - SHELL_M), Vec3::splat(R + SHELL_M), cell, 2);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut samples = Vec::new();
     for idx in 0..grid.len() {
         let [i, j, k] = grid.unindex(idx);
         let p = grid.node_position(i, j, k);
         let r = p.length();
-        if !(R - 4.0 * CELL_M..=R + SHELL_M).contains(&r) {
+        if !stored.contains(&r) {
             continue;
         }
-        let hair = r >= R - CELL_M && polar_deg(p) <= MAX_POLAR_DEG;
+        let is_hair = hair(r) && polar_deg(p) <= MAX_POLAR_DEG;
         let mut o = analytic(p, tilt);
         if rng.random::<f32>() < flip {
             o = -o;
         }
-        samples.push((idx as u32, o, hair));
+        samples.push((idx as u32, o, is_hair));
     }
     Field::new(grid, samples)
 }
@@ -504,40 +518,25 @@ fn traces_cross_gaps_up_to_max_gap() {
 #[test]
 fn strands_stay_on_a_thin_layer_over_the_head() {
     let cell = 0.004;
-    let grid = GridSpec::covering(Vec3::splat(-R - 0.02), Vec3::splat(R + 0.02), cell, 2);
-    let mut samples = Vec::new();
-    for idx in 0..grid.len() {
-        let [i, j, k] = grid.unindex(idx);
-        let p = grid.node_position(i, j, k);
-        let r = p.length();
-        if (R - 2.0 * cell..=R + 3.0 * cell).contains(&r) {
-            let hair = (R..R + cell).contains(&r) && polar_deg(p) <= MAX_POLAR_DEG;
-            samples.push((idx as u32, analytic(p, 0.05), hair));
-        }
-    }
-    let field = Field::new(grid, samples);
+    let field = sphere_field(cell, R - 2.0 * cell..=R + 3.0 * cell, |r| (R..R + cell).contains(&r), 0.05, 0.0, 0);
     let roots = scalp_roots(1000);
+    // Median of each strand's length over the layer's length from its root, and the checks.
     let ratios = |cfg: &ExtractConfig| {
         let result = extract_strands(&field, &roots, &head_sdf, cfg);
-        let (mut near_hair, mut points, mut min_sdf) = (0usize, 0usize, f32::MAX);
         let mut ratio: Vec<f32> = result
             .hairstyle
             .strands()
             .map(|s| {
-                points += s.len();
-                near_hair += s.iter().filter(|&&p| field.hair_corners(p).next().is_some()).count();
-                min_sdf = s.iter().map(|&p| head_sdf(p)).fold(min_sdf, f32::min);
                 let length: f32 = s.windows(2).map(|w| (w[1] - w[0]).length()).sum();
-                let reach = (MAX_POLAR_DEG - polar_deg(s[0])).to_radians() * R;
-                length / reach
+                length / ((MAX_POLAR_DEG - polar_deg(s[0])).to_radians() * R)
             })
             .collect();
         ratio.sort_by(f32::total_cmp);
-        let median = ratio.get(ratio.len() / 2).copied().unwrap_or(0.0);
-        (median, near_hair as f32 / points.max(1) as f32, min_sdf)
+        (ratio.get(ratio.len() / 2).copied().unwrap_or(0.0), check(&result, &field, &roots, cfg, 0.05))
     };
-    let (off, _, _) = ratios(&ExtractConfig { recentre_mm: 0.0, ..ExtractConfig::default() });
-    let (on, near_hair, min_sdf) = ratios(&ExtractConfig::default());
+    let (off, _) = ratios(&ExtractConfig { recentre_mm: 0.0, ..ExtractConfig::default() });
+    let (on, c) = ratios(&ExtractConfig::default());
+    let (near_hair, min_sdf) = (c.near_hair, c.min_sdf);
     eprintln!("median length / the layer's length from the root: recentring off {off:.3}, on {on:.3}");
     assert!(off < 0.7, "without recentring the strands stop early: {off}");
     assert!(on >= 0.9, "recentred strands run to the layer's edge: {on}");

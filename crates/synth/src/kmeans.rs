@@ -651,6 +651,11 @@ mod tests {
             let data = random_data(5, dim, dim as u64);
             let rows: [&[f32]; 4] = std::array::from_fn(|r| row(&data, dim, r + 1));
             let want = rows.map(|b| squared_distance(row(&data, dim, 0), b));
+            // And each is the squared distance (a plain f64 sum as the oracle).
+            for (b, w) in rows.iter().zip(want) {
+                let exact: f64 = row(&data, dim, 0).iter().zip(*b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
+                assert!((w as f64 - exact).abs() <= 1e-5 * exact.max(1e-12), "dim {dim}: {w} vs {exact}");
+            }
             assert_eq!(
                 squared_distances(row(&data, dim, 0), rows).map(f32::to_bits),
                 want.map(f32::to_bits),

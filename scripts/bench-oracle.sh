@@ -54,8 +54,13 @@ PY
       "$HAIRTOOL" infer --mesh "$c/lrm.obj" --strand-map "$c/strand_map.png" --mask "$c/mask.png" --camera "$c/camera.json" \
         "${field[@]}" --out "$o" --quiet "$@" > "$o.log" 2>&1 || { echo "infer failed: $o.log"; continue; }
     fi
-    "$HAIRTOOL" compare --strands "$o/strands.data" --truth "$c/truth.data" --strand-map "$c/strand_map.png" \
-      --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json"
+    # Compared again only when the strands are newer than the comparison (a rerun over OUT
+    # otherwise repeats every 3D comparison, ~20 s a case).
+    if [ ! "$o/compare.json" -nt "$o/strands.data" ]; then
+      "$HAIRTOOL" compare --strands "$o/strands.data" --truth "$c/truth.data" --strand-map "$c/strand_map.png" \
+        --mask "$c/mask.png" --camera "$c/camera_bust.json" --json > "$o/compare.json.tmp"
+      mv "$o/compare.json.tmp" "$o/compare.json"
+    fi
   done
 done
 python3 - "$OUT" "oracle${RUN:+ model}" $names <<'PY'
@@ -65,6 +70,10 @@ head = ("| case | field | IoU | Ori-Err (°) | truth halves' Ori-Err (°) | 3D o
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
 lines, met = [head], {v: 0 for v in variants}
 for n in names:
+    try:
+        floor = json.load(open(os.path.join(out, n, "halves", "floor.json")))["image"]["orientation_error_deg"]
+    except Exception:
+        floor = None
     for v in variants:
         d = os.path.join(out, n, v)
         try:
@@ -73,10 +82,6 @@ for n in names:
         except Exception:
             lines.append(f"| {n} | {v} | failed |"); continue
         rl, tl = s["reconstructed_length_mm"] or {}, s["truth_length_mm"] or {}
-        try:
-            floor = json.load(open(os.path.join(out, n, "halves", "floor.json")))["image"]["orientation_error_deg"]
-        except Exception:
-            floor = None
         ori = a["orientation_error_deg"]
         ok = (a["iou"] >= 0.9 and ori is not None and ori <= 10 and s["truth_points_near"] >= 0.9
               and rl and tl and abs(rl["median"] / tl["median"] - 1) <= 0.15)

@@ -102,19 +102,33 @@ pub struct StyleTags {
 /// each angle computed as `atan2(|a × b|, a · b)` in f64 (exact for nearly parallel segments,
 /// where `acos` of an f32 dot product would add a noise floor of ~1e-3 rad per vertex).
 pub fn turning_angle_sum(strand: &[Vec3]) -> f64 {
-    let mut total = 0.0;
-    let mut previous: Option<DVec3> = None;
-    for w in strand.windows(2) {
-        let d = (w[1] - w[0]).as_dvec3();
-        if d == DVec3::ZERO || !d.is_finite() {
-            continue;
+    let mut sum = TurningSum::default();
+    strand.iter().for_each(|&p| sum.push(p));
+    sum.total
+}
+
+/// [`turning_angle_sum`] of the points pushed so far, one at a time (no buffer of them).
+#[derive(Debug, Default)]
+struct TurningSum {
+    total: f64,
+    last: Option<Vec3>,
+    previous: Option<DVec3>,
+}
+
+impl TurningSum {
+    #[inline]
+    fn push(&mut self, p: Vec3) {
+        if let Some(a) = self.last.replace(p) {
+            let d = (p - a).as_dvec3();
+            if d == DVec3::ZERO || !d.is_finite() {
+                return;
+            }
+            if let Some(q) = self.previous {
+                self.total += q.cross(d).length().atan2(q.dot(d));
+            }
+            self.previous = Some(d);
         }
-        if let Some(p) = previous {
-            total += p.cross(d).length().atan2(p.dot(d));
-        }
-        previous = Some(d);
     }
-    total
 }
 
 /// Most points [`resample_by_arc_length`] returns; longer outputs get a longer step.
@@ -131,14 +145,25 @@ pub fn resample_by_arc_length(strand: &[Vec3], step: f32) -> Vec<Vec3> {
 
 /// [`resample_by_arc_length`] without allocating: hands the points to `emit` in order and
 /// returns how many there were (the same points, bit for bit).
-pub fn resample_by_arc_length_each(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> usize {
-    let total = arc_length(strand) as f32;
+pub fn resample_by_arc_length_each(strand: &[Vec3], step: f32, emit: impl FnMut(Vec3)) -> usize {
+    resample_of_length_each(strand, step, arc_length(strand), emit)
+}
+
+/// [`resample_by_arc_length_each`] of a strand whose [`arc_length`] is `length`.
+fn resample_of_length_each(strand: &[Vec3], step: f32, length: f64, mut emit: impl FnMut(Vec3)) -> usize {
+    let total = length as f32;
     if step.is_nan() || step <= 0.0 || !total.is_finite() {
         strand.iter().for_each(|&p| emit(p));
         return strand.len();
     }
-    let step = step.max(total / MAX_RESAMPLED_POINTS as f32);
-    let Some(&root) = strand.first() else { return 0 };
+    walk(strand, step.max(total / MAX_RESAMPLED_POINTS as f32), emit).unwrap_or(0)
+}
+
+/// The walk of [`resample_by_arc_length_each`] with its step chosen: the root, a point every
+/// `step`, the tip. `None` (and some points emitted) at a segment whose length is not finite.
+#[inline]
+fn walk(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> Option<usize> {
+    let Some(&root) = strand.first() else { return Some(0) };
     emit(root);
     let (mut count, mut last) = (1, root);
     // Distance still to walk before the next sample.
@@ -146,6 +171,9 @@ pub fn resample_by_arc_length_each(strand: &[Vec3], step: f32, mut emit: impl Fn
     for w in strand.windows(2) {
         let (a, b) = (w[0], w[1]);
         let len = a.distance(b);
+        if !len.is_finite() {
+            return None;
+        }
         let mut at = 0.0;
         while len - at >= to_next {
             at += to_next;
@@ -162,28 +190,84 @@ pub fn resample_by_arc_length_each(strand: &[Vec3], step: f32, mut emit: impl Fn
             count += 1;
         }
     }
-    count
+    Some(count)
+}
+
+/// How [`resample_by_arc_length_each`] samples one strand at one step, found without its
+/// arc-length pass where that gives the same points: a strand of finite segments walked in at
+/// most `MAX_RESAMPLED_POINTS / 2` steps is shorter than `MAX_RESAMPLED_POINTS` steps (the
+/// walk's f32 rounding is far below a step), so the step never grows and the walk alone is
+/// the resampling. Densify counts every strand's points, then writes them, with one walk each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resampling {
+    count: usize,
+    /// The step walked with; `None` where the resampling is the arc-length path's.
+    step: Option<f32>,
+}
+
+impl Resampling {
+    /// How `strand` is resampled at `step`.
+    pub fn of(strand: &[Vec3], step: f32) -> Self {
+        if step > 0.0 {
+            if let Some(count) = walk(strand, step, |_| {}) {
+                if count <= MAX_RESAMPLED_POINTS / 2 {
+                    return Self { count, step: Some(step) };
+                }
+            }
+        }
+        Self { count: resample_by_arc_length_each(strand, step, |_| {}), step: None }
+    }
+
+    /// The number of points.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Hands the points of [`resample_by_arc_length_each`]`(strand, step)` to `emit`, `strand`
+    /// and `step` being those this was made [`of`](Self::of); returns their number.
+    pub fn emit(&self, strand: &[Vec3], step: f32, emit: impl FnMut(Vec3)) -> usize {
+        match self.step {
+            Some(s) => walk(strand, s, emit).unwrap_or(0),
+            None => resample_by_arc_length_each(strand, step, emit),
+        }
+    }
 }
 
 /// Curliness of one strand in rad/m (see the module docs); `None` for strands shorter than
 /// [`MIN_STRAND_M`] or with a non-finite point.
 pub fn strand_curliness(strand: &[Vec3]) -> Option<f64> {
-    let length = arc_length(strand);
+    curliness_of_length(strand, arc_length(strand))
+}
+
+/// [`strand_curliness`] of a strand whose [`arc_length`] is `length`; the resampled points
+/// go straight into the turning-angle sum.
+fn curliness_of_length(strand: &[Vec3], length: f64) -> Option<f64> {
     if !length.is_finite() || length < MIN_STRAND_M {
         return None;
     }
-    Some(turning_angle_sum(&resample_by_arc_length(strand, CURL_STEP_M)) / length)
+    let mut sum = TurningSum::default();
+    resample_of_length_each(strand, CURL_STEP_M, length, |p| sum.push(p));
+    Some(sum.total / length)
 }
 
 /// Style tags of a hairstyle in metres; `None` when no strand has two points.
 pub fn style_tags(hair: &Hairstyle) -> Option<StyleTags> {
     // In parallel over the strands (a DiffLocks-size hairstyle: 100 000 strands, 0.8 s on one
-    // core); each strand's figure is the same wherever it is computed, and both are sorted.
-    let strands = || (0..hair.num_strands()).into_par_iter().map(|i| hair.strand(i));
-    let mut lengths: Vec<f64> = strands().filter(|s| s.len() >= 2).map(arc_length).collect();
+    // core), each strand's arc length computed once for its length and its curliness; each
+    // figure is the same wherever it is computed, and both lists are sorted.
+    let per: Vec<(f64, Option<f64>)> = (0..hair.num_strands())
+        .into_par_iter()
+        .map(|i| hair.strand(i))
+        .filter(|s| s.len() >= 2)
+        .map(|s| {
+            let length = arc_length(s);
+            (length, curliness_of_length(s, length))
+        })
+        .collect();
+    let mut lengths: Vec<f64> = per.iter().map(|p| p.0).collect();
     lengths.sort_unstable_by(f64::total_cmp);
     let median_length_m = median_sorted(&lengths)?;
-    let mut curl: Vec<f64> = strands().filter_map(strand_curliness).collect();
+    let mut curl: Vec<f64> = per.iter().filter_map(|p| p.1).collect();
     curl.sort_unstable_by(f64::total_cmp);
     let curliness_rad_per_m = median_sorted(&curl).unwrap_or(0.0);
     Some(StyleTags {
@@ -232,6 +316,42 @@ mod tests {
         assert_eq!(resample_by_arc_length(&[Vec3::ZERO, Vec3::INFINITY], 0.01).len(), 2);
         assert_eq!(resample_by_arc_length(&line(1.0, 3), 0.0).len(), 3);
         assert!(resample_by_arc_length(&line(1e30, 3), 0.01).len() <= MAX_RESAMPLED_POINTS + 2);
+    }
+
+    #[test]
+    fn the_resampling_plan_gives_the_points_of_the_arc_length_path() {
+        let mut strands = vec![
+            helix(0.01, 0.02, 5.0, 300),
+            line(0.3, 100),
+            line(0.0, 4),
+            vec![Vec3::ZERO],
+            vec![],
+            vec![Vec3::ZERO, Vec3::INFINITY, Vec3::ONE],
+            vec![Vec3::ZERO, Vec3::NAN],
+            vec![Vec3::ZERO, Vec3::splat(3e38), Vec3::splat(-3e38)],
+            // Long enough that the step grows, and just either side of the plan's limit.
+            line(1e4, 3),
+            line(0.001 * (MAX_RESAMPLED_POINTS / 2) as f32, 7),
+            line(0.001 * (MAX_RESAMPLED_POINTS / 2 + 3) as f32, 7),
+        ];
+        strands.push(strands[0].iter().map(|p| *p * 1e-3).collect());
+        for s in &strands {
+            for step in [0.001f32, 0.005, 0.0, -1.0, f32::NAN] {
+                let mut want = Vec::new();
+                let n = resample_by_arc_length_each(s, step, |p| want.push(p));
+                let plan = Resampling::of(s, step);
+                let mut got = Vec::new();
+                assert_eq!(plan.emit(s, step, |p| got.push(p)), n);
+                assert_eq!(plan.count(), n);
+                // Bit for bit (NaN points compared by their bits).
+                let bits = |v: &[Vec3]| v.iter().map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{} points at step {step}", s.len());
+            }
+        }
+        // The curliness without a buffer is the turning-angle sum of the resampled points.
+        let h = helix(0.01, 0.02, 5.0, 300);
+        let want = turning_angle_sum(&resample_by_arc_length(&h, CURL_STEP_M)) / arc_length(&h);
+        assert_eq!(strand_curliness(&h), Some(want));
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Densify: every strand resampled by arc length, with unit root → tip tangents.
 
 use glam::Vec3;
-use hairtool_strands::tags::resample_by_arc_length_each;
+use hairtool_strands::tags::Resampling;
 use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
@@ -96,37 +96,34 @@ pub fn tangents_into(points: &[Vec3], out: &mut [Vec3]) {
 /// the whole cloud, 0.4 GB for a DiffLocks-size hairstyle).
 pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
     let strands: Vec<&[Vec3]> = hair.strands().collect();
-    let counts: Vec<usize> = strands
+    // One walk per strand and pass, without the arc-length pass of each (`Resampling`).
+    let plans: Vec<Option<Resampling>> = strands
         .par_iter()
         .map(|s| {
             if s.len() < 2 {
-                return 0;
+                return None;
             }
-            let n = resample_by_arc_length_each(s, step_m, |_| {});
-            if n >= 2 {
-                n
-            } else {
-                0
-            }
+            let plan = Resampling::of(s, step_m);
+            (plan.count() >= 2).then_some(plan)
         })
         .collect();
-    let total = counts.iter().sum();
+    let total = plans.iter().flatten().map(Resampling::count).sum();
     // Filled in parallel (a serial fill faults in the whole cloud on one thread).
     let mut positions = Vec::with_capacity(total);
     positions.par_extend(rayon::iter::repeat_n(Vec3::ZERO, total));
     let mut last = vec![0u64; total.div_ceil(64)];
     let mut jobs = Vec::with_capacity(strands.len());
     let (mut pos, mut end) = (positions.as_mut_slice(), 0usize);
-    for (s, &n) in strands.iter().zip(&counts).filter(|(_, &n)| n > 0) {
-        let (here, rest) = pos.split_at_mut(n);
-        jobs.push((*s, here));
+    for (s, plan) in strands.iter().zip(&plans).filter_map(|(s, p)| p.map(|p| (s, p))) {
+        let (here, rest) = pos.split_at_mut(plan.count());
+        jobs.push((*s, plan, here));
         pos = rest;
-        end += n;
+        end += plan.count();
         last[(end - 1) / 64] |= 1 << ((end - 1) % 64);
     }
-    jobs.into_par_iter().for_each(|(s, out)| {
+    jobs.into_par_iter().for_each(|(s, plan, out)| {
         let mut k = 0;
-        resample_by_arc_length_each(s, step_m, |p| {
+        plan.emit(s, step_m, |p| {
             out[k] = p;
             k += 1;
         });

@@ -59,7 +59,10 @@ pub fn point_occupancy(dense: &[Vec3], voxel_m: f32, pad_voxels: usize) -> Resul
     if dense.is_empty() {
         return Err(HairMeshError::NoPoints);
     }
-    if let Some(index) = dense.par_iter().position_first(|p| !p.is_finite()) {
+    // `all` first: rayon's `position_first` costs 0.42 s of one core on 34.6 M points (a
+    // DiffLocks-size hairstyle) against 0.05 s; the index is looked for only when one is bad.
+    if !dense.par_iter().all(|p| p.is_finite()) {
+        let index = dense.iter().position(|p| !p.is_finite()).unwrap_or(0);
         return Err(HairMeshError::NonFinite { index, point: dense[index].to_array() });
     }
     let (min, max) = dense

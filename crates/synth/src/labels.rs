@@ -237,6 +237,24 @@ pub trait PointSource: Sync {
     }
     /// Point `i < len()`.
     fn point(&self, i: usize) -> [f32; 3];
+    /// Asks the CPU to bring point `i` into its cache (a hint: no effect on any result).
+    #[inline(always)]
+    fn prefetch(&self, _i: usize) {}
+}
+
+/// Groups of leaves ahead whose points the build of the leaf boxes prefetches.
+const PREFETCH_GROUPS: usize = 2;
+
+/// Asks the CPU to bring `x`'s cache line in (a hint; never faults, changes no result).
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `_mm_prefetch` only hints the cache; any address is allowed and nothing is read.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(std::ptr::from_ref(x).cast::<i8>(), std::arch::x86_64::_MM_HINT_T0);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
 }
 
 impl PointSource for &[[f32; 3]] {
@@ -306,6 +324,14 @@ impl<S: PointSource> PointTree<S> {
         let mut level: Vec<BoxGroup> = (0..leaves.div_ceil(WIDTH))
             .into_par_iter()
             .map(|g| {
+                // The points of a later group brought in ahead: they lie scattered over the
+                // source (a Morton order of points stored strand after strand).
+                let ahead = WIDTH * WIDTH * (g + PREFETCH_GROUPS);
+                if let Some(ids) = order.get(ahead..ahead + WIDTH * WIDTH) {
+                    for &i in ids {
+                        source.prefetch(i as usize);
+                    }
+                }
                 let k = (leaves - WIDTH * g).min(WIDTH);
                 let boxes: [Aabb; WIDTH] =
                     std::array::from_fn(|l| if l < k { leaf_box(WIDTH * g + l) } else { Aabb::EMPTY });
@@ -457,6 +483,12 @@ impl PointSource for HairAndBust<'_> {
         match self.hair.get(i) {
             Some(p) => p.to_array(),
             None => self.bust[i - self.hair.len()].to_array(),
+        }
+    }
+    #[inline(always)]
+    fn prefetch(&self, i: usize) {
+        if let Some(p) = self.hair.get(i) {
+            prefetch(p);
         }
     }
 }

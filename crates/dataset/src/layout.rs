@@ -103,13 +103,20 @@ pub fn kept_rows(hair: usize, bust: usize, max_rows: usize) -> (usize, usize) {
 /// bust), a seeded random subset of at most `max_rows` (0: all) keeping the proportion of hair
 /// and bust rows ([`kept_rows`]), in random order.
 pub fn arrange_uniform(rows: &[[f32; 7]], hair: usize, max_rows: usize, seed: u64) -> Vec<[f32; 7]> {
-    let hair = hair.min(rows.len());
-    let (k_hair, k_bust) = kept_rows(hair, rows.len() - hair, max_rows);
+    uniform_picks(rows.len(), hair, max_rows, seed).iter().map(|&i| rows[i as usize]).collect()
+}
+
+/// The rows [`arrange_uniform`] stores of a cloud of `rows` rows (the first `hair` of them
+/// hair), in their stored order: synth makes only these rows of the 3 M hair cells of a
+/// DiffLocks-size hairstyle.
+pub fn uniform_picks(rows: usize, hair: usize, max_rows: usize, seed: u64) -> Vec<u32> {
+    let hair = hair.min(rows);
+    let (k_hair, k_bust) = kept_rows(hair, rows - hair, max_rows);
     let mut rng = SplitMix::new(seed, UNIFORM_STREAM);
     let mut ids = pick(0..hair as u32, k_hair, &mut rng);
-    ids.extend(pick(hair as u32..rows.len() as u32, k_bust, &mut rng));
+    ids.extend(pick(hair as u32..rows as u32, k_bust, &mut rng));
     shuffle(&mut ids, &mut rng);
-    ids.iter().map(|&i| rows[i as usize]).collect()
+    ids
 }
 
 /// The salient cloud of the layout: `rows` in a seeded random order.

@@ -4,13 +4,14 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Vec3;
-use hairtool_dataset::layout::{arrange_salient, arrange_uniform, kept_rows};
+use hairtool_dataset::layout::{arrange_salient, kept_rows, uniform_picks};
 use hairtool_dataset::{Queries, Tuple, TupleInfo};
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
 use hairtool_strands::tags::style_tags;
 use hairtool_strands::Hairstyle;
 use rand::SeedableRng;
+use rayon::prelude::*;
 
 use crate::config::SynthConfig;
 use crate::densify::{densify, DensePoints};
@@ -19,7 +20,7 @@ use crate::hair_mesh::hair_surface;
 use crate::labels::{bins, Labeller};
 use crate::queries::{away_points, near_surface_points, signed_distances};
 use crate::salient::{salient_points, salient_strands};
-use crate::uniform::uniform_cloud;
+use crate::uniform::HairCells;
 use crate::union::hair_bust_union;
 
 /// Why one hairstyle could not be synthesised.
@@ -299,16 +300,26 @@ pub fn synthesize_with(
         || {
             let mut times = StageTimes::default();
             let (uniform, hair_uniform) = times.time("uniform", || {
-                let (rows, hair_rows) = uniform_cloud(
+                let cells = HairCells::new(
                     &dense,
                     Vec3::from(cfg.box_min_m),
                     Vec3::from(cfg.box_max_m),
                     cfg.uniform_cell_mm / 1000.0,
                     cfg.keep_dist_mm / 1000.0,
-                    &shared.bust_points,
                 );
-                // The stored cloud: random order, at most `uniform_max_rows` (the sampling layout).
-                (arrange_uniform(&rows, hair_rows, cfg.uniform_max_rows, seed), hair_rows)
+                // The stored cloud: random order, at most `uniform_max_rows` (the sampling
+                // layout), the rows of `uniform_cloud` picked by `arrange_uniform`, made only
+                // for the picked cells.
+                let (hair_rows, bust) = (cells.len(), &shared.bust_points);
+                let picks = uniform_picks(hair_rows + bust.len(), hair_rows, cfg.uniform_max_rows, seed);
+                let rows: Vec<[f32; 7]> = picks
+                    .par_iter()
+                    .map(|&i| match (i as usize).checked_sub(hair_rows) {
+                        None => cells.row(i as usize),
+                        Some(b) => [bust[b].x, bust[b].y, bust[b].z, 0.0, 0.0, 0.0, 0.0],
+                    })
+                    .collect();
+                (rows, hair_rows)
             });
             let uniform = Arc::new(uniform);
             if let Some(early) = early {

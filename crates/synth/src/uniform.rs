@@ -308,6 +308,61 @@ pub fn nearest_within(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<([
     emit_all(&slabs, 0, |c, i, d2| (c, i, d2))
 }
 
+/// The hair cells of the uniform cloud, as the scatter left them (slab by slab): rows are
+/// made from them on demand, all of them ([`HairCells::rows`]) or only those a tuple stores
+/// ([`HairCells::row`]; 0.5 M of the 3.1 M of a DiffLocks-size hairstyle at the defaults).
+pub struct HairCells<'a> {
+    dense: &'a DensePoints,
+    grid: Option<UniformGrid>,
+    slabs: Vec<Slab>,
+    /// Row of the first kept cell of each slab.
+    starts: Vec<usize>,
+}
+
+impl<'a> HairCells<'a> {
+    /// The kept cells of [`uniform_hair_points`]; an unusable grid or `keep_m` gives none.
+    pub fn new(dense: &'a DensePoints, box_min: Vec3, box_max: Vec3, cell_m: f32, keep_m: f32) -> Self {
+        // Positions without a tangent (a malformed `DensePoints`) are left out.
+        let grid = UniformGrid::new(box_min, box_max, cell_m);
+        let slabs = grid.as_ref().map_or_else(Vec::new, |g| scatter(&dense.positions[..dense.len()], g, keep_m));
+        let starts = slabs
+            .iter()
+            .scan(0, |at, s| {
+                let start = *at;
+                *at += s.kept.len();
+                Some(start)
+            })
+            .collect();
+        Self { dense, grid, slabs, starts }
+    }
+
+    /// Number of kept cells (hair rows).
+    pub fn len(&self) -> usize {
+        self.slabs.iter().map(|s| s.kept.len()).sum()
+    }
+
+    /// True without a kept cell.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Row `i < len()` of [`uniform_hair_points`] (C order of the cells).
+    pub fn row(&self, i: usize) -> [f32; 7] {
+        let s = self.starts.partition_point(|&start| start <= i) - 1;
+        let (l, v) = self.slabs[s].kept[i - self.starts[s]];
+        let grid = self.grid.as_ref().expect("cells come from a grid");
+        row(grid, self.slabs[s].cell(l), self.dense.tangent(v as u32 as usize))
+    }
+
+    /// Every row, in order, with room for `extra` more.
+    pub fn rows(&self, extra: usize) -> Vec<[f32; 7]> {
+        match &self.grid {
+            Some(grid) => emit_all(&self.slabs, extra, |c, i, _| row(grid, c, self.dense.tangent(i as usize))),
+            None => Vec::with_capacity(extra),
+        }
+    }
+}
+
 /// Row `[x, y, z, tx, ty, tz, 1.0]` of a kept cell.
 #[inline]
 fn row(grid: &UniformGrid, c: [usize; 3], t: Vec3) -> [f32; 7] {
@@ -340,15 +395,7 @@ pub fn uniform_cloud(
     keep_m: f32,
     bust: &[Vec3],
 ) -> (Vec<[f32; 7]>, usize) {
-    // Positions without a tangent (a malformed `DensePoints`) are left out.
-    let n = dense.len();
-    let mut rows = match UniformGrid::new(box_min, box_max, cell_m) {
-        Some(grid) => {
-            let slabs = scatter(&dense.positions[..n], &grid, keep_m);
-            emit_all(&slabs, bust.len(), |c, i, _| row(&grid, c, dense.tangent(i as usize)))
-        }
-        None => Vec::with_capacity(bust.len()),
-    };
+    let mut rows = HairCells::new(dense, box_min, box_max, cell_m, keep_m).rows(bust.len());
     let hair = rows.len();
     rows.extend(bust.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
     (rows, hair)
@@ -491,6 +538,12 @@ mod tests {
         assert_eq!(rows[n..], [[0.0, 1.05, 0.0, 0.0, 0.0, 0.0, 0.0], [0.01, 1.02, -0.01, 0.0, 0.0, 0.0, 0.0]]);
         // An unusable grid keeps the bust rows.
         assert_eq!(uniform_cloud(&dense, lo, hi, 0.0, 0.002, &bust).0.len(), 2);
+        // Rows made one at a time are the rows in order (several slabs: 50 cells along x).
+        let cells = HairCells::new(&dense, lo, hi, 0.002, 0.002);
+        assert!(cells.slabs.len() > 3, "{} slabs", cells.slabs.len());
+        assert_eq!(cells.len(), n);
+        assert_eq!((0..n).map(|i| cells.row(i)).collect::<Vec<_>>(), hair);
+        assert!(HairCells::new(&dense, lo, hi, 0.0, 0.002).is_empty());
     }
 
     /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.

@@ -240,9 +240,34 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             let (ny, nz) = (ry[1] - ry[0] + 1, rz[1] - rz[0] + 1);
             let mut cells = vec![EMPTY; nx * ny * nz];
             let mut ez: Vec<f32> = Vec::with_capacity(8);
+            let plane = ny * nz;
             for i in members() {
                 let p = dense[i as usize];
                 let Some(r) = grid.reach_of(p, keep_cells) else { continue };
+                // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
+                // slab; the same sums, without the loops' bounds and the skipped rows.
+                if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
+                    let sq = |a: usize, c: usize| {
+                        let d = grid.centres[a][c] - p[a];
+                        d * d
+                    };
+                    let ex = [sq(0, r[0][0]), sq(0, r[0][1])];
+                    let ey = [sq(1, r[1][0]), sq(1, r[1][1])];
+                    let ez = [sq(2, r[2][0]), sq(2, r[2][1])];
+                    let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
+                    for (dx, &ex) in ex.iter().enumerate() {
+                        for (dy, &ey) in ey.iter().enumerate() {
+                            let exy = ex + ey;
+                            let row = base + dx * plane + dy * nz;
+                            for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
+                                let d2 = exy + e;
+                                let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+                                *slot = (*slot).min(packed);
+                            }
+                        }
+                    }
+                    continue;
+                }
                 // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
                 let sq = |a: usize, c: usize| {
                     let d = grid.centres[a][c] - p[a];

@@ -1,0 +1,77 @@
+//! Times single synthesis stages on one hairstyle, each the least wall time of several runs
+//! (the host is shared: the least is the least disturbed), so a change to one stage can be
+//! measured apart from the whole tuple's noise. Run with `RAYON_NUM_THREADS=1` for the CPU
+//! work of a stage.
+//!
+//! ```text
+//! RAYON_NUM_THREADS=1 cargo run --release -p hairtool-synth --example bench_stages -- \
+//!     STRANDS [--stages densify,occupancy,labels,uniform,tags] [--runs N]
+//! ```
+//!
+//! `STRANDS` is read in its own frame (give a USC-frame file: `scripts/bench-synth.sh` makes
+//! `difflocks_100k_usc.data`). The label index is built over the dense points alone (no bust
+//! samples); the uniform stage makes every hair row and prints their count and a hash of
+//! their bits, so two builds can be checked for the same rows.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use hairtool_synth::densify::densify;
+use hairtool_synth::hair_mesh::{point_occupancy, MIN_PAD_VOXELS};
+use hairtool_synth::labels::Labeller;
+use hairtool_synth::uniform::HairCells;
+use hairtool_synth::SynthConfig;
+
+/// The least wall seconds of `runs` calls of `f`, and its last result.
+fn least<T>(runs: usize, f: impl Fn() -> T) -> (T, f64) {
+    let mut best = f64::INFINITY;
+    let mut out = None;
+    for _ in 0..runs.max(1) {
+        drop(out.take());
+        let t = Instant::now();
+        out = Some(f());
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    (out.expect("at least one run"), best)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
+    let path = args.first().filter(|a| !a.starts_with("--")).context("give the strand file to time")?;
+    let stages = value("--stages").unwrap_or_else(|| "densify,occupancy,labels,uniform,tags".into());
+    let runs: usize = value("--runs").map_or(Ok(3), |v| v.parse()).context("--runs takes a count")?;
+    let cfg = SynthConfig::default();
+    println!("threads: {}, least of {runs} runs", rayon::current_num_threads());
+    let (hair, _) = hairtool_strands::read_strands(std::path::Path::new(path), &Default::default())?;
+    let step_m = cfg.densify_step_mm / 1000.0;
+    let (dense, s) = least(runs, || densify(&hair, step_m));
+    println!("{} strands, {} dense points", hair.num_strands(), dense.len());
+    if stages.contains("densify") {
+        println!("densify: {s:.3} s");
+    }
+    if stages.contains("occupancy") {
+        let (_, s) = least(runs, || point_occupancy(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, MIN_PAD_VOXELS));
+        println!("occupancy grid: {s:.3} s");
+    }
+    if stages.contains("labels") {
+        let (_, s) = least(runs, || Labeller::new(&dense, &[]));
+        println!("label index: {s:.3} s");
+    }
+    if stages.contains("uniform") {
+        let (lo, hi) = (glam::Vec3::from(cfg.box_min_m), glam::Vec3::from(cfg.box_max_m));
+        let (cell, keep) = (cfg.uniform_cell_mm / 1000.0, cfg.keep_dist_mm / 1000.0);
+        let (rows, s) = least(runs, || HairCells::new(&dense, lo, hi, cell, keep).rows(0));
+        // FNV-1a over the bits of every row.
+        let hash = rows
+            .iter()
+            .flatten()
+            .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3));
+        println!("uniform hair rows: {s:.3} s ({} rows, hash {hash:016x})", rows.len());
+    }
+    if stages.contains("tags") {
+        let (_, s) = least(runs, || hairtool_strands::tags::style_tags(&hair));
+        println!("style tags: {s:.3} s");
+    }
+    Ok(())
+}

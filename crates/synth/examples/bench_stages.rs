@@ -5,12 +5,13 @@
 //!
 //! ```text
 //! RAYON_NUM_THREADS=1 cargo run --release -p hairtool-synth --example bench_stages -- \
-//!     STRANDS [--stages densify,occupancy,labels,uniform,tags] [--runs N]
+//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,tags] [--runs N]
 //! ```
 //!
 //! `STRANDS` is read in its own frame (give a USC-frame file: `scripts/bench-synth.sh` makes
 //! `difflocks_100k_usc.data`). The label index is built over the dense points alone (no bust
-//! samples); the uniform stage makes every hair row and prints their count and a hash of
+//! samples); `queries` labels the pipeline's queries with it, the box-uniform, jittered-hair
+//! and near-surface ones (around the hair mesh, not the union) timed apart; the uniform stage makes every hair row and prints their count and a hash of
 //! their bits, so two builds can be checked for the same rows.
 
 use std::time::Instant;
@@ -39,7 +40,7 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
     let path = args.first().filter(|a| !a.starts_with("--")).context("give the strand file to time")?;
-    let stages = value("--stages").unwrap_or_else(|| "densify,occupancy,labels,uniform,tags".into());
+    let stages = value("--stages").unwrap_or_else(|| "densify,occupancy,mesh,labels,queries,uniform,tags".into());
     let runs: usize = value("--runs").map_or(Ok(3), |v| v.parse()).context("--runs takes a count")?;
     let cfg = SynthConfig::default();
     println!("threads: {}, least of {runs} runs", rayon::current_num_threads());
@@ -54,9 +55,29 @@ fn main() -> anyhow::Result<()> {
         let (_, s) = least(runs, || point_occupancy(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, MIN_PAD_VOXELS));
         println!("occupancy grid: {s:.3} s");
     }
+    if stages.contains("mesh") {
+        let (voxel, closing) = (cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels);
+        let (m, s) = least(runs, || hairtool_synth::hair_mesh::hair_mesh(&dense.positions, voxel, closing));
+        println!("hair mesh (occupancy, closing, holes, marching cubes): {s:.3} s ({} faces)", m?.faces.len());
+    }
     if stages.contains("labels") {
         let (_, s) = least(runs, || Labeller::new(&dense, &[]));
         println!("label index: {s:.3} s");
+    }
+    if stages.contains("queries") {
+        let labeller = Labeller::new(&dense, &[]);
+        let away = hairtool_synth::queries::away_points(&dense.positions, &cfg, cfg.seed);
+        let (in_box, jittered) = away.split_at(away.len() - away.len() * 2 / 3);
+        let surface = hairtool_synth::hair_mesh::hair_mesh(
+            &dense.positions,
+            cfg.occupancy_voxel_mm / 1000.0,
+            cfg.closing_voxels,
+        )?;
+        let near = hairtool_synth::queries::near_surface_points(&surface, &cfg, cfg.seed);
+        for (name, q) in [("box-uniform", in_box), ("jittered hair", jittered), ("near-surface", &near[..])] {
+            let (_, s) = least(runs, || labeller.label(q));
+            println!("labels of {} {name} queries: {s:.3} s", q.len());
+        }
     }
     if stages.contains("uniform") {
         let (lo, hi) = (glam::Vec3::from(cfg.box_min_m), glam::Vec3::from(cfg.box_max_m));

@@ -156,13 +156,15 @@ fn resample_of_length_each(strand: &[Vec3], step: f32, length: f64, mut emit: im
         strand.iter().for_each(|&p| emit(p));
         return strand.len();
     }
-    walk(strand, step.max(total / MAX_RESAMPLED_POINTS as f32), emit).unwrap_or(0)
+    walk(strand, step.max(total / MAX_RESAMPLED_POINTS as f32), usize::MAX, emit).unwrap_or(0)
 }
 
 /// The walk of [`resample_by_arc_length_each`] with its step chosen: the root, a point every
-/// `step`, the tip. `None` (and some points emitted) at a segment whose length is not finite.
+/// `step`, the tip. `None` (and some points emitted) at a segment whose length is not finite,
+/// or past `limit` points (the step of the arc-length path keeps every walk short, and a step
+/// below the f32 spacing of a long segment would never get past it).
 #[inline]
-fn walk(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> Option<usize> {
+fn walk(strand: &[Vec3], step: f32, limit: usize, mut emit: impl FnMut(Vec3)) -> Option<usize> {
     let Some(&root) = strand.first() else { return Some(0) };
     emit(root);
     let (mut count, mut last) = (1, root);
@@ -180,6 +182,9 @@ fn walk(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> Option<usize>
             last = a.lerp(b, at / len);
             emit(last);
             count += 1;
+            if count > limit {
+                return None;
+            }
             to_next = step;
         }
         to_next -= len - at;
@@ -194,28 +199,29 @@ fn walk(strand: &[Vec3], step: f32, mut emit: impl FnMut(Vec3)) -> Option<usize>
 }
 
 /// How [`resample_by_arc_length_each`] samples one strand at one step, found without its
-/// arc-length pass where that gives the same points: a strand of finite segments walked in at
-/// most `MAX_RESAMPLED_POINTS / 2` steps is shorter than `MAX_RESAMPLED_POINTS` steps (the
-/// walk's f32 rounding is far below a step), so the step never grows and the walk alone is
-/// the resampling. Densify counts every strand's points, then writes them, with one walk each.
+/// arc-length pass where that gives the same points. A point of the walk stands for at most
+/// twice the step of arc length, even where the f32 spacing of a long segment rounds its
+/// advance; so a strand of finite segments walked in at most `MAX_RESAMPLED_POINTS / 4`
+/// points is shorter than `MAX_RESAMPLED_POINTS` steps, the arc-length path would not grow the
+/// step, and the walk alone is the resampling. Densify counts every strand's points, then
+/// writes them, with one walk each.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Resampling {
     count: usize,
-    /// The step walked with; `None` where the resampling is the arc-length path's.
-    step: Option<f32>,
+    step: f32,
+    /// The walk alone gives the points (else the arc-length path does).
+    walk_only: bool,
 }
 
 impl Resampling {
     /// How `strand` is resampled at `step`.
     pub fn of(strand: &[Vec3], step: f32) -> Self {
         if step > 0.0 {
-            if let Some(count) = walk(strand, step, |_| {}) {
-                if count <= MAX_RESAMPLED_POINTS / 2 {
-                    return Self { count, step: Some(step) };
-                }
+            if let Some(count) = walk(strand, step, MAX_RESAMPLED_POINTS / 4, |_| {}) {
+                return Self { count, step, walk_only: true };
             }
         }
-        Self { count: resample_by_arc_length_each(strand, step, |_| {}), step: None }
+        Self { count: resample_by_arc_length_each(strand, step, |_| {}), step, walk_only: false }
     }
 
     /// The number of points.
@@ -223,12 +229,13 @@ impl Resampling {
         self.count
     }
 
-    /// Hands the points of [`resample_by_arc_length_each`]`(strand, step)` to `emit`, `strand`
-    /// and `step` being those this was made [`of`](Self::of); returns their number.
-    pub fn emit(&self, strand: &[Vec3], step: f32, emit: impl FnMut(Vec3)) -> usize {
-        match self.step {
-            Some(s) => walk(strand, s, emit).unwrap_or(0),
-            None => resample_by_arc_length_each(strand, step, emit),
+    /// Hands the points of [`resample_by_arc_length_each`] to `emit`, for the strand this was
+    /// made [`of`](Self::of); returns their number.
+    pub fn emit(&self, strand: &[Vec3], emit: impl FnMut(Vec3)) -> usize {
+        if self.walk_only {
+            walk(strand, self.step, usize::MAX, emit).unwrap_or(0)
+        } else {
+            resample_by_arc_length_each(strand, self.step, emit)
         }
     }
 }
@@ -329,10 +336,12 @@ mod tests {
             vec![Vec3::ZERO, Vec3::INFINITY, Vec3::ONE],
             vec![Vec3::ZERO, Vec3::NAN],
             vec![Vec3::ZERO, Vec3::splat(3e38), Vec3::splat(-3e38)],
-            // Long enough that the step grows, and just either side of the plan's limit.
+            // Long enough that the step grows; either side of the walk's limit at 1 mm; a
+            // segment whose f32 spacing is above the step (the bare walk never gets past it).
             line(1e4, 3),
-            line(0.001 * (MAX_RESAMPLED_POINTS / 2) as f32, 7),
-            line(0.001 * (MAX_RESAMPLED_POINTS / 2 + 3) as f32, 7),
+            line(0.001 * (MAX_RESAMPLED_POINTS / 4 - 8) as f32, 300),
+            line(0.001 * (MAX_RESAMPLED_POINTS / 4 + 8) as f32, 300),
+            vec![Vec3::ZERO, Vec3::new(0.0, -1e6, 0.0)],
         ];
         strands.push(strands[0].iter().map(|p| *p * 1e-3).collect());
         for s in &strands {
@@ -341,13 +350,15 @@ mod tests {
                 let n = resample_by_arc_length_each(s, step, |p| want.push(p));
                 let plan = Resampling::of(s, step);
                 let mut got = Vec::new();
-                assert_eq!(plan.emit(s, step, |p| got.push(p)), n);
+                assert_eq!(plan.emit(s, |p| got.push(p)), n);
                 assert_eq!(plan.count(), n);
                 // Bit for bit (NaN points compared by their bits).
                 let bits = |v: &[Vec3]| v.iter().map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "{} points at step {step}", s.len());
             }
         }
+        let walked = |len: usize| Resampling::of(&line(0.001 * len as f32, 300), 0.001).walk_only;
+        assert!(walked(MAX_RESAMPLED_POINTS / 4 - 8) && !walked(MAX_RESAMPLED_POINTS / 4 + 8));
         // The curliness without a buffer is the turning-angle sum of the resampled points.
         let h = helix(0.01, 0.02, 5.0, 300);
         let want = turning_angle_sum(&resample_by_arc_length(&h, CURL_STEP_M)) / arc_length(&h);

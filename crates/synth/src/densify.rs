@@ -123,7 +123,7 @@ pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
     }
     jobs.into_par_iter().for_each(|(s, plan, out)| {
         let mut k = 0;
-        plan.emit(s, step_m, |p| {
+        plan.emit(s, |p| {
             out[k] = p;
             k += 1;
         });

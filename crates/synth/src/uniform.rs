@@ -26,9 +26,11 @@
 //! keeping index order) by the 8-cell-thick x slabs they reach; each slab, one rayon task,
 //! takes its minima in a dense array over its own y/z bounding box only (≈ 5 MB at the
 //! defaults; never an array over the whole 49 M-cell box) and keeps the reached cells, so no
-//! atomics are needed. Output rows
-//! come out in C order of the cell index (x slowest, z fastest, as `np.argwhere` in the peer)
-//! without a sort.
+//! atomics are needed. A point reaching two cells per axis, all in the slab (nearly every
+//! point when ε_d is one cell, the defaults), takes its eight cells in straight-line code.
+//! Output rows come out in C order of the cell index (x slowest, z fastest, as `np.argwhere`
+//! in the peer) without a sort; [`HairCells`] keeps the slabs, so a tuple makes rows only for
+//! the cells it stores.
 //!
 //! [`uniform_hair_points_by_candidates`] is the literal peer algorithm (sparse candidate set,
 //! dilation, nearest-neighbour queries; tests and the benchmark give it a kiddo

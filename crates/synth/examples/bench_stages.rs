@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! RAYON_NUM_THREADS=1 cargo run --release -p hairtool-synth --example bench_stages -- \
-//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,tags] [--runs N]
+//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,salient,tags] [--runs N]
 //! ```
 //!
 //! `STRANDS` is read in its own frame (give a USC-frame file: `scripts/bench-synth.sh` makes
@@ -40,7 +40,8 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
     let path = args.first().filter(|a| !a.starts_with("--")).context("give the strand file to time")?;
-    let stages = value("--stages").unwrap_or_else(|| "densify,occupancy,mesh,labels,queries,uniform,tags".into());
+    let stages =
+        value("--stages").unwrap_or_else(|| "densify,occupancy,mesh,labels,queries,uniform,salient,tags".into());
     let runs: usize = value("--runs").map_or(Ok(3), |v| v.parse()).context("--runs takes a count")?;
     let cfg = SynthConfig::default();
     println!("threads: {}, least of {runs} runs", rayon::current_num_threads());
@@ -89,6 +90,18 @@ fn main() -> anyhow::Result<()> {
             .flatten()
             .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3));
         println!("uniform hair rows: {s:.3} s ({} rows, hash {hash:016x})", rows.len());
+    }
+    if stages.contains("salient") {
+        let (ids, s) = least(runs, || {
+            hairtool_synth::salient::salient_strands(
+                &hair,
+                cfg.kmeans_points,
+                cfg.clusters,
+                cfg.kmeans_max_iter,
+                cfg.seed,
+            )
+        });
+        println!("salient strands (resampling, k-means): {s:.3} s ({} strands)", ids.len());
     }
     if stages.contains("tags") {
         let (_, s) = least(runs, || hairtool_strands::tags::style_tags(&hair));

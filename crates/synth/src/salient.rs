@@ -7,7 +7,7 @@
 //! the vectors divided by the constant N^s, so k-means on the vectors ([`crate::kmeans`])
 //! minimises γ. Per non-empty cluster, the member nearest to the centre is salient.
 
-use glam::{DVec3, Vec3};
+use glam::Vec3;
 use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
@@ -18,21 +18,29 @@ use crate::kmeans::{kmeans_with, squared_distance, KMeans, Objective};
 /// between its points, f64 arithmetic, like `np.interp`); empty when the strand has fewer than
 /// 2 points, a non-finite point or zero length.
 pub fn resample_count(strand: &[Vec3], n: usize) -> Vec<Vec3> {
+    let mut out = Vec::with_capacity(n);
+    resample_count_each(strand, n, &mut Vec::new(), |p| out.push(p));
+    out
+}
+
+/// [`resample_count`] handing the points to `emit`, with `t` as room for the cumulative
+/// lengths (k-means resamples 100 000 strands of a DiffLocks-size hairstyle: one buffer per
+/// task, no allocation per strand); returns the number of points.
+fn resample_count_each(strand: &[Vec3], n: usize, t: &mut Vec<f64>, mut emit: impl FnMut(Vec3)) -> usize {
     if strand.len() < 2 || n == 0 || !strand.iter().all(|p| p.is_finite()) {
-        return Vec::new();
+        return 0;
     }
-    let pts: Vec<DVec3> = strand.iter().map(|p| p.as_dvec3()).collect();
-    let mut t = Vec::with_capacity(pts.len());
+    let pt = |k: usize| strand[k].as_dvec3();
+    t.clear();
     t.push(0.0f64);
-    for w in pts.windows(2) {
+    for k in 1..strand.len() {
         let last = t[t.len() - 1];
-        t.push(last + w[0].distance(w[1]));
+        t.push(last + pt(k - 1).distance(pt(k)));
     }
     let total = t[t.len() - 1];
     if total <= 0.0 || !total.is_finite() {
-        return Vec::new();
+        return 0;
     }
-    let mut out = Vec::with_capacity(n);
     let mut j = 0usize;
     for s in 0..n {
         // np.linspace: start + s * step, the last sample exactly at the end.
@@ -43,13 +51,13 @@ pub fn resample_count(strand: &[Vec3], n: usize) -> Vec<Vec3> {
         let (t0, t1) = (t[j], t[j + 1]);
         let p = if t1 > t0 {
             let f = ((u - t0) / (t1 - t0)).clamp(0.0, 1.0);
-            pts[j].lerp(pts[j + 1], f)
+            pt(j).lerp(pt(j + 1), f)
         } else {
-            pts[j + 1]
+            pt(j + 1)
         };
-        out.push(p.as_vec3());
+        emit(p.as_vec3());
     }
-    out
+    n
 }
 
 /// What [`cluster_strands`] found: the k-means run and the salient strands.
@@ -93,15 +101,15 @@ fn cluster_strands_with(
     let usable: Vec<bool> = rows
         .par_chunks_mut(dim.max(1))
         .enumerate()
-        .map(|(i, row)| {
-            let r = resample_count(hair.strand(i), kmeans_points);
-            let ok = r.len() == kmeans_points && kmeans_points > 0;
-            if ok {
-                for (out, p) in row.chunks_exact_mut(3).zip(&r) {
-                    out.copy_from_slice(&p.to_array());
+        .map_init(Vec::new, |t, (i, row)| {
+            let mut out = row.chunks_exact_mut(3);
+            let n = resample_count_each(hair.strand(i), kmeans_points, t, |p| {
+                if let Some(o) = out.next() {
+                    o.copy_from_slice(&p.to_array());
                 }
-            }
-            ok
+            });
+            // A strand that cannot be resampled writes nothing; its row is squeezed out below.
+            n == kmeans_points && kmeans_points > 0
         })
         .collect();
     let strands: Vec<usize> = (0..usable.len()).filter(|&i| usable[i]).collect();

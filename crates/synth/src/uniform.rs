@@ -344,6 +344,8 @@ pub struct HairCells<'a> {
     slabs: Vec<Slab>,
     /// Row of the first kept cell of each slab.
     starts: Vec<usize>,
+    /// Kept cells in all.
+    len: usize,
 }
 
 impl<'a> HairCells<'a> {
@@ -360,12 +362,13 @@ impl<'a> HairCells<'a> {
                 Some(start)
             })
             .collect();
-        Self { dense, grid, slabs, starts }
+        let len = slabs.iter().map(|s| s.kept.len()).sum();
+        Self { dense, grid, slabs, starts, len }
     }
 
     /// Number of kept cells (hair rows).
     pub fn len(&self) -> usize {
-        self.slabs.iter().map(|s| s.kept.len()).sum()
+        self.len
     }
 
     /// True without a kept cell.
@@ -373,8 +376,10 @@ impl<'a> HairCells<'a> {
         self.len() == 0
     }
 
-    /// Row `i < len()` of [`uniform_hair_points`] (C order of the cells).
+    /// Row `i` of [`uniform_hair_points`] (C order of the cells). Panics when `i ≥ len()`,
+    /// like slice indexing.
     pub fn row(&self, i: usize) -> [f32; 7] {
+        assert!(i < self.len(), "hair row {i} of {}", self.len());
         let s = self.starts.partition_point(|&start| start <= i) - 1;
         let (l, v) = self.slabs[s].kept[i - self.starts[s]];
         let grid = self.grid.as_ref().expect("cells come from a grid");
@@ -571,6 +576,7 @@ mod tests {
         assert_eq!(cells.len(), n);
         assert_eq!((0..n).map(|i| cells.row(i)).collect::<Vec<_>>(), hair);
         assert!(HairCells::new(&dense, lo, hi, 0.0, 0.002).is_empty());
+        assert!(std::panic::catch_unwind(|| cells.row(n)).is_err(), "a row past the end");
     }
 
     /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.

@@ -11,7 +11,6 @@ use hairtool_geometry::Mesh;
 use hairtool_strands::tags::style_tags;
 use hairtool_strands::Hairstyle;
 use rand::SeedableRng;
-use rayon::prelude::*;
 
 use crate::config::SynthConfig;
 use crate::densify::{densify, DensePoints};
@@ -308,18 +307,11 @@ pub fn synthesize_with(
                     cfg.keep_dist_mm / 1000.0,
                 );
                 // The stored cloud: random order, at most `uniform_max_rows` (the sampling
-                // layout), the rows of `uniform_cloud` picked by `arrange_uniform`, made only
+                // layout): the rows of `uniform_cloud` that `arrange_uniform` picks, made only
                 // for the picked cells.
                 let (hair_rows, bust) = (cells.len(), &shared.bust_points);
                 let picks = uniform_picks(hair_rows + bust.len(), hair_rows, cfg.uniform_max_rows, seed);
-                let rows: Vec<[f32; 7]> = picks
-                    .par_iter()
-                    .map(|&i| match (i as usize).checked_sub(hair_rows) {
-                        None => cells.row(i as usize),
-                        Some(b) => [bust[b].x, bust[b].y, bust[b].z, 0.0, 0.0, 0.0, 0.0],
-                    })
-                    .collect();
-                (rows, hair_rows)
+                (cells.picked_rows(bust, &picks), hair_rows)
             });
             let uniform = Arc::new(uniform);
             if let Some(early) = early {

@@ -246,35 +246,32 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             for i in members() {
                 let p = dense[i as usize];
                 let Some(r) = grid.reach_of(p, keep_cells) else { continue };
-                // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
-                // slab; the same sums, without the loops' bounds and the skipped rows.
-                if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
-                    let sq = |a: usize, c: usize| {
-                        let d = grid.centres[a][c] - p[a];
-                        d * d
-                    };
-                    let ex = [sq(0, r[0][0]), sq(0, r[0][1])];
-                    let ey = [sq(1, r[1][0]), sq(1, r[1][1])];
-                    let ez = [sq(2, r[2][0]), sq(2, r[2][1])];
-                    let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
-                    for (dx, &ex) in ex.iter().enumerate() {
-                        for (dy, &ey) in ey.iter().enumerate() {
-                            let exy = ex + ey;
-                            let row = base + dx * plane + dy * nz;
-                            for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
-                                let d2 = exy + e;
-                                let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-                                *slot = (*slot).min(packed);
-                            }
-                        }
-                    }
-                    continue;
-                }
                 // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
                 let sq = |a: usize, c: usize| {
                     let d = grid.centres[a][c] - p[a];
                     d * d
                 };
+                // Branch-free: about half the cells fail the test, at random.
+                let offer = |slot: &mut u64, d2: f32| {
+                    let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+                    *slot = (*slot).min(packed);
+                };
+                // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
+                // slab; the same sums, without the loops' bounds and the skipped rows.
+                if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
+                    let pair = |a: usize| [sq(a, r[a][0]), sq(a, r[a][1])];
+                    let (ex, ey, ez) = (pair(0), pair(1), pair(2));
+                    let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
+                    for (dx, &ex) in ex.iter().enumerate() {
+                        for (dy, &ey) in ey.iter().enumerate() {
+                            let row = base + dx * plane + dy * nz;
+                            for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
+                                offer(slot, (ex + ey) + e);
+                            }
+                        }
+                    }
+                    continue;
+                }
                 // The z offsets once per point; each (x, y) row of cells is one slice.
                 let (z0, z1) = (r[2][0], r[2][1]);
                 ez.clear();
@@ -288,10 +285,7 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                         }
                         let base = ((ci - x0) * ny + (cj - ry[0])) * nz + z0 - rz[0];
                         for (slot, &e) in cells[base..base + ez.len()].iter_mut().zip(&ez) {
-                            let d2 = exy + e;
-                            // Branch-free: about half the cells fail the test, at random.
-                            let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-                            *slot = (*slot).min(packed);
+                            offer(slot, exy + e);
                         }
                     }
                 }
@@ -342,33 +336,26 @@ pub struct HairCells<'a> {
     dense: &'a DensePoints,
     grid: Option<UniformGrid>,
     slabs: Vec<Slab>,
-    /// Row of the first kept cell of each slab.
+    /// Row of the first kept cell of each slab, then the number of rows.
     starts: Vec<usize>,
-    /// Kept cells in all.
-    len: usize,
 }
 
 impl<'a> HairCells<'a> {
     /// The kept cells of [`uniform_hair_points`]; an unusable grid or `keep_m` gives none.
     pub fn new(dense: &'a DensePoints, box_min: Vec3, box_max: Vec3, cell_m: f32, keep_m: f32) -> Self {
-        // Positions without a tangent (a malformed `DensePoints`) are left out.
         let grid = UniformGrid::new(box_min, box_max, cell_m);
-        let slabs = grid.as_ref().map_or_else(Vec::new, |g| scatter(&dense.positions[..dense.len()], g, keep_m));
-        let starts = slabs
-            .iter()
-            .scan(0, |at, s| {
-                let start = *at;
-                *at += s.kept.len();
-                Some(start)
-            })
-            .collect();
-        let len = slabs.iter().map(|s| s.kept.len()).sum();
-        Self { dense, grid, slabs, starts, len }
+        let slabs = grid.as_ref().map_or_else(Vec::new, |g| scatter(&dense.positions, g, keep_m));
+        let mut starts = Vec::with_capacity(slabs.len() + 1);
+        starts.push(0);
+        for s in &slabs {
+            starts.push(starts[starts.len() - 1] + s.kept.len());
+        }
+        Self { dense, grid, slabs, starts }
     }
 
     /// Number of kept cells (hair rows).
     pub fn len(&self) -> usize {
-        self.len
+        self.starts[self.starts.len() - 1]
     }
 
     /// True without a kept cell.
@@ -393,6 +380,25 @@ impl<'a> HairCells<'a> {
             None => Vec::with_capacity(extra),
         }
     }
+
+    /// Rows `picks` of [`uniform_cloud`] with these cells and `bust`: the hair rows, then the
+    /// bust rows, made only for the picked ones (in parallel).
+    pub fn picked_rows(&self, bust: &[Vec3], picks: &[u32]) -> Vec<[f32; 7]> {
+        let hair = self.len();
+        picks
+            .par_iter()
+            .map(|&i| match (i as usize).checked_sub(hair) {
+                None => self.row(i as usize),
+                Some(b) => bust_row(bust[b]),
+            })
+            .collect()
+    }
+}
+
+/// Row `[x, y, z, 0, 0, 0, 0]` of a bust sample.
+#[inline]
+fn bust_row(p: Vec3) -> [f32; 7] {
+    [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]
 }
 
 /// Row `[x, y, z, tx, ty, tz, 1.0]` of a kept cell.
@@ -429,7 +435,7 @@ pub fn uniform_cloud(
 ) -> (Vec<[f32; 7]>, usize) {
     let mut rows = HairCells::new(dense, box_min, box_max, cell_m, keep_m).rows(bust.len());
     let hair = rows.len();
-    rows.extend(bust.iter().map(|p| [p.x, p.y, p.z, 0.0, 0.0, 0.0, 0.0]));
+    rows.extend(bust.iter().map(|&p| bust_row(p)));
     (rows, hair)
 }
 
@@ -577,6 +583,8 @@ mod tests {
         assert_eq!((0..n).map(|i| cells.row(i)).collect::<Vec<_>>(), hair);
         assert!(HairCells::new(&dense, lo, hi, 0.0, 0.002).is_empty());
         assert!(std::panic::catch_unwind(|| cells.row(n)).is_err(), "a row past the end");
+        let picks = [n as u32 + 1, 0, (n - 1) as u32, n as u32, 7];
+        assert_eq!(cells.picked_rows(&bust, &picks), picks.map(|i| rows[i as usize]));
     }
 
     /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.

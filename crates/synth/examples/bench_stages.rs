@@ -5,18 +5,20 @@
 //!
 //! ```text
 //! RAYON_NUM_THREADS=1 cargo run --release -p hairtool-synth --example bench_stages -- \
-//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,salient,tags] [--runs N]
+//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,stored,salient,tags] [--runs N]
 //! ```
 //!
 //! `STRANDS` is read in its own frame (give a USC-frame file: `scripts/bench-synth.sh` makes
 //! `difflocks_100k_usc.data`). The label index is built over the dense points alone (no bust
 //! samples); `queries` labels the pipeline's queries with it, the box-uniform, jittered-hair
-//! and near-surface ones (around the hair mesh, not the union) timed apart; the uniform stage makes every hair row and prints their count and a hash of
-//! their bits, so two builds can be checked for the same rows.
+//! and near-surface ones (around the hair mesh, not the union) timed apart; `uniform` makes every hair row and
+//! `stored` only the rows a tuple stores (the pipeline's work), each printing the count and a
+//! hash of the rows' bits, so two builds can be checked for the same rows.
 
 use std::time::Instant;
 
 use anyhow::Context;
+use hairtool_dataset::layout::uniform_picks;
 use hairtool_synth::densify::densify;
 use hairtool_synth::hair_mesh::{point_occupancy, MIN_PAD_VOXELS};
 use hairtool_synth::labels::Labeller;
@@ -36,12 +38,19 @@ fn least<T>(runs: usize, f: impl Fn() -> T) -> (T, f64) {
     (out.expect("at least one run"), best)
 }
 
+/// FNV-1a over the bits of every row.
+fn fnv(rows: &[[f32; 7]]) -> u64 {
+    rows.iter()
+        .flatten()
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3))
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
     let path = args.first().filter(|a| !a.starts_with("--")).context("give the strand file to time")?;
     let stages =
-        value("--stages").unwrap_or_else(|| "densify,occupancy,mesh,labels,queries,uniform,salient,tags".into());
+        value("--stages").unwrap_or_else(|| "densify,occupancy,mesh,labels,queries,uniform,stored,salient,tags".into());
     let runs: usize = value("--runs").map_or(Ok(3), |v| v.parse()).context("--runs takes a count")?;
     let cfg = SynthConfig::default();
     println!("threads: {}, least of {runs} runs", rayon::current_num_threads());
@@ -84,12 +93,21 @@ fn main() -> anyhow::Result<()> {
         let (lo, hi) = (glam::Vec3::from(cfg.box_min_m), glam::Vec3::from(cfg.box_max_m));
         let (cell, keep) = (cfg.uniform_cell_mm / 1000.0, cfg.keep_dist_mm / 1000.0);
         let (rows, s) = least(runs, || HairCells::new(&dense, lo, hi, cell, keep).rows(0));
-        // FNV-1a over the bits of every row.
-        let hash = rows
-            .iter()
-            .flatten()
-            .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3));
-        println!("uniform hair rows: {s:.3} s ({} rows, hash {hash:016x})", rows.len());
+        println!("uniform hair rows: {s:.3} s ({} rows, hash {:016x})", rows.len(), fnv(&rows));
+    }
+    if stages.contains("stored") {
+        // What the pipeline makes: the rows a tuple stores (the layout's picks of the hair rows
+        // and the bust samples), as `synthesize` does.
+        let (lo, hi) = (glam::Vec3::from(cfg.box_min_m), glam::Vec3::from(cfg.box_max_m));
+        let (cell, keep) = (cfg.uniform_cell_mm / 1000.0, cfg.keep_dist_mm / 1000.0);
+        // The bust rows are only counted here: the picks need their number, not where they are.
+        let bust = &vec![glam::Vec3::ZERO; cfg.bust_points];
+        let (rows, s) = least(runs, || {
+            let cells = HairCells::new(&dense, lo, hi, cell, keep);
+            let picks = uniform_picks(cells.len() + bust.len(), cells.len(), cfg.uniform_max_rows, cfg.seed);
+            cells.picked_rows(bust, &picks)
+        });
+        println!("stored uniform rows: {s:.3} s ({} rows, hash {:016x})", rows.len(), fnv(&rows));
     }
     if stages.contains("salient") {
         let (ids, s) = least(runs, || {

@@ -84,6 +84,84 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
     buckets: usize,
     bucket: impl Fn(&T) -> usize + Sync,
 ) -> Vec<T> {
+    bucketed_then(len, item, buckets, bucket, |b: &mut [T]| b.sort_unstable())
+}
+
+/// [`sorted_by_buckets`] of `u64` keys `item(0..len)` whose bits below `low_bits` already
+/// ascend with the index (an index in the low bits) and whose bits from `high_bits` up are at
+/// most the bucket ([`SORT_BUCKETS`] buckets by bits `high_bits..high_bits + 10`; higher bits
+/// zero): each bucket is then sorted by a stable radix sort on bits `low_bits..high_bits`, 10
+/// at a time, in place of a comparison sort (the bucket's items are in index order after the
+/// placing pass). The same order as `sort_unstable`. On the label index of a DiffLocks-size
+/// hairstyle (34.6 M keys, 20 code bits under the bucket, two passes in a bucket's few hundred
+/// KB), one thread: the buckets' sorts take 0.21–0.33 s instead of 0.54–0.77 s.
+pub fn sorted_keys_by_buckets(
+    len: usize,
+    item: impl Fn(usize) -> u64 + Sync,
+    low_bits: u32,
+    high_bits: u32,
+) -> Vec<u64> {
+    assert!(low_bits <= high_bits && high_bits + 10 <= 64, "radix bits {low_bits}..{high_bits}");
+    bucketed_then(
+        len,
+        item,
+        SORT_BUCKETS,
+        |k| (k >> high_bits) as usize,
+        |b: &mut [u64]| radix_sort_bits(b, low_bits, high_bits),
+    )
+}
+
+/// Below this many items a bucket is sorted by comparisons (the radix passes' counters cost
+/// more).
+const RADIX_MIN: usize = 256;
+
+/// Sorts `keys` stably by bits `low..high` (10 bits a pass, least significant first); keys
+/// equal on those bits keep their order, so keys already ascending on bits below `low` and
+/// equal above `high` come out fully ascending.
+fn radix_sort_bits(keys: &mut [u64], low: u32, high: u32) {
+    if keys.len() < RADIX_MIN {
+        keys.sort_unstable();
+        return;
+    }
+    let mut scratch = vec![0u64; keys.len()];
+    let (mut from, mut to): (&mut [u64], &mut [u64]) = (keys, &mut scratch);
+    let mut in_keys = true;
+    let mut shift = low;
+    while shift < high {
+        let bits = (high - shift).min(10);
+        let mask = (1u64 << bits) - 1;
+        let mut starts = [0usize; 1 << 10];
+        for &k in from.iter() {
+            starts[((k >> shift) & mask) as usize] += 1;
+        }
+        let mut sum = 0;
+        for c in starts.iter_mut() {
+            (*c, sum) = (sum, sum + *c);
+        }
+        for &k in from.iter() {
+            let d = ((k >> shift) & mask) as usize;
+            to[starts[d]] = k;
+            starts[d] += 1;
+        }
+        std::mem::swap(&mut from, &mut to);
+        in_keys = !in_keys;
+        shift += bits;
+    }
+    // After an odd number of passes the sorted keys are in the scratch buffer.
+    if !in_keys {
+        to.copy_from_slice(from);
+    }
+}
+
+/// The counting and placing passes of [`sorted_by_buckets`], then `sort_bucket` on every
+/// bucket, in parallel.
+fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
+    len: usize,
+    item: impl Fn(usize) -> T + Sync,
+    buckets: usize,
+    bucket: impl Fn(&T) -> usize + Sync,
+    sort_bucket: impl Fn(&mut [T]) + Sync,
+) -> Vec<T> {
     if len < 1 << 12 || buckets < 2 {
         let mut v: Vec<T> = (0..len).map(item).collect();
         v.sort_unstable();
@@ -132,7 +210,7 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
         groups.push(head);
         rest = tail;
     }
-    groups.into_par_iter().for_each(|b| b.sort_unstable());
+    groups.into_par_iter().for_each(|b| sort_bucket(b));
     sorted
 }
 
@@ -173,6 +251,34 @@ mod tests {
         let mut want = pairs.clone();
         want.sort_unstable();
         let got = sorted_by_buckets(pairs.len(), |i| pairs[i], 3000, |&(k, _)| (k >> 32) as usize);
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn radix_buckets_equal_a_full_sort() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        // Codes of `code_bits` above a 32-bit index (the label index's keys), clustered and
+        // repeated; the bucket takes the top 10 code bits. Radix bits of 0 to 25: no pass, one
+        // short pass, two and three passes (the last short, an odd count).
+        for (n, code_bits) in [(100usize, 30u32), (5000, 10), (5000, 11), (100_000, 30), (300_000, 30), (70_000, 32)] {
+            let keys: Vec<u64> =
+                (0..n).map(|i| (((next() % (1u64 << code_bits)) >> (i % 4 * 3)) << 32) | i as u64).collect();
+            let mut want = keys.clone();
+            want.sort_unstable();
+            let got = sorted_keys_by_buckets(n, |i| keys[i], 32, 32 + code_bits - 10);
+            assert_eq!(got, want, "{n} keys of {code_bits} code bits");
+        }
+        // Eight buckets, three passes of 10, 10 and 2 bits.
+        let keys: Vec<u64> = (0..20_000u64).map(|i| ((next() % (1 << 25)) << 32) | i).collect();
+        let mut want = keys.clone();
+        want.sort_unstable();
+        let got = sorted_keys_by_buckets(keys.len(), |i| keys[i], 32, 54);
         assert_eq!(got, want);
     }
 

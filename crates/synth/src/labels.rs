@@ -53,7 +53,7 @@
 use std::borrow::Cow;
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, morton3, sorted_by_buckets, SORT_BUCKETS};
+use hairtool_geometry::spatial::{box_distance2, morton3, sorted_keys_by_buckets};
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -152,8 +152,8 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
 
 /// The items `item(0..len)` — a point and its id — sorted along the Morton
 /// curve of their points, Morton coordinates `(p − lo) · scale` ([`morton_scale`]; equal codes
-/// in id order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then parallel
-/// sorts).
+/// in id order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then a radix
+/// sort of every bucket on the code bits below them, in parallel).
 fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
     let key = |k: usize| {
@@ -162,8 +162,7 @@ fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: 
     };
     // Keys are unique (the index is in the low bits), so the order is fully determined. Made
     // twice by the sort, never stored unsorted.
-    let shift = 32 + 3 * MORTON_BITS - 10;
-    sorted_by_buckets(len, key, SORT_BUCKETS, |k| (k >> shift) as usize)
+    sorted_keys_by_buckets(len, key, 32, 32 + 3 * MORTON_BITS - 10)
 }
 
 /// Bounding box of the points `point(0..len)`.

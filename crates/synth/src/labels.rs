@@ -167,15 +167,17 @@ fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: 
 
 /// Bounding box of the points `point(0..len)`.
 fn bounds_of(len: usize, point: impl Fn(usize) -> [f32; 3] + Sync) -> Aabb {
-    (0..len)
+    // Chunks of plain loops: a fold over `(0..len).into_par_iter()` took 0.59 s of one core for
+    // the 34.6 M points of a DiffLocks-size hairstyle, the loops 0.08–0.14 s.
+    const CHUNK: usize = 1 << 16;
+    (0..len.div_ceil(CHUNK))
         .into_par_iter()
-        .fold(
-            || Aabb::EMPTY,
-            |b, k| {
+        .map(|c| {
+            (c * CHUNK..((c + 1) * CHUNK).min(len)).fold(Aabb::EMPTY, |b, k| {
                 let p = point(k);
                 b.union(Aabb { lo: p, hi: p })
-            },
-        )
+            })
+        })
         .reduce(|| Aabb::EMPTY, Aabb::union)
 }
 

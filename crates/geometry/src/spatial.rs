@@ -210,7 +210,7 @@ fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
         groups.push(head);
         rest = tail;
     }
-    groups.into_par_iter().for_each(|b| sort_bucket(b));
+    groups.into_par_iter().for_each(&sort_bucket);
     sorted
 }
 

@@ -27,10 +27,12 @@
 //!   lower index) among clusters with at least two members, and its centre becomes that
 //!   point. This strictly lowers the objective. A cluster stays empty only when every point
 //!   sits exactly on its centre (fewer distinct points than `k`).
-//! - **Incremental updates**: only clusters whose membership changed get a new mean (summed
-//!   afresh over their members, so the value is the one a full update gives).
+//! - **Incremental updates**: centre sums are exact integers (fixed point, [`CentreSums`]), kept
+//!   between updates: the points that moved are subtracted from their old cluster and added to
+//!   the new one, and only clusters whose membership changed get a new mean, the value a full
+//!   recomputation gives.
 //! - **Determinism**: per-point and per-cluster work runs in parallel (rayon) but every result
-//!   is a pure function of its point or cluster; centre sums and per-cluster objectives are
+//!   is a pure function of its point or cluster; centre sums are exact, per-cluster objectives
 //!   f64 in point order, the objective their sum in cluster order. Results are the same for
 //!   any thread count.
 
@@ -99,16 +101,71 @@ fn squared_distances<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
     })
 }
 
-/// Adds the rows `members` of `data` to `sums` (f64, in member order). Compiled also for
-/// AVX2, chosen at run time: the same additions in the same order, four lanes to a register
-/// instead of two.
-#[multiversion(targets("x86_64+avx2+fma"))]
-fn sum_rows(data: &[f32], dim: usize, members: &[u32], sums: &mut [f64]) {
-    for &i in members {
-        for (acc, v) in sums.iter_mut().zip(row(data, dim, i as usize)) {
-            *acc += *v as f64;
+/// The centre sums, kept from one update to the next: per cluster the sum of its members' rows
+/// in fixed point (`i64`, `value · scale` truncated, `scale` a power of two chosen from the
+/// data so that no sum can overflow) and their count. Integer sums are exact, so a cluster's sum
+/// after adding the points that joined it and subtracting those that left is its sum over its
+/// members in any order: an update reads only the rows of the points that moved, not every
+/// member of every moved cluster (0.53 s of the 2.3 s single-thread k-means of a DiffLocks-size
+/// hairstyle, late iterations moving a few hundred points but dirtying most clusters).
+struct CentreSums {
+    scale: f64,
+    sums: Vec<i64>,
+    counts: Vec<u32>,
+    /// The label each point is summed under (`u32::MAX`: not yet summed).
+    summed: Vec<u32>,
+}
+
+impl CentreSums {
+    fn new(data: &[f32], dim: usize, k: usize) -> Self {
+        let n = data.len() / dim.max(1);
+        Self { scale: fixed_scale(data, n), sums: vec![0; k * dim], counts: vec![0; k], summed: vec![u32::MAX; n] }
+    }
+
+    /// Moves every point whose label differs from the one it is summed under.
+    fn follow(&mut self, data: &[f32], dim: usize, states: &[PointState]) {
+        for (i, s) in states.iter().enumerate() {
+            let old = self.summed[i];
+            if old == s.label {
+                continue;
+            }
+            let x = row(data, dim, i);
+            if old != u32::MAX {
+                self.counts[old as usize] -= 1;
+                for (acc, v) in self.sums[old as usize * dim..][..dim].iter_mut().zip(x) {
+                    *acc -= fixed(*v, self.scale);
+                }
+            }
+            self.counts[s.label as usize] += 1;
+            for (acc, v) in self.sums[s.label as usize * dim..][..dim].iter_mut().zip(x) {
+                *acc += fixed(*v, self.scale);
+            }
+            self.summed[i] = s.label;
         }
     }
+}
+
+/// The power of two that [`fixed`] multiplies by for `n` rows of `data`: the largest for which
+/// `n` values of the largest magnitude still sum below 2⁶² (DiffLocks-size strands in metres:
+/// 2⁴⁴, so every coordinate of 2⁻²¹ m, 0.5 µm, or more is exact).
+fn fixed_scale(data: &[f32], n: usize) -> f64 {
+    let max = data.iter().fold(0f32, |m, v| if v.abs() > m { v.abs() } else { m });
+    // max < 2^e (e from the exponent bits: no libm), n ≤ 2^bits.
+    let e = if max > 0.0 { ((max.to_bits() >> 23) & 0xff) as i32 - 126 } else { 0 };
+    let bits = (usize::BITS - n.leading_zeros()) as i32;
+    2f64.powi(62 - bits - e)
+}
+
+/// `v` in the fixed point of `scale`, truncated.
+#[inline(always)]
+fn fixed(v: f32, scale: f64) -> i64 {
+    (v as f64 * scale) as i64
+}
+
+/// The mean of `count` values summing to `sum` in the fixed point of `scale`, as an f32.
+#[inline]
+fn fixed_mean(sum: i64, count: u32, scale: f64) -> f32 {
+    ((sum as f64 / scale) * (1.0 / count as f64)) as f32
 }
 
 /// Per-point state: the label and an upper bound of the distance (not squared) to its centre.
@@ -455,10 +512,11 @@ fn cluster_members(states: &[PointState], k: usize) -> (Vec<usize>, Vec<u32>) {
     (start, points)
 }
 
-/// Moves every `dirty` non-empty centre to the mean of its members (f64 sums in point order:
-/// the same value as a full recomputation) and, when `objective` is tracked, refreshes the
+/// Moves every `dirty` non-empty centre to the mean of its members ([`CentreSums`], brought up
+/// to the labels of `states` first) and, when `objective` is tracked, refreshes the
 /// per-cluster objective `sse` of the dirty clusters. Returns how far each centre moved (0 for
 /// clean ones).
+#[allow(clippy::too_many_arguments)]
 fn update_centres(
     data: &[f32],
     dim: usize,
@@ -466,46 +524,39 @@ fn update_centres(
     states: &[PointState],
     dirty: &[bool],
     sse: &mut [f64],
+    sums: &mut CentreSums,
     objective: Objective,
 ) -> Vec<f32> {
     let k = centres.len() / dim;
-    let (start, points) = cluster_members(states, k);
+    sums.follow(data, dim, states);
+    let members = (objective == Objective::Track).then(|| cluster_members(states, k));
+    let sums = &*sums;
     let moved: Vec<(f32, f64)> = centres
         .par_chunks_exact_mut(dim)
         .zip(sse.par_iter())
         .enumerate()
         .map(|(j, (c, &old_sse))| {
+            let count = sums.counts[j];
             if !dirty[j] {
                 return (0.0, old_sse);
             }
-            let members = &points[start[j]..start[j + 1]];
-            if !members.is_empty() {
-                let mut sums = vec![0f64; dim];
-                sum_rows(data, dim, members, &mut sums);
-                let old = c.to_vec();
-                let inv = 1.0 / members.len() as f64;
-                for (c, s) in c.iter_mut().zip(&sums) {
-                    *c = (s * inv) as f32;
-                }
-                let drift = squared_distance(&old, c).sqrt();
-                if objective == Objective::Skip {
-                    return (drift, 0.0);
-                }
-                let c = &*c;
-                let sse = members
-                    .iter()
-                    .map(|&i| {
-                        row(data, dim, i as usize)
-                            .iter()
-                            .zip(c)
-                            .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
-                            .sum::<f64>()
-                    })
-                    .sum();
-                (drift, sse)
-            } else {
-                (0.0, 0.0)
+            if count == 0 {
+                return (0.0, 0.0);
             }
+            let old = c.to_vec();
+            for (c, &s) in c.iter_mut().zip(&sums.sums[j * dim..(j + 1) * dim]) {
+                *c = fixed_mean(s, count, sums.scale);
+            }
+            let drift = squared_distance(&old, c).sqrt();
+            let Some((start, points)) = &members else { return (drift, 0.0) };
+            let c = &*c;
+            let sse = points[start[j]..start[j + 1]]
+                .iter()
+                .map(|&i| {
+                    row(data, dim, i as usize).iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>()
+                })
+                .sum();
+            (drift, sse)
         })
         .collect();
     for (s, m) in sse.iter_mut().zip(&moved) {
@@ -565,11 +616,12 @@ pub fn kmeans_with(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u6
     let (mut objectives, mut iterations) = (Vec::new(), 0);
     let mut sse = vec![0f64; k];
     let mut dirty = vec![true; k];
+    let mut sums = CentreSums::new(data, dim, k);
     for _ in 0..max_iter {
         let before: Vec<u32> = bounds.states.iter().map(|s| s.label).collect();
         reseed_empty(data, dim, &centres, &mut bounds);
         mark_changed(&before, &bounds.states, &mut dirty);
-        let drift = update_centres(data, dim, &mut centres, &bounds.states, &dirty, &mut sse, objective);
+        let drift = update_centres(data, dim, &mut centres, &bounds.states, &dirty, &mut sse, &mut sums, objective);
         dirty.fill(false);
         iterations += 1;
         if objective == Objective::Track {
@@ -723,6 +775,7 @@ mod tests {
         let mut centres: Vec<f32> = seeds.iter().flat_map(|&i| row(data, dim, i).to_vec()).collect();
         let mut objective = Vec::new();
         let d64 = |x: &[f32], c: &[f32]| x.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>();
+        let scale = fixed_scale(data, n);
         for _ in 0..max_iter {
             // Empty clusters take the farthest points of clusters with two members or more.
             let mut count = vec![0usize; k];
@@ -746,8 +799,8 @@ mod tests {
                 let members: Vec<usize> = (0..n).filter(|&i| labels[i] as usize == j).collect();
                 if !members.is_empty() {
                     for d in 0..dim {
-                        let s: f64 = members.iter().fold(0.0, |s, &i| s + data[i * dim + d] as f64);
-                        centres[j * dim + d] = (s * (1.0 / members.len() as f64)) as f32;
+                        let s: i64 = members.iter().map(|&i| fixed(data[i * dim + d], scale)).sum();
+                        centres[j * dim + d] = fixed_mean(s, members.len() as u32, scale);
                     }
                 }
                 let c = row(&centres, dim, j);
@@ -765,12 +818,41 @@ mod tests {
     }
 
     #[test]
+    fn centre_sums_follow_moves_exactly() {
+        let (n, dim, k) = (3000, 7, 9);
+        let data: Vec<f32> = random_data(n, dim, 9).iter().enumerate().map(|(i, v)| v * (1 + i % 5) as f32).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let mut states: Vec<PointState> =
+            (0..n).map(|_| PointState { label: rng.random_range(0..k as u32), upper: 0.0 }).collect();
+        let mut sums = CentreSums::new(&data, dim, k);
+        for round in 0..6 {
+            sums.follow(&data, dim, &states);
+            for j in 0..k {
+                let members: Vec<usize> = (0..n).filter(|&i| states[i].label as usize == j).collect();
+                assert_eq!(sums.counts[j] as usize, members.len(), "round {round}");
+                for d in 0..dim {
+                    let fresh: i64 = members.iter().map(|&i| fixed(data[i * dim + d], sums.scale)).sum();
+                    assert_eq!(sums.sums[j * dim + d], fresh, "round {round}, cluster {j}");
+                }
+            }
+            // Move a tenth of the points, some twice in a round's worth of moves.
+            for _ in 0..n / 10 {
+                states[rng.random_range(0..n)].label = rng.random_range(0..k as u32);
+            }
+        }
+    }
+
+    #[test]
     fn every_step_is_that_of_plain_lloyd() {
         // Clustered and uniform data, k small and large against n, duplicates (empty clusters).
         let (blobs, _) = planted(20, 40, 24, 8);
         let dup: Vec<f32> = random_data(50, 6, 4).repeat(8);
+        // Millimetres and micrometres: the fixed point of the centre sums follows the data.
+        let scaled = |f: f32| random_data(800, 12, 5).iter().map(|v| v * f).collect::<Vec<f32>>();
         let cases: Vec<(Vec<f32>, usize, usize, usize)> = vec![
             (random_data(2000, 96, 1), 96, 64, 30),
+            (scaled(1000.0), 12, 40, 50),
+            (scaled(1e-6), 12, 40, 50),
             (random_data(1500, 8, 2), 8, 120, 50),
             (blobs, 24, 26, 50),
             (random_data(400, 3, 3), 3, 200, 50),
@@ -881,7 +963,17 @@ mod tests {
         assert_eq!(reseed_empty(&data, 1, &centres, &mut b), 1);
         assert_eq!(b.states[3].label, 1);
         assert_eq!(&b.lower[6..8], &[0.0, 0.0]);
-        let drift = update_centres(&data, 1, &mut centres, &b.states, &[true, true], &mut [0.0, 0.0], Objective::Track);
+        let mut sums = CentreSums::new(&data, 1, 2);
+        let drift = update_centres(
+            &data,
+            1,
+            &mut centres,
+            &b.states,
+            &[true, true],
+            &mut [0.0, 0.0],
+            &mut sums,
+            Objective::Track,
+        );
         assert_eq!(centres[1], 10.0);
         assert!((drift[1] - 9.9).abs() < 1e-5, "{drift:?}");
     }

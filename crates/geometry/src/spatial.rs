@@ -87,12 +87,11 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
     bucketed_then(len, item, buckets, bucket, |b: &mut [T]| b.sort_unstable())
 }
 
-/// [`sorted_by_buckets`] of `u64` keys `item(0..len)` whose bits below `low_bits` already
-/// ascend with the index (an index in the low bits) and whose bits from `high_bits` up are at
-/// most the bucket ([`SORT_BUCKETS`] buckets by bits `high_bits..high_bits + 10`; higher bits
-/// zero): each bucket is then sorted by a stable radix sort on bits `low_bits..high_bits`, 10
-/// at a time, in place of a comparison sort (the bucket's items are in index order after the
-/// placing pass). The same order as `sort_unstable`. On the label index of a DiffLocks-size
+/// [`sorted_by_buckets`] of `u64` keys `item(0..len)` below 2^(`high_bits` + 10) whose bits
+/// below `low_bits` ascend with the index (an index in the low bits): [`SORT_BUCKETS`] buckets
+/// by bits `high_bits..high_bits + 10`, each then sorted by a stable radix sort on bits
+/// `low_bits..high_bits`, 10 at a time, in place of a comparison sort (the bucket's items are
+/// in index order after the placing pass). The same order as `sort_unstable`. On the label index of a DiffLocks-size
 /// hairstyle (34.6 M keys, 20 code bits under the bucket, two passes in a bucket's few hundred
 /// KB), one thread: the buckets' sorts take 0.21–0.33 s instead of 0.54–0.77 s.
 pub fn sorted_keys_by_buckets(
@@ -106,7 +105,10 @@ pub fn sorted_keys_by_buckets(
         len,
         item,
         SORT_BUCKETS,
-        |k| (k >> high_bits) as usize,
+        |k| {
+            debug_assert!(k >> high_bits < SORT_BUCKETS as u64, "key {k:#x} above 2^{}", high_bits + 10);
+            (k >> high_bits) as usize
+        },
         |b: &mut [u64]| radix_sort_bits(b, low_bits, high_bits),
     )
 }

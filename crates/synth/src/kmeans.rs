@@ -145,9 +145,10 @@ impl CentreSums {
     }
 }
 
-/// The power of two that [`fixed`] multiplies by for `n` rows of `data`: the largest for which
-/// `n` values of the largest magnitude still sum below 2⁶² (DiffLocks-size strands in metres:
-/// 2⁴⁴, so every coordinate of 2⁻²¹ m, 0.5 µm, or more is exact).
+/// The power of two that [`fixed`] multiplies by for `n` rows of (finite) `data`: one for which
+/// `n` values below twice the largest magnitude still sum below 2⁶², so no sum overflows
+/// (DiffLocks-size strands in metres: 2⁴⁴, so every coordinate of 2⁻²¹ m, 0.5 µm, or more is
+/// exact).
 fn fixed_scale(data: &[f32], n: usize) -> f64 {
     let max = data.iter().fold(0f32, |m, v| if v.abs() > m { v.abs() } else { m });
     // max < 2^e (e from the exponent bits: no libm), n ≤ 2^bits.

@@ -91,9 +91,11 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
 /// below `low_bits` ascend with the index (an index in the low bits): [`SORT_BUCKETS`] buckets
 /// by bits `high_bits..high_bits + 10`, each then sorted by a stable radix sort on bits
 /// `low_bits..high_bits`, 10 at a time, in place of a comparison sort (the bucket's items are
-/// in index order after the placing pass). The same order as `sort_unstable`. On the label index of a DiffLocks-size
-/// hairstyle (34.6 M keys, 20 code bits under the bucket, two passes in a bucket's few hundred
-/// KB), one thread: the buckets' sorts take 0.21–0.33 s instead of 0.54–0.77 s.
+/// in index order after the placing pass). The same order as `sort_unstable`. On the label
+/// index of a DiffLocks-size hairstyle (34.6 M keys, 20 code bits under the bucket, two passes
+/// in a bucket's few hundred KB), one thread: the buckets' sorts take 0.21–0.33 s, against
+/// 0.54–0.77 s by `sort_unstable` and 0.62–0.66 s by `radsort` on the same 20 bits (8 bits a
+/// pass; the tests' oracle).
 pub fn sorted_keys_by_buckets(
     len: usize,
     item: impl Fn(usize) -> u64 + Sync,
@@ -273,6 +275,9 @@ mod tests {
                 (0..n).map(|i| (((next() % (1u64 << code_bits)) >> (i % 4 * 3)) << 32) | i as u64).collect();
             let mut want = keys.clone();
             want.sort_unstable();
+            let mut by_radsort = keys.clone();
+            radsort::sort(&mut by_radsort);
+            assert_eq!(by_radsort, want);
             let got = sorted_keys_by_buckets(n, |i| keys[i], 32, 32 + code_bits - 10);
             assert_eq!(got, want, "{n} keys of {code_bits} code bits");
         }

@@ -122,8 +122,10 @@ impl CentreSums {
         Self { scale: fixed_scale(data, n), sums: vec![0; k * dim], counts: vec![0; k], summed: vec![u32::MAX; n] }
     }
 
-    /// Moves every point whose label differs from the one it is summed under.
-    fn follow(&mut self, data: &[f32], dim: usize, states: &[PointState]) {
+    /// Moves every point whose label differs from the one it is summed under; returns the
+    /// clusters whose membership changed (every non-empty one at the first call).
+    fn follow(&mut self, data: &[f32], dim: usize, states: &[PointState]) -> Vec<bool> {
+        let mut changed = vec![false; self.counts.len()];
         for (i, s) in states.iter().enumerate() {
             let old = self.summed[i];
             if old == s.label {
@@ -131,17 +133,20 @@ impl CentreSums {
             }
             let x = row(data, dim, i);
             if old != u32::MAX {
+                changed[old as usize] = true;
                 self.counts[old as usize] -= 1;
                 for (acc, v) in self.sums[old as usize * dim..][..dim].iter_mut().zip(x) {
                     *acc -= fixed(*v, self.scale);
                 }
             }
+            changed[s.label as usize] = true;
             self.counts[s.label as usize] += 1;
             for (acc, v) in self.sums[s.label as usize * dim..][..dim].iter_mut().zip(x) {
                 *acc += fixed(*v, self.scale);
             }
             self.summed[i] = s.label;
         }
+        changed
     }
 }
 
@@ -513,23 +518,21 @@ fn cluster_members(states: &[PointState], k: usize) -> (Vec<usize>, Vec<u32>) {
     (start, points)
 }
 
-/// Moves every `dirty` non-empty centre to the mean of its members ([`CentreSums`], brought up
-/// to the labels of `states` first) and, when `objective` is tracked, refreshes the
-/// per-cluster objective `sse` of the dirty clusters. Returns how far each centre moved (0 for
-/// clean ones).
-#[allow(clippy::too_many_arguments)]
+/// Brings `sums` up to the labels of `states`, moves every centre whose membership changed
+/// since the last update (all at the first) to the mean of its members and, when `objective`
+/// is tracked, refreshes the per-cluster objective `sse` of those clusters. Returns how far
+/// each centre moved (0 for the others).
 fn update_centres(
     data: &[f32],
     dim: usize,
     centres: &mut [f32],
     states: &[PointState],
-    dirty: &[bool],
     sse: &mut [f64],
     sums: &mut CentreSums,
     objective: Objective,
 ) -> Vec<f32> {
     let k = centres.len() / dim;
-    sums.follow(data, dim, states);
+    let dirty = sums.follow(data, dim, states);
     let members = (objective == Objective::Track).then(|| cluster_members(states, k));
     let sums = &*sums;
     let moved: Vec<(f32, f64)> = centres
@@ -564,16 +567,6 @@ fn update_centres(
         *s = m.1;
     }
     moved.into_iter().map(|m| m.0).collect()
-}
-
-/// Marks the old and the new cluster of every point whose label changed.
-fn mark_changed(before: &[u32], states: &[PointState], dirty: &mut [bool]) {
-    for (b, s) in before.iter().zip(states) {
-        if *b != s.label {
-            dirty[*b as usize] = true;
-            dirty[s.label as usize] = true;
-        }
-    }
 }
 
 /// Lloyd k-means of `n = data.len() / dim` points of dimension `dim` (row-major) into `k`
@@ -616,14 +609,10 @@ pub fn kmeans_with(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u6
     let t = bounds.t;
     let (mut objectives, mut iterations) = (Vec::new(), 0);
     let mut sse = vec![0f64; k];
-    let mut dirty = vec![true; k];
     let mut sums = CentreSums::new(data, dim, k);
     for _ in 0..max_iter {
-        let before: Vec<u32> = bounds.states.iter().map(|s| s.label).collect();
         reseed_empty(data, dim, &centres, &mut bounds);
-        mark_changed(&before, &bounds.states, &mut dirty);
-        let drift = update_centres(data, dim, &mut centres, &bounds.states, &dirty, &mut sse, &mut sums, objective);
-        dirty.fill(false);
+        let drift = update_centres(data, dim, &mut centres, &bounds.states, &mut sse, &mut sums, objective);
         iterations += 1;
         if objective == Objective::Track {
             objectives.push(sse.iter().sum());
@@ -639,9 +628,7 @@ pub fn kmeans_with(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u6
                 *l = (*l - d).max(0.0);
             }
         });
-        let before: Vec<u32> = bounds.states.iter().map(|s| s.label).collect();
         let changed = assign(data, dim, &centres, &groups, &mut bounds);
-        mark_changed(&before, &bounds.states, &mut dirty);
         if changed == 0 {
             break;
         }
@@ -965,16 +952,7 @@ mod tests {
         assert_eq!(b.states[3].label, 1);
         assert_eq!(&b.lower[6..8], &[0.0, 0.0]);
         let mut sums = CentreSums::new(&data, 1, 2);
-        let drift = update_centres(
-            &data,
-            1,
-            &mut centres,
-            &b.states,
-            &[true, true],
-            &mut [0.0, 0.0],
-            &mut sums,
-            Objective::Track,
-        );
+        let drift = update_centres(&data, 1, &mut centres, &b.states, &mut [0.0, 0.0], &mut sums, Objective::Track);
         assert_eq!(centres[1], 10.0);
         assert!((drift[1] - 9.9).abs() < 1e-5, "{drift:?}");
     }

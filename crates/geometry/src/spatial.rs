@@ -229,15 +229,19 @@ pub fn sort_keyed(pairs: &mut Vec<(u64, u32)>, key_bits: u32) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn sort_keyed_equals_a_full_sort() {
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
+    /// A xorshift64 stream from `seed` (keys for the sort tests).
+    fn xorshift(mut x: u64) -> impl FnMut() -> u64 {
+        move || {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
             x
-        };
+        }
+    }
+
+    #[test]
+    fn sort_keyed_equals_a_full_sort() {
+        let mut next = xorshift(0x2545_f491_4f6c_dd1du64);
         // 400 000 items: four chunks of the counting and placing passes.
         for (n, bits) in [(10usize, 63u32), (5000, 63), (100_000, 63), (100_000, 30), (70_000, 12), (400_000, 40)] {
             // Keys clustered in a few top buckets (like hair in its box), with repeats.
@@ -260,13 +264,7 @@ mod tests {
 
     #[test]
     fn radix_buckets_equal_a_full_sort() {
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut next = xorshift(0x9e37_79b9_7f4a_7c15u64);
         // Codes of `code_bits` above a 32-bit index (the label index's keys), clustered and
         // repeated; the bucket takes the top 10 code bits. Radix bits of 0 to 25: no pass, one
         // short pass, two and three passes (the last short, an odd count).

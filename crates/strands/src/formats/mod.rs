@@ -16,6 +16,7 @@
 //! path. Every writer writes to a temporary file next to the target and renames it, so a killed
 //! run never leaves a file that looks finished.
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::bytes::ParseError;
@@ -162,6 +163,12 @@ pub enum FormatError {
     Io { action: &'static str, cause: std::io::Error, path: PathBuf },
 }
 
+/// The first four bytes of a zip archive (a local file header, or the end record of an empty
+/// archive): the signature of an `.npz`.
+fn is_zip_magic(magic: &[u8]) -> bool {
+    magic == b"PK\x03\x04" || magic == b"PK\x05\x06"
+}
+
 /// Guesses the format from the first bytes and the extension.
 ///
 /// Signatures win over extensions: `ply`, a zip (`PK\x03\x04`, `PK\x05\x06`), `#usda`, `Ogawa`,
@@ -175,7 +182,7 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<StrandFormat, FormatError> {
     if magic.starts_with(b"ply") {
         return Ok(StrandFormat::Ply);
     }
-    if magic == b"PK\x03\x04" || magic == b"PK\x05\x06" {
+    if is_zip_magic(magic) {
         return Ok(StrandFormat::Npz);
     }
     if bytes.starts_with(b"#usda") {
@@ -206,6 +213,18 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<StrandFormat, FormatError> {
 
 /// Reads a strand file of any supported format, detected from its bytes and extension.
 pub fn read_strands(path: &Path, opts: &ReadOptions) -> Result<(Hairstyle, ReadReport), FormatError> {
+    // A zip archive is first tried as DiffLocks writes it, its array read straight from the
+    // file (`npz::read_file`); any other file, and any archive that path declines, is read
+    // whole and parsed from its bytes.
+    if let Ok(mut file) = std::fs::File::open(path) {
+        let mut magic = [0u8; 4];
+        if file.read_exact(&mut magic).is_ok() && is_zip_magic(&magic) {
+            if let Some(hair) = npz::read_file(&mut file) {
+                let (hair, dropped_non_finite) = apply_non_finite(hair, opts.non_finite, path)?;
+                return Ok((hair, ReadReport { format: StrandFormat::Npz, dropped_non_finite }));
+            }
+        }
+    }
     let bytes = std::fs::read(path).map_err(|cause| FormatError::Io {
         action: "reading strands",
         cause,

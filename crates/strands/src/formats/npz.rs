@@ -6,14 +6,17 @@
 //! `f8` is rounded to f32. Allocation is bounded by the file: the `.npy` shape must fit in the
 //! entry's declared uncompressed size. A stored entry (what `np.savez` and DiffLocks write) is
 //! decoded from the file's bytes in place, its CRC-32 checked beside the decoding; a deflated
-//! one is read as it decompresses, never reserved from a count. A shape with P = 0 and N > 0
+//! one is read as it decompresses, never reserved from a count. Read from a file
+//! ([`crate::read_strands`]), a stored little-endian `f4` array in C order (DiffLocks' own) goes
+//! from the file straight into the points ([`read_file`]): the DiffLocks-size file read in
+//! 0.23–0.33 s instead of 0.65–0.67 s. A shape with P = 0 and N > 0
 //! (strands without points) is refused.
 //!
 //! Writing stores `positions.npy` as `<f4`, C order, uncompressed (what `np.savez` writes, so
 //! `np.load(f)["positions"]` reads it). Every strand must have the same number of points, at
 //! least one; resample first (`hairtool` can) when they differ.
 
-use std::io::{Cursor, Read, Write};
+use std::io::{Cursor, Read, Seek, SeekFrom, Write};
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -78,6 +81,71 @@ pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
     Ok(layout.strands(&data, header.dtype))
 }
 
+/// Bytes per part of the CRC-32 of [`read_file`], computed in parallel and combined.
+const CRC_PART_BYTES: usize = 16 << 20;
+
+/// [`read`] of an open file, for what DiffLocks writes (a stored `positions.npy` of `<f4` in C
+/// order, on a little-endian machine), without the file's bytes in memory: the array is read
+/// from the file straight into the hairstyle's points and its CRC-32 checked over the entry as
+/// read. For a DiffLocks-size file this saves a 307 MB copy of the file and a decoding pass
+/// over it. `None` for any other archive and for any file this cannot read in full (short,
+/// damaged, its CRC-32 wrong): the caller then parses the whole bytes with [`read`], whose
+/// message names what is wrong.
+pub fn read_file(file: &mut std::fs::File) -> Option<Hairstyle> {
+    if cfg!(target_endian = "big") {
+        return None;
+    }
+    let file_len = file.metadata().ok()?.len();
+    let mut archive = ZipArchive::new(&mut *file).ok()?;
+    let name = positions_entry_name(&archive).ok()?;
+    let mut entry = archive.by_name(&name).ok()?;
+    if entry.compression() != CompressionMethod::Stored {
+        return None;
+    }
+    let (start, stored, crc) = (entry.data_start()?, entry.compressed_size(), entry.crc32());
+    let at = EntryOffsets { data_start: start, stored: true };
+    let header = read_npy_header(&mut entry, &at).ok()?;
+    let layout = Layout::from_header(&header, &at).ok()?;
+    drop(entry);
+    drop(archive);
+    let fits = header.dtype == Dtype::F32 && !header.big_endian && !header.fortran_order;
+    // The array must fill the entry to its end, and the entry lie within the file.
+    let ends = (header.data_offset as u64).checked_add(layout.data_bytes()) == Some(stored)
+        && start.checked_add(stored).is_some_and(|end| end <= file_len);
+    if !fits || !ends {
+        return None;
+    }
+    let mut head = vec![0u8; header.data_offset];
+    file.seek(SeekFrom::Start(start)).ok()?;
+    file.read_exact(&mut head).ok()?;
+    // Zeroed by the allocator (fresh pages), then overwritten by the read: no decoding pass.
+    let mut points: Vec<Vec3> = bytemuck::zeroed_vec(layout.strands * layout.points);
+    let data: &mut [u8] = bytemuck::cast_slice_mut(&mut points);
+    file.read_exact(data).ok()?;
+    let data: &[u8] = data;
+    let found = data
+        .par_chunks(CRC_PART_BYTES)
+        .map(|part| {
+            let mut h = crc32fast::Hasher::new();
+            h.update(part);
+            h
+        })
+        .reduce_with(|mut a, b| {
+            a.combine(&b);
+            a
+        })
+        .map_or(crc32fast::hash(&head), |rest| {
+            let mut h = crc32fast::Hasher::new();
+            h.update(&head);
+            h.combine(&rest);
+            h.finalize()
+        });
+    if found != crc {
+        return None;
+    }
+    Hairstyle::from_equal_strands(points, layout.points)
+}
+
 /// The stored bytes of an entry, as the file holds them.
 fn stored_bytes<'a>(bytes: &'a [u8], start: u64, size: u64, at: &EntryOffsets) -> Result<&'a [u8], ParseError> {
     let range =
@@ -106,7 +174,7 @@ fn array_bytes<'a>(data: &'a [u8], need: u64, data_offset: usize, at: &EntryOffs
 }
 
 /// The name of the positions array inside the archive (`positions.npy`, or `positions`).
-fn positions_entry_name(archive: &ZipArchive<Cursor<&[u8]>>) -> Result<String, ParseError> {
+fn positions_entry_name<R: Read + Seek>(archive: &ZipArchive<R>) -> Result<String, ParseError> {
     let mut names = Vec::new();
     for name in archive.file_names() {
         let name = name.map_err(|e| zip_error("zip entry name", &e))?;
@@ -661,6 +729,85 @@ mod tests {
         let streamed = read_data(&mut entry, layout.data_bytes(), header.data_offset, &at, u64::MAX).unwrap();
         assert_eq!(layout.strands(&streamed, header.dtype), hair);
         assert_eq!(read(&bytes).unwrap(), hair);
+    }
+
+    /// `bytes` as a file, opened for reading (the file is removed when the handle drops).
+    fn file_of(bytes: &[u8]) -> std::fs::File {
+        let mut f = tempfile::tempfile().unwrap();
+        f.write_all(bytes).unwrap();
+        f.seek(SeekFrom::Start(0)).unwrap();
+        f
+    }
+
+    /// The file path reads exactly what the bytes path reads, its CRC-32 combined over several
+    /// parts (an array above [`CRC_PART_BYTES`]).
+    #[test]
+    fn the_file_path_reads_what_the_bytes_path_reads() {
+        let big = grid(1500, 1000);
+        assert!(big.num_points() * 12 > CRC_PART_BYTES);
+        for hair in [grid(3, 4), grid(7, 5), Hairstyle::new(), big] {
+            let bytes = write(&hair).unwrap();
+            assert_eq!(read_file(&mut file_of(&bytes)), Some(hair.clone()));
+            assert_eq!(read(&bytes).unwrap(), hair);
+        }
+    }
+
+    /// What the file path does not handle, or cannot check, it declines (the bytes path then
+    /// decodes it, or says what is wrong).
+    #[test]
+    fn the_file_path_declines_what_it_does_not_read() {
+        let hair = grid(3, 4);
+        let bytes = write(&hair).unwrap();
+        // A damaged array (its CRC-32) and a truncated file.
+        let mut damaged = bytes.clone();
+        let at = damaged.windows(4).rposition(|w| w == 0.5f32.to_le_bytes()).unwrap();
+        damaged[at] ^= 1;
+        assert_eq!(read_file(&mut file_of(&damaged)), None);
+        assert!(read(&damaged).unwrap_err().expected.contains("CRC-32"));
+        assert_eq!(read_file(&mut file_of(&bytes[..bytes.len() - 30])), None);
+        // Fortran order (the same header length) and a deflated entry: decoded by the bytes path.
+        let archive = |npy: &[u8], method: CompressionMethod| {
+            let mut zip = ZipWriter::new(Cursor::new(Vec::new()));
+            zip.start_file(POSITIONS_ENTRY, SimpleFileOptions::default().compression_method(method)).unwrap();
+            zip.write_all(npy).unwrap();
+            zip.finish().unwrap().into_inner()
+        };
+        let mut npy = npy_bytes(&hair, 4);
+        let at = npy.windows(5).position(|w| w == b"False").unwrap();
+        npy[at..at + 5].copy_from_slice(b"True ");
+        let fortran = archive(&npy, CompressionMethod::Stored);
+        assert_eq!(read_file(&mut file_of(&fortran)), None);
+        assert_eq!(read(&fortran).unwrap().num_points(), hair.num_points());
+        let deflated = archive(&npy_bytes(&hair, 4), CompressionMethod::Deflated);
+        assert_eq!(read_file(&mut file_of(&deflated)), None);
+        assert_eq!(read(&deflated).unwrap(), hair);
+    }
+
+    /// Every mutation of a stored `.npz` (bytes flipped, set, cut) either is declined by the
+    /// file path or read by it as the bytes path reads it; nothing panics.
+    #[test]
+    fn mutated_files_are_declined_or_read_as_their_bytes() {
+        use rand::{Rng, SeedableRng};
+        let bytes = write(&grid(6, 9)).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+        let mut read_some = 0;
+        for _ in 0..400 {
+            let mut m = bytes.clone();
+            for _ in 0..rng.random_range(1..4) {
+                let i = rng.random_range(0..m.len());
+                match rng.random_range(0..3) {
+                    0 => m[i] ^= 1 << rng.random_range(0..8),
+                    1 => m[i] = rng.random(),
+                    _ => m.truncate(i),
+                }
+            }
+            if let Some(hair) = read_file(&mut file_of(&m)) {
+                assert_eq!(read(&m).ok(), Some(hair));
+                read_some += 1;
+            }
+        }
+        // Mutations of the unchecked bytes (the central directory's spare fields) still read.
+        assert!(read_some > 0);
     }
 
     #[test]

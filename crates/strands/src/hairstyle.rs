@@ -124,6 +124,18 @@ impl Hairstyle {
         Some(Self { points, offsets })
     }
 
+    /// [`Self::retain_strands`] with `keep` asked of every strand in parallel first (a pass
+    /// over a DiffLocks-size hairstyle's 25.6 M points otherwise runs on one core); the strands
+    /// then move as there, and not at all when every one is kept.
+    pub fn par_retain_strands(&mut self, keep: impl Fn(usize, &[Vec3]) -> bool + Sync) {
+        use rayon::prelude::*;
+        let this = &*self;
+        let kept: Vec<bool> = (0..this.num_strands()).into_par_iter().map(|i| keep(i, this.strand(i))).collect();
+        if !kept.iter().all(|&k| k) {
+            self.retain_strands(|i, _| kept[i]);
+        }
+    }
+
     /// Keeps the strands for which `keep(index, strand)` is true, in place: points move only
     /// behind a dropped strand, so keeping every strand copies nothing (a DiffLocks-size
     /// hairstyle is 307 MB of points).
@@ -207,6 +219,12 @@ mod tests {
             proptest::prop_assert_eq!(&h, &expect);
             // Every strand offered once, in order, as it was.
             proptest::prop_assert_eq!(seen, strands.iter().enumerate().map(|(i, s)| (i, s.0)).collect::<Vec<_>>());
+            // The parallel variant keeps the same strands.
+            let mut p = Hairstyle::from_strands(strands.iter().enumerate().map(|(i, &(n, _))| {
+                (0..n).map(|k| Vec3::new(i as f32, k as f32, 0.0)).collect::<Vec<_>>()
+            }));
+            p.par_retain_strands(|i, s| s.len() == strands[i].0 && strands[i].1);
+            proptest::prop_assert_eq!(&p, &expect);
         }
     }
 

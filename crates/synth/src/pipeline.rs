@@ -11,6 +11,7 @@ use hairtool_geometry::Mesh;
 use hairtool_strands::tags::style_tags;
 use hairtool_strands::Hairstyle;
 use rand::SeedableRng;
+use rayon::prelude::*;
 
 use crate::config::SynthConfig;
 use crate::densify::{densify, DensePoints};
@@ -77,23 +78,43 @@ pub struct Cleaning {
     pub strands_kept: usize,
 }
 
-/// Drops strands with fewer than 2 points, non-finite points or zero length.
+/// Why [`clean`] drops a strand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fault {
+    TooShort,
+    NonFinite,
+    ZeroLength,
+}
+
+/// The fault of a strand, if any (the first that applies, in [`Cleaning`]'s order).
+fn fault(s: &[Vec3]) -> Option<Fault> {
+    if s.len() < 2 {
+        Some(Fault::TooShort)
+    } else if s.iter().any(|p| !p.is_finite()) {
+        Some(Fault::NonFinite)
+    } else if s.windows(2).all(|w| w[0] == w[1]) {
+        Some(Fault::ZeroLength)
+    } else {
+        None
+    }
+}
+
+/// Drops strands with fewer than 2 points, non-finite points or zero length (every strand
+/// judged in parallel, then the faults counted).
 pub fn clean(hair: &mut Hairstyle) -> Cleaning {
     let mut c = Cleaning { strands_in: hair.num_strands(), ..Cleaning::default() };
-    hair.retain_strands(|_, s| {
-        if s.len() < 2 {
-            c.too_short += 1;
-            false
-        } else if s.iter().any(|p| !p.is_finite()) {
-            c.non_finite += 1;
-            false
-        } else if s.windows(2).all(|w| w[0] == w[1]) {
-            c.zero_length += 1;
-            false
-        } else {
-            true
+    let this = &*hair;
+    let faults: Vec<Option<Fault>> = (0..this.num_strands()).into_par_iter().map(|i| fault(this.strand(i))).collect();
+    for f in faults.iter().flatten() {
+        match f {
+            Fault::TooShort => c.too_short += 1,
+            Fault::NonFinite => c.non_finite += 1,
+            Fault::ZeroLength => c.zero_length += 1,
         }
-    });
+    }
+    if faults.iter().any(Option::is_some) {
+        hair.retain_strands(|i, _| faults[i].is_none());
+    }
     c.strands_kept = hair.num_strands();
     c
 }
@@ -393,4 +414,32 @@ pub fn synthesize_with(
         mesh_vertices: surface.vertices.iter().map(|p| p.to_array()).collect(),
         mesh_faces: surface.faces,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cleaning_counts_each_fault_and_keeps_the_rest_in_order() {
+        let p = |x: f32| Vec3::new(x, 1.0, 0.0);
+        let strands = vec![
+            vec![p(0.0), p(0.1)],
+            vec![p(0.0)],
+            vec![p(0.0), Vec3::new(f32::NAN, 0.0, 0.0)],
+            vec![],
+            vec![p(0.2), p(0.2), p(0.2)],
+            vec![p(0.3), p(0.3), p(0.4)],
+            // Too short wins over non-finite, as the order of `Cleaning` says.
+            vec![Vec3::splat(f32::INFINITY)],
+        ];
+        let mut hair = Hairstyle::from_strands(strands.iter().cloned());
+        let c = clean(&mut hair);
+        assert_eq!((c.strands_in, c.too_short, c.non_finite, c.zero_length, c.strands_kept), (7, 3, 1, 1, 2));
+        assert_eq!(hair, Hairstyle::from_strands([strands[0].clone(), strands[5].clone()]));
+        // Nothing to drop: nothing moves.
+        let before = hair.clone();
+        assert_eq!(clean(&mut hair).strands_kept, 2);
+        assert_eq!(hair, before);
+    }
 }

@@ -286,7 +286,7 @@ fn apply_non_finite(
         }
         NonFinitePolicy::Drop => {
             let before = hair.num_strands();
-            hair.retain_strands(|_, s| bad(s).is_none());
+            hair.par_retain_strands(|_, s| bad(s).is_none());
             let dropped = before - hair.num_strands();
             Ok((hair, dropped))
         }

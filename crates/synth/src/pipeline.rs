@@ -423,7 +423,7 @@ mod tests {
     #[test]
     fn cleaning_counts_each_fault_and_keeps_the_rest_in_order() {
         let p = |x: f32| Vec3::new(x, 1.0, 0.0);
-        let strands = vec![
+        let strands = [
             vec![p(0.0), p(0.1)],
             vec![p(0.0)],
             vec![p(0.0), Vec3::new(f32::NAN, 0.0, 0.0)],

@@ -153,3 +153,29 @@ fn written_files_read_back_through_the_filesystem() {
         assert_bit_identical(&hair, &back, name);
     }
 }
+
+/// A strand file given as a pipe (e.g. `<(cat h.npz)`) reads as the file does: the reader
+/// looks for the `.npz` file path only on regular files, whose bytes it can read twice.
+#[cfg(unix)]
+#[test]
+fn a_pipe_reads_as_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let hair =
+        Hairstyle::from_strands((0..5).map(|i| vec![Vec3::new(i as f32, 0.0, 1.0), Vec3::new(i as f32, 1.0, 2.0)]));
+    for name in ["h.npz", "h.data"] {
+        let file = dir.path().join(name);
+        write_strands(&file, &hair, &WriteOptions::default()).unwrap();
+        let fifo = dir.path().join(format!("pipe-{name}"));
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        let bytes = std::fs::read(&file).unwrap();
+        let writer = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::write(fifo, bytes).unwrap())
+        };
+        let (from_file, _) = hairtool_strands::read_strands(&file, &ReadOptions::default()).unwrap();
+        let (from_pipe, _) = hairtool_strands::read_strands(&fifo, &ReadOptions::default()).unwrap();
+        writer.join().unwrap();
+        assert_eq!(from_pipe, from_file, "{name}");
+        assert_eq!(from_file, hair, "{name}");
+    }
+}

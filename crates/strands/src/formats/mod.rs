@@ -215,8 +215,10 @@ pub fn detect(bytes: &[u8], path: &Path) -> Result<StrandFormat, FormatError> {
 pub fn read_strands(path: &Path, opts: &ReadOptions) -> Result<(Hairstyle, ReadReport), FormatError> {
     // A zip archive is first tried as DiffLocks writes it, its array read straight from the
     // file (`npz::read_file`); any other file, and any archive that path declines, is read
-    // whole and parsed from its bytes.
-    if let Ok(mut file) = std::fs::File::open(path) {
+    // whole and parsed from its bytes. Only regular files, asked before opening: a pipe's
+    // writer, once met by an open or a read, would be gone for the second read.
+    let regular = std::fs::metadata(path).is_ok_and(|m| m.is_file());
+    if let Some(mut file) = regular.then(|| std::fs::File::open(path).ok()).flatten() {
         let mut magic = [0u8; 4];
         if file.read_exact(&mut magic).is_ok() && is_zip_magic(&magic) {
             if let Some(hair) = npz::read_file(&mut file) {

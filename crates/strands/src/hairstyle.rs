@@ -126,14 +126,12 @@ impl Hairstyle {
 
     /// [`Self::retain_strands`] with `keep` asked of every strand in parallel first (a pass
     /// over a DiffLocks-size hairstyle's 25.6 M points otherwise runs on one core); the strands
-    /// then move as there, and not at all when every one is kept.
+    /// then move as there.
     pub fn par_retain_strands(&mut self, keep: impl Fn(usize, &[Vec3]) -> bool + Sync) {
         use rayon::prelude::*;
         let this = &*self;
         let kept: Vec<bool> = (0..this.num_strands()).into_par_iter().map(|i| keep(i, this.strand(i))).collect();
-        if !kept.iter().all(|&k| k) {
-            self.retain_strands(|i, _| kept[i]);
-        }
+        self.retain_strands(|i, _| kept[i]);
     }
 
     /// Keeps the strands for which `keep(index, strand)` is true, in place: points move only

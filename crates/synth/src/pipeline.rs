@@ -112,9 +112,7 @@ pub fn clean(hair: &mut Hairstyle) -> Cleaning {
             Fault::ZeroLength => c.zero_length += 1,
         }
     }
-    if faults.iter().any(Option::is_some) {
-        hair.retain_strands(|i, _| faults[i].is_none());
-    }
+    hair.retain_strands(|i, _| faults[i].is_none());
     c.strands_kept = hair.num_strands();
     c
 }

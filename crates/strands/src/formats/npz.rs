@@ -20,6 +20,7 @@ use std::io::{Cursor, Read, Seek, SeekFrom, Write};
 
 use glam::Vec3;
 use rayon::prelude::*;
+use zip::read::ZipFile;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, ZipArchive, ZipWriter};
 
@@ -36,29 +37,10 @@ const MAX_HEADER_BYTES: usize = 1 << 20;
 /// Parses a DiffLocks `.npz` (the `positions` array).
 pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
     let mut archive = ZipArchive::new(Cursor::new(bytes)).map_err(|e| zip_error("zip archive", &e))?;
-    let name = positions_entry_name(&archive)?;
-    let mut entry = archive.by_name(&name).map_err(|e| zip_error("positions entry", &e))?;
-    let at = EntryOffsets {
-        data_start: entry.data_start().unwrap_or(0),
-        stored: entry.compression() == CompressionMethod::Stored,
-    };
-    let declared = entry.size();
+    let Positions { mut entry, at, header, layout } = open_positions(&mut archive)?;
     let (crc, stored_size) = (entry.crc32(), entry.compressed_size());
-    let stored_start = entry.data_start().filter(|_| at.stored);
-    let header = read_npy_header(&mut entry, &at)?;
-    let layout = Layout::from_header(&header, &at)?;
     let need = layout.data_bytes();
-    if need > declared.saturating_sub(header.data_offset as u64) {
-        return Err(at.error(
-            header.data_offset,
-            "positions.npy shape",
-            format!(
-                "a shape whose {need} data bytes fit in the entry's uncompressed size of {declared} bytes, found {:?}",
-                header.shape
-            ),
-        ));
-    }
-    if let Some(start) = stored_start {
+    if let Some(start) = entry.data_start().filter(|_| at.stored) {
         // The bytes in place: no copy of the array (307 MB for a DiffLocks-size file), the
         // CRC-32 checked beside the decoding.
         let entry = stored_bytes(bytes, start, stored_size, &at)?;
@@ -81,6 +63,40 @@ pub fn read(bytes: &[u8]) -> Result<Hairstyle, ParseError> {
     Ok(layout.strands(&data, header.dtype))
 }
 
+/// The positions entry of an archive, opened, with its `.npy` header and array layout.
+struct Positions<'a, R: Read> {
+    /// Positioned after the header.
+    entry: ZipFile<'a, R>,
+    at: EntryOffsets,
+    header: NpyHeader,
+    layout: Layout,
+}
+
+/// Opens the positions entry and reads its header; the array must fit in the entry's declared
+/// uncompressed size.
+fn open_positions<R: Read + Seek>(archive: &mut ZipArchive<R>) -> Result<Positions<'_, R>, ParseError> {
+    let name = positions_entry_name(archive)?;
+    let mut entry = archive.by_name(&name).map_err(|e| zip_error("positions entry", &e))?;
+    let at = EntryOffsets {
+        data_start: entry.data_start().unwrap_or(0),
+        stored: entry.compression() == CompressionMethod::Stored,
+    };
+    let header = read_npy_header(&mut entry, &at)?;
+    let layout = Layout::from_header(&header, &at)?;
+    let (need, declared) = (layout.data_bytes(), entry.size());
+    if need > declared.saturating_sub(header.data_offset as u64) {
+        return Err(at.error(
+            header.data_offset,
+            "positions.npy shape",
+            format!(
+                "a shape whose {need} data bytes fit in the entry's uncompressed size of {declared} bytes, found {:?}",
+                header.shape
+            ),
+        ));
+    }
+    Ok(Positions { entry, at, header, layout })
+}
+
 /// Bytes per part of the CRC-32 of [`read_file`], computed in parallel and combined.
 const CRC_PART_BYTES: usize = 16 << 20;
 
@@ -97,18 +113,11 @@ pub fn read_file(file: &mut std::fs::File) -> Option<Hairstyle> {
     }
     let file_len = file.metadata().ok()?.len();
     let mut archive = ZipArchive::new(&mut *file).ok()?;
-    let name = positions_entry_name(&archive).ok()?;
-    let mut entry = archive.by_name(&name).ok()?;
-    if entry.compression() != CompressionMethod::Stored {
-        return None;
-    }
+    let Positions { entry, at, header, layout } = open_positions(&mut archive).ok()?;
     let (start, stored, crc) = (entry.data_start()?, entry.compressed_size(), entry.crc32());
-    let at = EntryOffsets { data_start: start, stored: true };
-    let header = read_npy_header(&mut entry, &at).ok()?;
-    let layout = Layout::from_header(&header, &at).ok()?;
     drop(entry);
     drop(archive);
-    let fits = header.dtype == Dtype::F32 && !header.big_endian && !header.fortran_order;
+    let fits = at.stored && header.dtype == Dtype::F32 && !header.big_endian && !header.fortran_order;
     // The array must fill the entry to its end, and the entry lie within the file.
     let ends = (header.data_offset as u64).checked_add(layout.data_bytes()) == Some(stored)
         && start.checked_add(stored).is_some_and(|end| end <= file_len);
@@ -122,25 +131,20 @@ pub fn read_file(file: &mut std::fs::File) -> Option<Hairstyle> {
     let mut points: Vec<Vec3> = bytemuck::zeroed_vec(layout.strands * layout.points);
     let data: &mut [u8] = bytemuck::cast_slice_mut(&mut points);
     file.read_exact(data).ok()?;
-    let data: &[u8] = data;
-    let found = data
-        .par_chunks(CRC_PART_BYTES)
-        .map(|part| {
-            let mut h = crc32fast::Hasher::new();
-            h.update(part);
-            h
-        })
-        .reduce_with(|mut a, b| {
-            a.combine(&b);
-            a
-        })
-        .map_or(crc32fast::hash(&head), |rest| {
-            let mut h = crc32fast::Hasher::new();
-            h.update(&head);
-            h.combine(&rest);
-            h.finalize()
-        });
-    if found != crc {
+    let mut found = crc32fast::Hasher::new();
+    found.update(&head);
+    let hash = |part: &[u8]| {
+        let mut h = crc32fast::Hasher::new();
+        h.update(part);
+        h
+    };
+    if let Some(rest) = data.par_chunks(CRC_PART_BYTES).map(hash).reduce_with(|mut a, b| {
+        a.combine(&b);
+        a
+    }) {
+        found.combine(&rest);
+    }
+    if found.finalize() != crc {
         return None;
     }
     Hairstyle::from_equal_strands(points, layout.points)

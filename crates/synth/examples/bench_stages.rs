@@ -38,11 +38,9 @@ fn least<T>(runs: usize, f: impl Fn() -> T) -> (T, f64) {
     (out.expect("at least one run"), best)
 }
 
-/// FNV-1a over the bits of every row.
+/// The project's FNV-1a over the little-endian bytes of every row.
 fn fnv(rows: &[[f32; 7]]) -> u64 {
-    rows.iter()
-        .flatten()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3))
+    hairtool_dataset::manifest::fnv1a(&rows.iter().flatten().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())
 }
 
 fn main() -> anyhow::Result<()> {

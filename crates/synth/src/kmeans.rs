@@ -135,18 +135,23 @@ impl CentreSums {
             if old != u32::MAX {
                 changed[old as usize] = true;
                 self.counts[old as usize] -= 1;
-                for (acc, v) in self.sums[old as usize * dim..][..dim].iter_mut().zip(x) {
-                    *acc -= fixed(*v, self.scale);
-                }
+                self.add(old as usize, x, -1);
             }
             changed[s.label as usize] = true;
             self.counts[s.label as usize] += 1;
-            for (acc, v) in self.sums[s.label as usize * dim..][..dim].iter_mut().zip(x) {
-                *acc += fixed(*v, self.scale);
-            }
+            self.add(s.label as usize, x, 1);
             self.summed[i] = s.label;
         }
         changed
+    }
+
+    /// Adds `sign` (±1) times row `x`, in fixed point, to cluster `j`'s sum.
+    #[inline]
+    fn add(&mut self, j: usize, x: &[f32], sign: i64) {
+        let dim = x.len();
+        for (acc, v) in self.sums[j * dim..][..dim].iter_mut().zip(x) {
+            *acc += sign * fixed(*v, self.scale);
+        }
     }
 }
 

@@ -76,8 +76,24 @@ pub fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
 /// lanes and reduction order per row, so every value is the one computed alone. The rows'
 /// chains of dependent additions interleave, which is what makes four at once faster: one
 /// distance is bound by the latency of its accumulators, not by the width of the vector unit.
+/// On a CPU with AVX the lanes are one 8-wide register per row ([`squared_distances_avx`]):
+/// the compiler, left to itself, vectorised across the rows instead (element inserts and
+/// 4-wide sums), which made the k-means' assignments 0.3 s slower on a DiffLocks-size
+/// hairstyle.
 #[inline(always)]
 fn squared_distances<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX, checked just above.
+        return unsafe { squared_distances_avx(a, rows) };
+    }
+    squared_distances_portable(a, rows)
+}
+
+/// [`squared_distances`] in plain Rust: lane `l` of the 8 accumulators sums the products of
+/// the elements `l, l + 8, …`; the tail beyond a multiple of 8 in order; then a fixed tree.
+#[inline(always)]
+fn squared_distances_portable<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
     let rows = rows.map(|r| &r[..a.len()]);
     let full = a.len() / 8 * 8;
     let mut acc = [[0f32; 8]; N];
@@ -90,15 +106,75 @@ fn squared_distances<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
             }
         }
     }
-    std::array::from_fn(|r| {
-        let mut tail = 0f32;
-        for (x, y) in a[full..].iter().zip(&rows[r][full..]) {
-            let d = x - y;
-            tail += d * d;
+    std::array::from_fn(|r| reduce(&acc[r], &a[full..], &rows[r][full..]))
+}
+
+/// [`squared_distances_portable`] on AVX registers: the same lanes, a multiply then an add
+/// (no fused multiply-add), so the same values bit for bit.
+///
+/// # Safety
+///
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn squared_distances_avx<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
+    use std::arch::x86_64::{
+        _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps, _mm256_sub_ps,
+    };
+    let rows = rows.map(|r| &r[..a.len()]);
+    let full = a.len() / 8 * 8;
+    let mut acc = [_mm256_setzero_ps(); N];
+    for k in (0..full).step_by(8) {
+        // SAFETY: `k + 8 <= full <= a.len()`, and every row is `a.len()` long (sliced above).
+        let x = unsafe { _mm256_loadu_ps(a[k..k + 8].as_ptr()) };
+        for (acc, row) in acc.iter_mut().zip(&rows) {
+            // SAFETY: as for `x`.
+            let d = _mm256_sub_ps(x, unsafe { _mm256_loadu_ps(row[k..k + 8].as_ptr()) });
+            *acc = _mm256_add_ps(*acc, _mm256_mul_ps(d, d));
         }
-        let c = &acc[r];
-        (((c[0] + c[4]) + (c[2] + c[6])) + ((c[1] + c[5]) + (c[3] + c[7]))) + tail
+    }
+    std::array::from_fn(|r| {
+        let mut lanes = [0f32; 8];
+        // SAFETY: `lanes` holds 8 floats.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r]) };
+        reduce(&lanes, &a[full..], &rows[r][full..])
     })
+}
+
+/// The 8 lane sums of a distance and its tail (`a`, `b`: the elements past the last full
+/// lane), in the fixed order of [`squared_distance`].
+#[inline(always)]
+fn reduce(c: &[f32; 8], a: &[f32], b: &[f32]) -> f32 {
+    let mut tail = 0f32;
+    for (x, y) in a.iter().zip(b) {
+        let d = x - y;
+        tail += d * d;
+    }
+    (((c[0] + c[4]) + (c[2] + c[6])) + ((c[1] + c[5]) + (c[3] + c[7]))) + tail
+}
+
+/// Lowers each group bound `lo` by its group's drift `by` (to zero at least) and returns the
+/// smallest, in the same pass: 8 independent minima and the tail's (a chain of `f32::min`
+/// over 26 groups was a dependency chain the compiler does not reorder). The minimum is the
+/// same in any order.
+#[inline(always)]
+fn shrink(lo: &mut [f32], by: &[f32]) -> f32 {
+    let mut m = [f32::INFINITY; 8];
+    let mut lc = lo.chunks_exact_mut(8);
+    let mut bc = by.chunks_exact(8);
+    for (l, b) in (&mut lc).zip(&mut bc) {
+        for i in 0..8 {
+            let v = (l[i] - b[i]).max(0.0);
+            l[i] = v;
+            m[i] = if v < m[i] { v } else { m[i] };
+        }
+    }
+    let mut r = f32::INFINITY;
+    for (l, b) in lc.into_remainder().iter_mut().zip(bc.remainder()) {
+        *l = (*l - b).max(0.0);
+        r = if *l < r { *l } else { r };
+    }
+    m.iter().fold(r, |a, &b| if b < a { b } else { a })
 }
 
 /// The centre sums, kept from one update to the next: per cluster the sum of its members' rows
@@ -380,25 +456,31 @@ fn first_bounds(centres: &[f32], dim: usize, groups: &Groups, states: Vec<PointS
     Bounds { t, states, lower }
 }
 
+/// How far the last update moved every centre, and the largest of each group's.
+struct Drift {
+    centre: Vec<f32>,
+    group: Vec<f32>,
+}
+
 /// The exact assignment (nearest centre, first index on ties) of every point, measuring only
-/// what the bounds cannot exclude (see the module docs), with the bounds refreshed. Returns
-/// how many labels changed.
-fn assign(data: &[f32], dim: usize, centres: &[f32], groups: &Groups, b: &mut Bounds) -> usize {
+/// what the bounds cannot exclude (see the module docs). The bounds are first moved by the
+/// last update's `drift` in the same pass, then refreshed. Returns how many labels changed.
+fn assign(data: &[f32], dim: usize, centres: &[f32], groups: &Groups, b: &mut Bounds, drift: &Drift) -> usize {
     let t = b.t;
     b.states
         .par_chunks_mut(ASSIGN_CHUNK)
         .zip(b.lower.par_chunks_mut(t * ASSIGN_CHUNK))
         .zip(data.par_chunks(dim * ASSIGN_CHUNK))
-        .map(|((states, lower), x)| assign_chunk(x, dim, centres, groups, states, lower, t))
+        .map(|((states, lower), x)| assign_chunk(x, dim, centres, groups, states, lower, drift))
         .sum()
 }
 
 /// Points per task of [`assign`].
 const ASSIGN_CHUNK: usize = 256;
 
-/// [`assign`] of the points `x` (rows of `dim`), their states and bounds (`t` per point).
-/// Compiled also for AVX2, chosen at run time: the distances are the same sums of the same
-/// products in the same order (no fused multiply-add), twice as wide.
+/// [`assign`] of the points `x` (rows of `dim`), their states and bounds (one per group of
+/// `drift`). Compiled also for AVX2, chosen at run time (the distances are the same either
+/// way, see [`squared_distances`]).
 #[multiversion(targets("x86_64+avx2+fma"))]
 fn assign_chunk(
     x: &[f32],
@@ -407,13 +489,15 @@ fn assign_chunk(
     groups: &Groups,
     states: &mut [PointState],
     lower: &mut [f32],
-    t: usize,
+    drift: &Drift,
 ) -> usize {
+    let t = drift.group.len();
     // Per group: (smallest d², its centre, second smallest d²); centre u32::MAX when skipped.
     let mut scan = vec![(0f32, 0u32, 0f32); t];
     let mut changed = 0;
     for ((st, lo), x) in states.iter_mut().zip(lower.chunks_mut(t)).zip(x.chunks_exact(dim)) {
-        let global = lo.iter().fold(f32::INFINITY, |m, &l| m.min(l)) * (1.0 - MARGIN);
+        st.upper += drift.centre[st.label as usize];
+        let global = shrink(lo, &drift.group) * (1.0 - MARGIN);
         if st.upper < global {
             continue;
         }
@@ -617,23 +701,17 @@ pub fn kmeans_with(data: &[f32], dim: usize, k: usize, max_iter: usize, seed: u6
     let mut sums = CentreSums::new(data, dim, k);
     for _ in 0..max_iter {
         reseed_empty(data, dim, &centres, &mut bounds);
-        let drift = update_centres(data, dim, &mut centres, &bounds.states, &mut sse, &mut sums, objective);
+        let centre = update_centres(data, dim, &mut centres, &bounds.states, &mut sse, &mut sums, objective);
         iterations += 1;
         if objective == Objective::Track {
             objectives.push(sse.iter().sum());
         }
-        let mut group_drift = vec![0f32; t];
-        for (j, &d) in drift.iter().enumerate() {
+        let mut group = vec![0f32; t];
+        for (j, &d) in centre.iter().enumerate() {
             let g = groups.of[j] as usize;
-            group_drift[g] = group_drift[g].max(d);
+            group[g] = group[g].max(d);
         }
-        bounds.states.par_iter_mut().zip(bounds.lower.par_chunks_mut(t)).for_each(|(s, lo)| {
-            s.upper += drift[s.label as usize];
-            for (l, d) in lo.iter_mut().zip(&group_drift) {
-                *l = (*l - d).max(0.0);
-            }
-        });
-        let changed = assign(data, dim, &centres, &groups, &mut bounds);
+        let changed = assign(data, dim, &centres, &groups, &mut bounds, &Drift { centre, group });
         if changed == 0 {
             break;
         }
@@ -706,6 +784,26 @@ mod tests {
                 want.map(f32::to_bits),
                 "dim {dim}"
             );
+        }
+    }
+
+    #[test]
+    fn avx_distances_are_the_portable_ones_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            for dim in [0usize, 1, 7, 8, 9, 13, 16, 31, 96, 100] {
+                let data = random_data(5, dim, 10 + dim as u64);
+                // Values of every scale, so that the order of the sums shows.
+                let data: Vec<f32> = data.iter().enumerate().map(|(i, v)| v * 10f32.powi(i as i32 % 7 - 3)).collect();
+                let rows: [&[f32]; 4] = std::array::from_fn(|r| row(&data, dim, r + 1));
+                let a = row(&data, dim, 0);
+                // SAFETY: the CPU has AVX, checked above.
+                let avx = unsafe { squared_distances_avx(a, rows) };
+                assert_eq!(avx.map(f32::to_bits), squared_distances_portable(a, rows).map(f32::to_bits), "dim {dim}");
+                // SAFETY: as above.
+                let one = unsafe { squared_distances_avx(a, [rows[2]]) };
+                assert_eq!(one[0].to_bits(), squared_distances_portable(a, [rows[2]])[0].to_bits(), "dim {dim}");
+            }
         }
     }
 

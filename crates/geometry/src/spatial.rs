@@ -84,10 +84,20 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
     buckets: usize,
     bucket: impl Fn(&T) -> usize + Sync,
 ) -> Vec<T> {
-    bucketed_then(len, item, buckets, bucket, |b: &mut [T]| b.sort_unstable())
+    bucketed_then(len, each(item), buckets, bucket, |b: &mut [T]| b.sort_unstable())
 }
 
-/// [`sorted_by_buckets`] of `u64` keys `item(0..len)` below 2^(`high_bits` + 10) whose bits
+/// A batch filler (see [`sorted_keys_by_buckets`]) from a function of the index.
+pub fn each<T>(item: impl Fn(usize) -> T + Sync) -> impl Fn(usize, &mut [T]) + Sync {
+    move |start, out| {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = item(start + j);
+        }
+    }
+}
+
+/// [`sorted_by_buckets`] of `u64` keys below 2^(`high_bits` + 10), made by `fill(start, out)`
+/// (keys `start..start + out.len()` into `out`, at most [`FILL_BATCH`] at a time), whose bits
 /// below `low_bits` ascend with the index (an index in the low bits): [`SORT_BUCKETS`] buckets
 /// by bits `high_bits..high_bits + 10`, each then sorted by a stable radix sort on bits
 /// `low_bits..high_bits`, 10 at a time, in place of a comparison sort (the bucket's items are
@@ -98,14 +108,14 @@ pub fn sorted_by_buckets<T: Ord + Copy + Send + Sync + Default>(
 /// pass; the tests' oracle).
 pub fn sorted_keys_by_buckets(
     len: usize,
-    item: impl Fn(usize) -> u64 + Sync,
+    fill: impl Fn(usize, &mut [u64]) + Sync,
     low_bits: u32,
     high_bits: u32,
 ) -> Vec<u64> {
     assert!(low_bits <= high_bits && high_bits + 10 <= 64, "radix bits {low_bits}..{high_bits}");
     bucketed_then(
         len,
-        item,
+        fill,
         SORT_BUCKETS,
         |k| {
             debug_assert!(k >> high_bits < SORT_BUCKETS as u64, "key {k:#x} above 2^{}", high_bits + 10);
@@ -157,17 +167,24 @@ fn radix_sort_bits(keys: &mut [u64], low: u32, high: u32) {
     }
 }
 
+/// Items per call of a batch filler: 16 KB of `u64` keys, in the core's first-level cache.
+pub const FILL_BATCH: usize = 2048;
+
 /// The counting and placing passes of [`sorted_by_buckets`], then `sort_bucket` on every
-/// bucket, in parallel.
+/// bucket, in parallel. `fill(start, out)` writes items `start..start + out.len()` into `out`
+/// (at most [`FILL_BATCH`] at a time), so that a caller can make them in a tight loop.
 fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
     len: usize,
-    item: impl Fn(usize) -> T + Sync,
+    fill: impl Fn(usize, &mut [T]) + Sync,
     buckets: usize,
     bucket: impl Fn(&T) -> usize + Sync,
     sort_bucket: impl Fn(&mut [T]) + Sync,
 ) -> Vec<T> {
     if len < 1 << 12 || buckets < 2 {
-        let mut v: Vec<T> = (0..len).map(item).collect();
+        let mut v = vec![T::default(); len];
+        for (b, out) in v.chunks_mut(FILL_BATCH).enumerate() {
+            fill(b * FILL_BATCH, out);
+        }
         v.sort_unstable();
         return v;
     }
@@ -179,9 +196,11 @@ fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
         .into_par_iter()
         .map(|c| {
             let mut h = vec![0usize; buckets];
-            for i in range(c) {
-                h[bucket(&item(i))] += 1;
-            }
+            in_batches(range(c), &fill, |items| {
+                for x in items {
+                    h[bucket(x)] += 1;
+                }
+            });
             h
         })
         .collect();
@@ -199,13 +218,14 @@ fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
     }
     drop(counts);
     slots.into_par_iter().enumerate().for_each(|(c, mut slots)| {
-        let mut fill = vec![0usize; buckets];
-        for i in range(c) {
-            let x = item(i);
-            let d = bucket(&x);
-            slots[d][fill[d]] = x;
-            fill[d] += 1;
-        }
+        let mut next = vec![0usize; buckets];
+        in_batches(range(c), &fill, |items| {
+            for &x in items {
+                let d = bucket(&x);
+                slots[d][next[d]] = x;
+                next[d] += 1;
+            }
+        });
     });
     let mut groups = Vec::with_capacity(buckets);
     let mut rest = sorted.as_mut_slice();
@@ -216,6 +236,20 @@ fn bucketed_then<T: Ord + Copy + Send + Sync + Default>(
     }
     groups.into_par_iter().for_each(&sort_bucket);
     sorted
+}
+
+/// Items `range` made by `fill` a batch at a time, each batch handed to `each`.
+fn in_batches<T: Copy + Default>(
+    range: std::ops::Range<usize>,
+    fill: &impl Fn(usize, &mut [T]),
+    mut each: impl FnMut(&[T]),
+) {
+    let mut buf = vec![T::default(); FILL_BATCH.min(range.len())];
+    for start in range.clone().step_by(FILL_BATCH) {
+        let out = &mut buf[..FILL_BATCH.min(range.end - start)];
+        fill(start, out);
+        each(out);
+    }
 }
 
 /// [`sort_by_buckets`] of `(key, index)` pairs whose keys are below 2^`key_bits` (larger keys
@@ -276,14 +310,14 @@ mod tests {
             let mut by_radsort = keys.clone();
             radsort::sort(&mut by_radsort);
             assert_eq!(by_radsort, want);
-            let got = sorted_keys_by_buckets(n, |i| keys[i], 32, 32 + code_bits - 10);
+            let got = sorted_keys_by_buckets(n, each(|i| keys[i]), 32, 32 + code_bits - 10);
             assert_eq!(got, want, "{n} keys of {code_bits} code bits");
         }
         // Eight buckets, three passes of 10, 10 and 2 bits.
         let keys: Vec<u64> = (0..20_000u64).map(|i| ((next() % (1 << 25)) << 32) | i).collect();
         let mut want = keys.clone();
         want.sort_unstable();
-        let got = sorted_keys_by_buckets(keys.len(), |i| keys[i], 32, 54);
+        let got = sorted_keys_by_buckets(keys.len(), each(|i| keys[i]), 32, 54);
         assert_eq!(got, want);
     }
 

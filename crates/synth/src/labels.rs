@@ -53,7 +53,8 @@
 use std::borrow::Cow;
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, morton3, sorted_keys_by_buckets};
+use hairtool_geometry::spatial::{box_distance2, sorted_keys_by_buckets, FILL_BATCH};
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
@@ -137,12 +138,6 @@ impl Aabb {
 /// their bounding box: finer than a leaf); a code and a 32-bit index share one `u64`.
 const MORTON_BITS: u32 = 10;
 
-/// The low [`MORTON_BITS`] bits of each coordinate interleaved into a 30-bit Morton code.
-#[inline]
-fn morton30(g: [u32; 3]) -> u64 {
-    morton3(g.map(|v| u64::from(v & ((1 << MORTON_BITS) - 1))))
-}
-
 /// The scale of the Morton coordinates over the box `[lo, hi]`: `(p − lo) · scale` spans
 /// `[0, 2^MORTON_BITS − 1]`.
 fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
@@ -150,19 +145,63 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
     std::array::from_fn(|a| max / (hi[a] - lo[a]).max(1e-20))
 }
 
-/// The items `item(0..len)` — a point and its id — sorted along the Morton
-/// curve of their points, Morton coordinates `(p − lo) · scale` ([`morton_scale`]; equal codes
-/// in id order), as keys `code << 32 | id` (a counting pass on the top 10 bits, then a radix
-/// sort of every bucket on the code bits below them, in parallel).
-fn morton_order(len: usize, item: impl Fn(usize) -> ([f32; 3], u32) + Sync, lo: [f32; 3], scale: [f32; 3]) -> Vec<u64> {
+/// Spreads the low 10 bits of `v` to every third bit of a `u32` (the 32-bit form of
+/// [`hairtool_geometry::spatial::morton3`]'s spreading: 8 lanes to a vector register instead of 4).
+#[inline(always)]
+fn spread10(v: u32) -> u32 {
+    let mut x = v & 0x3ff;
+    x = (x | x << 16) & 0x0300_00ff;
+    x = (x | x << 8) & 0x0300_f00f;
+    x = (x | x << 4) & 0x030c_30c3;
+    x = (x | x << 2) & 0x0924_9249;
+    x
+}
+
+/// The 30-bit Morton codes of `points` (coordinates `(p − lo) · scale` clamped to
+/// `[0, 2^MORTON_BITS − 1]`, NaN to 0) into `codes`; compiled also for AVX2, chosen at run time.
+#[multiversion(targets("x86_64+avx2"))]
+fn morton_codes(points: &[[f32; 3]], lo: [f32; 3], scale: [f32; 3], codes: &mut [u32]) {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
-    let key = |k: usize| {
-        let (p, i) = item(k);
-        (morton30(std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u32)) << 32) | i as u64
+    for (c, p) in codes.iter_mut().zip(points) {
+        let g: [u32; 3] = std::array::from_fn(|a| {
+            let v = (p[a] - lo[a]) * scale[a];
+            let v = if v > 0.0 { v } else { 0.0 };
+            let v = if v < max { v } else { max };
+            // SAFETY: `v` is in `[0, max]` (a NaN became 0 above), so it converts exactly.
+            unsafe { v.to_int_unchecked::<i32>() as u32 }
+        });
+        *c = spread10(g[0]) | spread10(g[1]) << 1 | spread10(g[2]) << 2;
+    }
+}
+
+/// The items `0..len` — point `points` and id `id` — sorted along the Morton curve of their
+/// points, Morton coordinates `(p − lo) · scale` ([`morton_scale`]; equal codes in id order),
+/// as keys `code << 32 | id` (a counting pass on the top 10 bits, then a radix sort of every
+/// bucket on the code bits below them, in parallel). `points(start, out)` copies points
+/// `start..start + out.len()` into `out`: the keys are made a batch at a time, in a loop the
+/// compiler vectorises (made one by one through a closure, they took a third of the label
+/// index's time).
+fn morton_order(
+    len: usize,
+    points: impl Fn(usize, &mut [[f32; 3]]) + Sync,
+    id: impl Fn(usize) -> u32 + Sync,
+    lo: [f32; 3],
+    scale: [f32; 3],
+) -> Vec<u64> {
+    let fill = |start: usize, out: &mut [u64]| {
+        let mut batch = [[0f32; 3]; FILL_BATCH];
+        let batch = &mut batch[..out.len()];
+        points(start, batch);
+        let mut codes = [0u32; FILL_BATCH];
+        let codes = &mut codes[..out.len()];
+        morton_codes(batch, lo, scale, codes);
+        for (j, (o, &c)) in out.iter_mut().zip(codes.iter()).enumerate() {
+            *o = (u64::from(c) << 32) | u64::from(id(start + j));
+        }
     };
     // Keys are unique (the index is in the low bits), so the order is fully determined. Made
     // twice by the sort, never stored unsorted.
-    sorted_keys_by_buckets(len, key, 32, 32 + 3 * MORTON_BITS - 10)
+    sorted_keys_by_buckets(len, fill, 32, 32 + 3 * MORTON_BITS - 10)
 }
 
 /// Bounding box of the points `point(0..len)`.
@@ -238,6 +277,13 @@ pub trait PointSource: Sync {
     }
     /// Point `i < len()`.
     fn point(&self, i: usize) -> [f32; 3];
+    /// Points `start..start + out.len()` (all below `len()`) into `out`.
+    #[inline]
+    fn points(&self, start: usize, out: &mut [[f32; 3]]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = self.point(start + j);
+        }
+    }
     /// Asks the CPU to bring point `i` into its cache (a hint: no effect on any result).
     #[inline(always)]
     fn prefetch(&self, _i: usize) {}
@@ -307,7 +353,7 @@ impl<S: PointSource> PointTree<S> {
         let point = |i: usize| source.point(i);
         let bounds = bounds_of(n, point);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let keys = morton_order(n, |i| (point(i), i as u32), bounds.lo, scale);
+        let keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
         let cells = MortonCells::new(keys.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
         let leaves = n.div_ceil(WIDTH);
         let mut order = Vec::with_capacity(leaves * WIDTH);
@@ -492,6 +538,17 @@ impl PointSource for HairAndBust<'_> {
             prefetch(p);
         }
     }
+    fn points(&self, start: usize, out: &mut [[f32; 3]]) {
+        let n = self.hair.len();
+        let (hair, bust) = out.split_at_mut(n.saturating_sub(start).min(out.len()));
+        for (o, p) in hair.iter_mut().zip(&self.hair[start.min(n)..]) {
+            *o = p.to_array();
+        }
+        let from = (start + hair.len()).saturating_sub(n);
+        for (o, p) in bust.iter_mut().zip(&self.bust[from.min(self.bust.len())..]) {
+            *o = p.to_array();
+        }
+    }
 }
 
 /// Nearest-labelled-point lookup over the dense hair points and the bust samples. It reads the
@@ -563,8 +620,16 @@ impl<'a> Labeller<'a> {
         let at = |k: usize| points[index[k] as usize].to_array();
         let bounds = bounds_of(index.len(), at);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order: Vec<u32> =
-            morton_order(index.len(), |k| (at(k), index[k]), bounds.lo, scale).into_iter().map(|k| k as u32).collect();
+        let order: Vec<u32> = morton_order(
+            index.len(),
+            |start, out| out.iter_mut().enumerate().for_each(|(j, o)| *o = at(start + j)),
+            |k| index[k],
+            bounds.lo,
+            scale,
+        )
+        .into_iter()
+        .map(|k| k as u32)
+        .collect();
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
@@ -615,6 +680,39 @@ mod tests {
     use kiddo::{ImmutableKdTree, SquaredEuclidean};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn morton_codes_are_morton3_of_the_clamped_coordinates() {
+        use hairtool_geometry::spatial::morton3;
+        // Every 10-bit value on each axis, the others fixed; then a random spread.
+        for v in 0..1024u32 {
+            for a in 0..3 {
+                let mut g = [517u32, 3, 1000];
+                g[a] = v;
+                let code = spread10(g[0]) | spread10(g[1]) << 1 | spread10(g[2]) << 2;
+                assert_eq!(u64::from(code), morton3(g.map(u64::from)), "{g:?}");
+            }
+        }
+        let lo = [-0.3f32, 0.1, 2.0];
+        let scale = morton_scale(lo, [0.4, 0.9, 2.5]);
+        let mut next = 0x9e37_79b9u32;
+        let mut coordinate = || {
+            next ^= next << 13;
+            next ^= next >> 17;
+            next ^= next << 5;
+            next as f32 / u32::MAX as f32 * 3.0 - 1.0
+        };
+        let mut points: Vec<[f32; 3]> = (0..5000).map(|_| [coordinate(), coordinate(), coordinate() + 2.0]).collect();
+        points.push([f32::NAN, 0.0, f32::INFINITY]);
+        let mut codes = vec![0u32; points.len()];
+        morton_codes(&points, lo, scale, &mut codes);
+        let max = ((1u32 << MORTON_BITS) - 1) as f32;
+        for (p, &c) in points.iter().zip(&codes) {
+            // The plain form: `clamp` and a saturating conversion (NaN to 0).
+            let g: [u64; 3] = std::array::from_fn(|a| ((p[a] - lo[a]) * scale[a]).clamp(0.0, max) as u64);
+            assert_eq!(u64::from(c), morton3(g), "{p:?}");
+        }
+    }
 
     fn random_points(n: usize, lo: f32, hi: f32, rng: &mut ChaCha8Rng) -> Vec<Vec3> {
         (0..n)

@@ -123,19 +123,9 @@ impl UniformGrid {
         [c(0), c(1), c(2)]
     }
 
-    /// Per axis, the inclusive range of cells whose centre may lie within `keep_cells` (in
-    /// cells) of `p`, clipped to the grid; `None` when empty. Conservative (see
-    /// [`RANGE_SLACK_CELLS`]).
-    #[inline]
-    fn reach_of(&self, p: Vec3, keep_cells: f32) -> Option<[[usize; 2]; 3]> {
-        Some([
-            self.reach_axis(p.x, 0, keep_cells)?,
-            self.reach_axis(p.y, 1, keep_cells)?,
-            self.reach_axis(p.z, 2, keep_cells)?,
-        ])
-    }
-
-    /// [`Self::reach_of`] along axis `a` for coordinate `v`.
+    /// The inclusive range of cells along axis `a` whose centre may lie within `keep_cells`
+    /// (in cells) of coordinate `v`, clipped to the grid; `None` when empty. Conservative
+    /// (see [`RANGE_SLACK_CELLS`]).
     #[inline(always)]
     fn reach_axis(&self, v: f32, a: usize, keep_cells: f32) -> Option<[usize; 2]> {
         let g = (v - self.origin_f32[a]) * self.inv_cell_f32;
@@ -151,6 +141,117 @@ impl UniformGrid {
 fn floor_i64(x: f32) -> i64 {
     let t = x as i64;
     t - ((x < t as f32) as i64)
+}
+
+/// Points of a slab a batch at a time, coordinates axis by axis, and their cell ranges
+/// ([`UniformGrid::reach_axis`] on each axis, `lo > hi` when empty): the ranges in one loop over the batch
+/// that the compiler vectorises, where one point at a time took about 40 % of the slab pass
+/// (the saturating float-to-integer floors).
+struct Batch {
+    ids: Vec<u32>,
+    xyz: [Vec<f32>; 3],
+    lo: [Vec<i32>; 3],
+    hi: [Vec<i32>; 3],
+}
+
+/// Points per [`Batch`].
+const BATCH: usize = 256;
+
+/// The reach of [`UniformGrid::reach_axis`] as plain values for [`reach_batch`].
+#[derive(Clone, Copy)]
+struct ReachAxis {
+    origin: f32,
+    inv_cell: f32,
+    keep_cells: f32,
+    slack_cells: f32,
+    last: i32,
+}
+
+/// Largest magnitude at which [`reach_batch`] floors: beyond it every range is clipped or
+/// empty all the same, and below it an `i32` holds the floor exactly.
+const FLOOR_LIMIT: f32 = (1 << 24) as f32;
+
+/// `floor(x)` for `|x| ≤ FLOOR_LIMIT`; larger magnitudes (and NaN, to 0) are clamped first.
+#[inline(always)]
+fn floor_i32(x: f32) -> i32 {
+    let x = if x > -FLOOR_LIMIT { x } else { -FLOOR_LIMIT };
+    let x = if x < FLOOR_LIMIT { x } else { FLOOR_LIMIT };
+    // SAFETY: `x` is within ±2²⁴ (a NaN fails both tests and becomes −2²⁴), so it converts.
+    let t = unsafe { x.to_int_unchecked::<i32>() };
+    t - i32::from(x < t as f32)
+}
+
+/// [`UniformGrid::reach_axis`] of every finite coordinate `v` along one axis into `lo`, `hi`
+/// (`lo > hi`: none), the same floors and clips; valid for grids under 2²³ cells per axis.
+/// Compiled also for AVX2, chosen at run time.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn reach_batch(r: ReachAxis, v: &[f32], lo: &mut [i32], hi: &mut [i32]) {
+    for ((&v, lo), hi) in v.iter().zip(lo.iter_mut()).zip(hi.iter_mut()) {
+        let g = (v - r.origin) * r.inv_cell;
+        let l = -floor_i32(-(g - r.keep_cells - 0.5 - r.slack_cells));
+        *lo = if l > 0 { l } else { 0 };
+        let h = floor_i32(g + r.keep_cells - 0.5 + r.slack_cells);
+        *hi = if h < r.last { h } else { r.last };
+    }
+}
+
+impl Batch {
+    fn new() -> Self {
+        fn v<T>() -> Vec<T> {
+            Vec::with_capacity(BATCH)
+        }
+        Self { ids: v(), xyz: [v(), v(), v()], lo: [v(), v(), v()], hi: [v(), v(), v()] }
+    }
+
+    /// Adds point `i` at `p`; true when the batch is full.
+    #[inline]
+    fn push(&mut self, i: u32, p: Vec3) -> bool {
+        self.ids.push(i);
+        for a in 0..3 {
+            self.xyz[a].push(p[a]);
+        }
+        self.ids.len() == BATCH
+    }
+
+    /// The cell ranges of every point of the batch.
+    fn reach(&mut self, grid: &UniformGrid, keep_cells: f32) {
+        let n = self.ids.len();
+        for a in 0..3 {
+            self.lo[a].resize(n, 0);
+            self.hi[a].resize(n, 0);
+            if grid.dims[a] < 1 << 23 {
+                let r = ReachAxis {
+                    origin: grid.origin_f32[a],
+                    inv_cell: grid.inv_cell_f32,
+                    keep_cells,
+                    slack_cells: grid.slack_cells,
+                    last: grid.dims[a] as i32 - 1,
+                };
+                reach_batch(r, &self.xyz[a], &mut self.lo[a], &mut self.hi[a]);
+            } else {
+                for ((&v, lo), hi) in self.xyz[a].iter().zip(&mut self.lo[a]).zip(&mut self.hi[a]) {
+                    // Huge grids: the general floors (such a grid is far beyond any hair box).
+                    (*lo, *hi) = grid.reach_axis(v, a, keep_cells).map_or((1, 0), |[l, h]| (l as i32, h as i32));
+                }
+            }
+        }
+    }
+
+    /// Point `j`'s id and ranges, `None` when it reaches no cell.
+    #[inline(always)]
+    fn get(&self, j: usize) -> (u32, Vec3, Option<[[usize; 2]; 3]>) {
+        let p = Vec3::new(self.xyz[0][j], self.xyz[1][j], self.xyz[2][j]);
+        let r: [[i32; 2]; 3] = std::array::from_fn(|a| [self.lo[a][j], self.hi[a][j]]);
+        let reach = r.iter().all(|r| r[0] <= r[1]).then(|| r.map(|r| r.map(|v| v as usize)));
+        (self.ids[j], p, reach)
+    }
+
+    fn clear(&mut self) {
+        self.ids.clear();
+        for a in 0..3 {
+            self.xyz[a].clear();
+        }
+    }
 }
 
 /// Squared distance from a cell centre to a point, the one formula of the keep rule.
@@ -243,53 +344,64 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             let mut cells = vec![EMPTY; nx * ny * nz];
             let mut ez: Vec<f32> = Vec::with_capacity(8);
             let plane = ny * nz;
-            for i in members() {
-                let p = dense[i as usize];
-                let Some(r) = grid.reach_of(p, keep_cells) else { continue };
-                // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
-                let sq = |a: usize, c: usize| {
-                    let d = grid.centres[a][c] - p[a];
-                    d * d
-                };
-                // Branch-free: about half the cells fail the test, at random.
-                let offer = |slot: &mut u64, d2: f32| {
-                    let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-                    *slot = (*slot).min(packed);
-                };
-                // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
-                // slab; the same sums, without the loops' bounds and the skipped rows.
-                if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
-                    let pair = |a: usize| [sq(a, r[a][0]), sq(a, r[a][1])];
-                    let (ex, ey, ez) = (pair(0), pair(1), pair(2));
-                    let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
-                    for (dx, &ex) in ex.iter().enumerate() {
-                        for (dy, &ey) in ey.iter().enumerate() {
-                            let row = base + dx * plane + dy * nz;
-                            for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
-                                offer(slot, (ex + ey) + e);
+            let mut batch = Batch::new();
+            let mut take = |batch: &mut Batch| {
+                batch.reach(grid, keep_cells);
+                for j in 0..batch.ids.len() {
+                    let (i, p, r) = batch.get(j);
+                    let Some(r) = r else { continue };
+                    // Per-axis squared offsets: `(ex + ey) + ez` is exactly [`centre_distance2`].
+                    let sq = |a: usize, c: usize| {
+                        let d = grid.centres[a][c] - p[a];
+                        d * d
+                    };
+                    // Branch-free: about half the cells fail the test, at random.
+                    let offer = |slot: &mut u64, d2: f32| {
+                        let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+                        *slot = (*slot).min(packed);
+                    };
+                    // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
+                    // slab; the same sums, without the loops' bounds and the skipped rows.
+                    if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
+                        let pair = |a: usize| [sq(a, r[a][0]), sq(a, r[a][1])];
+                        let (ex, ey, ez) = (pair(0), pair(1), pair(2));
+                        let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
+                        for (dx, &ex) in ex.iter().enumerate() {
+                            for (dy, &ey) in ey.iter().enumerate() {
+                                let row = base + dx * plane + dy * nz;
+                                for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
+                                    offer(slot, (ex + ey) + e);
+                                }
+                            }
+                        }
+                        continue;
+                    }
+                    // The z offsets once per point; each (x, y) row of cells is one slice.
+                    let (z0, z1) = (r[2][0], r[2][1]);
+                    ez.clear();
+                    ez.extend((z0..=z1).map(|ck| sq(2, ck)));
+                    for ci in r[0][0].max(x0)..=r[0][1].min(x0 + nx - 1) {
+                        let ex = sq(0, ci);
+                        for cj in r[1][0]..=r[1][1] {
+                            let exy = ex + sq(1, cj);
+                            if exy >= keep2 {
+                                continue;
+                            }
+                            let base = ((ci - x0) * ny + (cj - ry[0])) * nz + z0 - rz[0];
+                            for (slot, &e) in cells[base..base + ez.len()].iter_mut().zip(&ez) {
+                                offer(slot, exy + e);
                             }
                         }
                     }
-                    continue;
                 }
-                // The z offsets once per point; each (x, y) row of cells is one slice.
-                let (z0, z1) = (r[2][0], r[2][1]);
-                ez.clear();
-                ez.extend((z0..=z1).map(|ck| sq(2, ck)));
-                for ci in r[0][0].max(x0)..=r[0][1].min(x0 + nx - 1) {
-                    let ex = sq(0, ci);
-                    for cj in r[1][0]..=r[1][1] {
-                        let exy = ex + sq(1, cj);
-                        if exy >= keep2 {
-                            continue;
-                        }
-                        let base = ((ci - x0) * ny + (cj - ry[0])) * nz + z0 - rz[0];
-                        for (slot, &e) in cells[base..base + ez.len()].iter_mut().zip(&ez) {
-                            offer(slot, exy + e);
-                        }
-                    }
+                batch.clear();
+            };
+            for i in members() {
+                if batch.push(i, dense[i as usize]) {
+                    take(&mut batch);
                 }
             }
+            take(&mut batch);
             let kept = cells.iter().enumerate().filter(|(_, &v)| v != EMPTY).map(|(l, &v)| (l as u32, v)).collect();
             Slab { first: [x0, ry[0], rz[0]], ny, nz, kept }
         })
@@ -527,6 +639,43 @@ mod tests {
     fn all_cells(grid: &UniformGrid) -> impl Iterator<Item = [usize; 3]> + '_ {
         (0..grid.dims[0])
             .flat_map(move |i| (0..grid.dims[1]).flat_map(move |j| (0..grid.dims[2]).map(move |k| [i, j, k])))
+    }
+
+    #[test]
+    fn batched_reach_is_reach_axis() {
+        let grid = UniformGrid::new(Vec3::new(-0.25, 0.5, -1.0), Vec3::new(0.35, 1.4, 0.2), 0.002).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for keep_m in [0.002f32, 0.0005, 0.0071] {
+            let keep_cells = (keep_m as f64 / grid.cell_m) as f32;
+            let mut batch = Batch::new();
+            // Inside, near the faces, far outside, and on cell boundaries.
+            for k in 0..4000u32 {
+                let p = Vec3::from_array(std::array::from_fn(|a| {
+                    let (lo, hi) = (grid.origin[a] as f32, grid.centres[a][grid.dims[a] - 1] + 0.001);
+                    match k % 4 {
+                        0 => rng.random_range(lo..hi),
+                        1 => rng.random_range(lo - 0.01..lo + 0.01),
+                        2 => rng.random_range(-1e9f32..1e9),
+                        _ => lo + rng.random_range(0..grid.dims[a] as u32) as f32 * 0.002,
+                    }
+                }));
+                if batch.push(k, p) || k == 3999 {
+                    batch.reach(&grid, keep_cells);
+                    for j in 0..batch.ids.len() {
+                        let (_, p, got) = batch.get(j);
+                        let want: Option<[[usize; 2]; 3]> = (|| {
+                            Some([
+                                grid.reach_axis(p.x, 0, keep_cells)?,
+                                grid.reach_axis(p.y, 1, keep_cells)?,
+                                grid.reach_axis(p.z, 2, keep_cells)?,
+                            ])
+                        })();
+                        assert_eq!(got, want, "{p:?}, keep {keep_m}");
+                    }
+                    batch.clear();
+                }
+            }
+        }
     }
 
     #[test]

@@ -117,28 +117,36 @@ fn squared_distances_portable<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [
 /// The CPU must have AVX.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
+#[inline]
+#[allow(clippy::needless_range_loop)] // index loops: no closures here (see the body)
 unsafe fn squared_distances_avx<const N: usize>(a: &[f32], rows: [&[f32]; N]) -> [f32; N] {
     use std::arch::x86_64::{
         _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps, _mm256_sub_ps,
     };
-    let rows = rows.map(|r| &r[..a.len()]);
     let full = a.len() / 8 * 8;
     let mut acc = [_mm256_setzero_ps(); N];
+    // Plain loops, no closures: a closure would not share this function's target features,
+    // and its intrinsics would become calls.
+    for r in 0..N {
+        assert!(rows[r].len() >= a.len(), "a row shorter than the point");
+    }
     for k in (0..full).step_by(8) {
-        // SAFETY: `k + 8 <= full <= a.len()`, and every row is `a.len()` long (sliced above).
-        let x = unsafe { _mm256_loadu_ps(a[k..k + 8].as_ptr()) };
-        for (acc, row) in acc.iter_mut().zip(&rows) {
+        // SAFETY: `k + 8 <= full <= a.len()`, and every row is at least `a.len()` long.
+        let x = unsafe { _mm256_loadu_ps(a.as_ptr().add(k)) };
+        for r in 0..N {
             // SAFETY: as for `x`.
-            let d = _mm256_sub_ps(x, unsafe { _mm256_loadu_ps(row[k..k + 8].as_ptr()) });
-            *acc = _mm256_add_ps(*acc, _mm256_mul_ps(d, d));
+            let d = _mm256_sub_ps(x, unsafe { _mm256_loadu_ps(rows[r].as_ptr().add(k)) });
+            acc[r] = _mm256_add_ps(acc[r], _mm256_mul_ps(d, d));
         }
     }
-    std::array::from_fn(|r| {
+    let mut out = [0f32; N];
+    for r in 0..N {
         let mut lanes = [0f32; 8];
         // SAFETY: `lanes` holds 8 floats.
         unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r]) };
-        reduce(&lanes, &a[full..], &rows[r][full..])
-    })
+        out[r] = reduce(&lanes, &a[full..], &rows[r][full..a.len()]);
+    }
+    out
 }
 
 /// The 8 lane sums of a distance and its tail (`a`, `b`: the elements past the last full
@@ -289,6 +297,24 @@ fn nearest_row(x: &[f32], rows: &[f32], dim: usize) -> usize {
     best.0
 }
 
+/// Points per task of the seeding's bounds test (below 2¹⁶: indices within a chunk are `u16`).
+const SEED_CHUNK: usize = 4096;
+
+/// Measured points ahead whose rows the seeding and the assignments request from memory.
+const SEED_PREFETCH: usize = 4;
+
+/// Asks the CPU to bring every cache line of `row` in (a hint: no effect on any result).
+#[inline(always)]
+fn prefetch_row(row: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for k in (0..row.len()).step_by(16) {
+        // SAFETY: `_mm_prefetch` only hints the cache; nothing is read, and `k` is in the row.
+        unsafe { std::arch::x86_64::_mm_prefetch(row[k..].as_ptr().cast::<i8>(), std::arch::x86_64::_MM_HINT_T0) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
+}
+
 /// k-means++ seeding: the indices of the (at most `k`) points chosen as initial centres, and
 /// the exact assignment of every point to its nearest seed (first seed on ties).
 fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>, Vec<PointState>) {
@@ -298,11 +324,17 @@ fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>,
     let mut chosen = vec![first];
     let mut is_chosen = vec![false; n];
     is_chosen[first] = true;
-    // (label, best d²) per point.
+    // (label, best d², its square root) per point.
     let c0 = row(data, dim, first);
-    let mut near: Vec<(u32, f32)> = data.par_chunks_exact(dim).map(|x| (0u32, squared_distance(x, c0))).collect();
-    // Half the distance from every seed to the newest one.
-    let mut half = Vec::with_capacity(k);
+    let mut near: Vec<(u32, f32, f32)> = data
+        .par_chunks_exact(dim)
+        .map(|x| {
+            let d = squared_distance(x, c0);
+            (0u32, d, d.sqrt())
+        })
+        .collect();
+    // Per seed, half its distance to the newest one, less the margin.
+    let mut limit = Vec::with_capacity(k);
     while chosen.len() < k {
         let total: f64 = near.iter().map(|t| t.1 as f64).sum();
         let pick = if total > 0.0 {
@@ -331,20 +363,36 @@ fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>,
         let label = chosen.len();
         chosen.push(pick);
         let c = row(data, dim, pick);
-        half.clear();
-        half.extend(chosen[..label].iter().map(|&s| 0.5 * squared_distance(row(data, dim, s), c).sqrt()));
-        near.par_iter_mut().zip(data.par_chunks_exact(dim)).for_each(|(t, x)| {
-            // d(x, c) ≥ d(s, c) − d(x, s) > d(x, s) when d(x, s) is clearly below half d(s, c).
-            if t.1.sqrt() < half[t.0 as usize] * (1.0 - MARGIN) {
-                return;
+        limit.clear();
+        limit.extend(
+            chosen[..label].iter().map(|&s| 0.5 * squared_distance(row(data, dim, s), c).sqrt() * (1.0 - MARGIN)),
+        );
+        // Plain loops over chunks (a rayon item per point cost 17 ns of the bounds test alone):
+        // first the points the bounds cannot exclude, then their distances with the rows a few
+        // points ahead requested from memory (they lie scattered over the rows, each 6 cache
+        // lines, and were most of the seeding's time).
+        near.par_chunks_mut(SEED_CHUNK).enumerate().for_each(|(chunk, near)| {
+            let mut measure = [0u16; SEED_CHUNK];
+            let mut m = 0;
+            for (j, t) in near.iter().enumerate() {
+                // d(x, c) ≥ d(s, c) − d(x, s) > d(x, s) when d(x, s) is clearly below half d(s, c).
+                measure[m] = j as u16;
+                m += usize::from(t.2 >= limit[t.0 as usize]);
             }
-            let d = squared_distance(x, c);
-            if d < t.1 {
-                *t = (label as u32, d);
+            let first = chunk * SEED_CHUNK;
+            for (n, &j) in measure[..m].iter().enumerate() {
+                if let Some(&ahead) = measure[..m].get(n + SEED_PREFETCH) {
+                    prefetch_row(row(data, dim, first + ahead as usize));
+                }
+                let t = &mut near[j as usize];
+                let d = squared_distance(row(data, dim, first + j as usize), c);
+                if d < t.1 {
+                    *t = (label as u32, d, d.sqrt());
+                }
             }
         });
     }
-    let states = near.into_iter().map(|(label, d)| PointState { label, upper: d.sqrt() }).collect();
+    let states = near.into_iter().map(|(label, _, u)| PointState { label, upper: u }).collect();
     (chosen, states)
 }
 
@@ -475,7 +523,7 @@ fn assign(data: &[f32], dim: usize, centres: &[f32], groups: &Groups, b: &mut Bo
         .sum()
 }
 
-/// Points per task of [`assign`].
+/// Points per task of [`assign`] (below 2¹⁶: indices within a chunk are `u16`).
 const ASSIGN_CHUNK: usize = 256;
 
 /// [`assign`] of the points `x` (rows of `dim`), their states and bounds (one per group of
@@ -495,12 +543,22 @@ fn assign_chunk(
     // Per group: (smallest d², its centre, second smallest d²); centre u32::MAX when skipped.
     let mut scan = vec![(0f32, 0u32, 0f32); t];
     let mut changed = 0;
-    for ((st, lo), x) in states.iter_mut().zip(lower.chunks_mut(t)).zip(x.chunks_exact(dim)) {
+    // First every point's bounds moved, and the points they cannot settle, each with its
+    // global bound; then those, their rows requested a few points ahead (see the seeding).
+    let mut measure = [(0u16, 0f32); ASSIGN_CHUNK];
+    let mut m = 0;
+    for (j, (st, lo)) in states.iter_mut().zip(lower.chunks_mut(t)).enumerate() {
         st.upper += drift.centre[st.label as usize];
         let global = shrink(lo, &drift.group) * (1.0 - MARGIN);
-        if st.upper < global {
-            continue;
+        measure[m] = (j as u16, global);
+        m += usize::from(st.upper >= global);
+    }
+    for (n, &(j, global)) in measure[..m].iter().enumerate() {
+        if let Some(&(ahead, _)) = measure[..m].get(n + SEED_PREFETCH) {
+            prefetch_row(row(x, dim, ahead as usize));
         }
+        let j = j as usize;
+        let (st, lo, x) = (&mut states[j], &mut lower[j * t..(j + 1) * t], row(x, dim, j));
         let a = st.label as usize;
         let da = squared_distance(x, row(centres, dim, a));
         let mut u = da.sqrt();
@@ -515,22 +573,27 @@ fn assign_chunk(
                 continue;
             }
             let (mut d1, mut j1, mut d2) = (f32::INFINITY, u32::MAX, f32::INFINITY);
-            let quads = members.chunks_exact(4);
-            let rest = quads.remainder();
-            let distances = quads
-                .flat_map(|q| {
-                    squared_distances(x, std::array::from_fn::<_, 4, _>(|i| row(centres, dim, q[i] as usize)))
-                })
-                .chain(rest.iter().map(|&j| squared_distance(x, row(centres, dim, j as usize))));
-            for (&j, d) in members.iter().zip(distances) {
-                if d < d1 {
-                    (d2, d1, j1) = (d1, d, j);
-                } else if d < d2 {
-                    d2 = d;
+            // Four at a time, then one at a time; in this function's body, not in closures
+            // (which would not share its target features, so the distances were calls).
+            for quad in members.chunks(4) {
+                let mut d4 = [f32::INFINITY; 4];
+                if let &[a, b, c, e] = quad {
+                    d4 = squared_distances(x, [a, b, c, e].map(|j| row(centres, dim, j as usize)));
+                } else {
+                    for (d, &j) in d4.iter_mut().zip(quad) {
+                        *d = squared_distance(x, row(centres, dim, j as usize));
+                    }
                 }
-                if d < best_d || (d == best_d && (j as usize) < best) {
-                    (best, best_d) = (j as usize, d);
-                    u = best_d.sqrt();
+                for (&j, &d) in quad.iter().zip(&d4) {
+                    if d < d1 {
+                        (d2, d1, j1) = (d1, d, j);
+                    } else if d < d2 {
+                        d2 = d;
+                    }
+                    if d < best_d || (d == best_d && (j as usize) < best) {
+                        (best, best_d) = (j as usize, d);
+                        u = best_d.sqrt();
+                    }
                 }
             }
             scan[g] = (d1, j1, d2);

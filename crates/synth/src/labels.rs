@@ -429,6 +429,11 @@ impl<S: PointSource> PointTree<S> {
                     }
                     // A leaf whose box is farther than `best` holds nothing that beats it.
                     if group.1[leaf % WIDTH] <= best.d2 {
+                        // The next leaf's points requested now, so that their loads (scattered
+                        // over the source) overlap this leaf's distances.
+                        for &i in &self.order[end..(end + WIDTH).min(slots.end)] {
+                            self.source.prefetch(i as usize);
+                        }
                         for &i in &self.order[s..end] {
                             let p = self.source.point(i as usize);
                             best.offer(distance2(p, q), i, p);

@@ -100,6 +100,43 @@ fn open_positions<R: Read + Seek>(archive: &mut ZipArchive<R>) -> Result<Positio
 /// Bytes per part of the CRC-32 of [`read_file`], computed in parallel and combined.
 const CRC_PART_BYTES: usize = 16 << 20;
 
+/// Fills `data` from `file` at byte `at`, and returns the CRC-32 state of its bytes (`None`
+/// inside for no bytes; `None` outside when the file cannot be read in full). On Unix the
+/// [`CRC_PART_BYTES`] parts are read at their offsets in parallel, each hashed as soon as it
+/// is in (the copy out of the page cache and the page faults of the fresh buffer on every
+/// core, the part still in the cache for its CRC); elsewhere one read, then the parts hashed.
+fn read_parts(file: &mut std::fs::File, at: u64, data: &mut [u8]) -> Option<Option<crc32fast::Hasher>> {
+    let hash = |part: &[u8]| {
+        let mut h = crc32fast::Hasher::new();
+        h.update(part);
+        h
+    };
+    let combine = |mut a: crc32fast::Hasher, b: crc32fast::Hasher| {
+        a.combine(&b);
+        a
+    };
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileExt;
+        let file = &*file;
+        let parts: Option<Vec<crc32fast::Hasher>> = data
+            .par_chunks_mut(CRC_PART_BYTES)
+            .enumerate()
+            .map(|(k, part)| {
+                file.read_exact_at(part, at + (k * CRC_PART_BYTES) as u64).ok()?;
+                Some(hash(part))
+            })
+            .collect();
+        Some(parts?.into_iter().reduce(combine))
+    }
+    #[cfg(not(unix))]
+    {
+        file.seek(SeekFrom::Start(at)).ok()?;
+        file.read_exact(data).ok()?;
+        Some(data.par_chunks(CRC_PART_BYTES).map(hash).reduce_with(combine))
+    }
+}
+
 /// [`read`] of an open file, for what DiffLocks writes (a stored `positions.npy` of `<f4` in C
 /// order, on a little-endian machine), without the file's bytes in memory: the array is read
 /// from the file straight into the hairstyle's points and its CRC-32 checked over the entry as
@@ -130,18 +167,9 @@ pub fn read_file(file: &mut std::fs::File) -> Option<Hairstyle> {
     // Zeroed by the allocator (fresh pages), then overwritten by the read: no decoding pass.
     let mut points: Vec<Vec3> = bytemuck::zeroed_vec(layout.strands * layout.points);
     let data: &mut [u8] = bytemuck::cast_slice_mut(&mut points);
-    file.read_exact(data).ok()?;
     let mut found = crc32fast::Hasher::new();
     found.update(&head);
-    let hash = |part: &[u8]| {
-        let mut h = crc32fast::Hasher::new();
-        h.update(part);
-        h
-    };
-    if let Some(rest) = data.par_chunks(CRC_PART_BYTES).map(hash).reduce_with(|mut a, b| {
-        a.combine(&b);
-        a
-    }) {
+    if let Some(rest) = read_parts(file, start + header.data_offset as u64, data)? {
         found.combine(&rest);
     }
     if found.finalize() != crc {

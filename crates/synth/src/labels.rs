@@ -146,7 +146,7 @@ fn morton_scale(lo: [f32; 3], hi: [f32; 3]) -> [f32; 3] {
 }
 
 /// Spreads the low 10 bits of `v` to every third bit of a `u32` (the 32-bit form of
-/// [`hairtool_geometry::spatial::morton3`]'s spreading: 8 lanes to a vector register instead of 4).
+/// [`hairtool_geometry::spatial::morton3`]'s spreading: 8 lanes to a vector register, not 4).
 #[inline(always)]
 fn spread10(v: u32) -> u32 {
     let mut x = v & 0x3ff;

@@ -144,9 +144,9 @@ fn floor_i64(x: f32) -> i64 {
 }
 
 /// Points of a slab a batch at a time, coordinates axis by axis, and their cell ranges
-/// ([`UniformGrid::reach_axis`] on each axis, `lo > hi` when empty): the ranges in one loop over the batch
-/// that the compiler vectorises, where one point at a time took about 40 % of the slab pass
-/// (the saturating float-to-integer floors).
+/// ([`UniformGrid::reach_axis`] on each axis, `lo > hi` when empty): the ranges in one loop
+/// over the batch that the compiler vectorises, where one point at a time took about 40 % of
+/// the slab pass (the saturating float-to-integer floors).
 struct Batch {
     ids: Vec<u32>,
     xyz: [Vec<f32>; 3],
@@ -360,8 +360,8 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                         let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
                         *slot = (*slot).min(packed);
                     };
-                    // The usual case at the defaults (ε_d one cell): two cells per axis, all in this
-                    // slab; the same sums, without the loops' bounds and the skipped rows.
+                    // The usual case at the defaults (ε_d one cell): two cells per axis, all in
+                    // this slab; the same sums, without the loops' bounds and the skipped rows.
                     if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
                         let pair = |a: usize| [sq(a, r[a][0]), sq(a, r[a][1])];
                         let (ex, ey, ez) = (pair(0), pair(1), pair(2));

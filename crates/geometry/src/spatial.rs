@@ -48,6 +48,19 @@ pub fn box_distance2<const N: usize>(lo: &[[f32; N]; 3], hi: &[[f32; N]; 3], q: 
     out
 }
 
+/// Asks the CPU to bring `x`'s cache line in (a hint; never faults, changes no result): for
+/// searches and passes that read points or rows scattered over a large array, a few ahead.
+#[inline(always)]
+pub fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `_mm_prefetch` only hints the cache; any address is allowed and nothing is read.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(std::ptr::from_ref(x).cast::<i8>(), std::arch::x86_64::_MM_HINT_T0);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// Buckets of [`sort_keyed`]: the top 10 key bits.
 pub const SORT_BUCKETS: usize = 1 << 10;
 

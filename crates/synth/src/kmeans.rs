@@ -36,6 +36,7 @@
 //!   f64 in point order, the objective their sum in cluster order. Results are the same for
 //!   any thread count.
 
+use hairtool_geometry::spatial::prefetch;
 use multiversion::multiversion;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -301,18 +302,14 @@ fn nearest_row(x: &[f32], rows: &[f32], dim: usize) -> usize {
 const SEED_CHUNK: usize = 4096;
 
 /// Measured points ahead whose rows the seeding and the assignments request from memory.
-const SEED_PREFETCH: usize = 4;
+const ROW_PREFETCH: usize = 4;
 
 /// Asks the CPU to bring every cache line of `row` in (a hint: no effect on any result).
 #[inline(always)]
 fn prefetch_row(row: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    for k in (0..row.len()).step_by(16) {
-        // SAFETY: `_mm_prefetch` only hints the cache; nothing is read, and `k` is in the row.
-        unsafe { std::arch::x86_64::_mm_prefetch(row[k..].as_ptr().cast::<i8>(), std::arch::x86_64::_MM_HINT_T0) };
+    for x in row.iter().step_by(16) {
+        prefetch(x);
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = row;
 }
 
 /// k-means++ seeding: the indices of the (at most `k`) points chosen as initial centres, and
@@ -381,7 +378,7 @@ fn seed_plus_plus(data: &[f32], dim: usize, k: usize, seed: u64) -> (Vec<usize>,
             }
             let first = chunk * SEED_CHUNK;
             for (n, &j) in measure[..m].iter().enumerate() {
-                if let Some(&ahead) = measure[..m].get(n + SEED_PREFETCH) {
+                if let Some(&ahead) = measure[..m].get(n + ROW_PREFETCH) {
                     prefetch_row(row(data, dim, first + ahead as usize));
                 }
                 let t = &mut near[j as usize];
@@ -554,7 +551,7 @@ fn assign_chunk(
         m += usize::from(st.upper >= global);
     }
     for (n, &(j, global)) in measure[..m].iter().enumerate() {
-        if let Some(&(ahead, _)) = measure[..m].get(n + SEED_PREFETCH) {
+        if let Some(&(ahead, _)) = measure[..m].get(n + ROW_PREFETCH) {
             prefetch_row(row(x, dim, ahead as usize));
         }
         let j = j as usize;

@@ -53,7 +53,7 @@
 use std::borrow::Cow;
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, sorted_keys_by_buckets, FILL_BATCH};
+use hairtool_geometry::spatial::{box_distance2, each, prefetch, sorted_keys_by_buckets, FILL_BATCH};
 use multiversion::multiversion;
 use rayon::prelude::*;
 
@@ -158,7 +158,8 @@ fn spread10(v: u32) -> u32 {
 }
 
 /// The 30-bit Morton codes of `points` (coordinates `(p − lo) · scale` clamped to
-/// `[0, 2^MORTON_BITS − 1]`, NaN to 0) into `codes`; compiled also for AVX2, chosen at run time.
+/// `[0, 2^MORTON_BITS − 1]`, NaN to 0) into `codes` (32-bit lanes: twice as many to a vector
+/// register as the keys' 64); compiled also for AVX2, chosen at run time.
 #[multiversion(targets("x86_64+avx2"))]
 fn morton_codes(points: &[[f32; 3]], lo: [f32; 3], scale: [f32; 3], codes: &mut [u32]) {
     let max = ((1u32 << MORTON_BITS) - 1) as f32;
@@ -291,18 +292,6 @@ pub trait PointSource: Sync {
 
 /// Groups of leaves ahead whose points the build of the leaf boxes prefetches.
 const PREFETCH_GROUPS: usize = 2;
-
-/// Asks the CPU to bring `x`'s cache line in (a hint; never faults, changes no result).
-#[inline(always)]
-fn prefetch<T>(x: &T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: `_mm_prefetch` only hints the cache; any address is allowed and nothing is read.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch(std::ptr::from_ref(x).cast::<i8>(), std::arch::x86_64::_MM_HINT_T0);
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
-}
 
 impl PointSource for &[[f32; 3]] {
     #[inline]
@@ -625,16 +614,8 @@ impl<'a> Labeller<'a> {
         let at = |k: usize| points[index[k] as usize].to_array();
         let bounds = bounds_of(index.len(), at);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order: Vec<u32> = morton_order(
-            index.len(),
-            |start, out| out.iter_mut().enumerate().for_each(|(j, o)| *o = at(start + j)),
-            |k| index[k],
-            bounds.lo,
-            scale,
-        )
-        .into_iter()
-        .map(|k| k as u32)
-        .collect();
+        let order: Vec<u32> =
+            morton_order(index.len(), each(at), |k| index[k], bounds.lo, scale).into_iter().map(|k| k as u32).collect();
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {

@@ -8,8 +8,8 @@
 //! decoded from the file's bytes in place, its CRC-32 checked beside the decoding; a deflated
 //! one is read as it decompresses, never reserved from a count. Read from a file
 //! ([`crate::read_strands`]), a stored little-endian `f4` array in C order (DiffLocks' own) goes
-//! from the file straight into the points ([`read_file`]): the DiffLocks-size file read in
-//! 0.23–0.33 s instead of 0.65–0.67 s. A shape with P = 0 and N > 0
+//! from the file straight into the points, in parallel 16 MB parts ([`read_file`]): no copy of
+//! the file and no decoding pass. A shape with P = 0 and N > 0
 //! (strands without points) is refused.
 //!
 //! Writing stores `positions.npy` as `<f4`, C order, uncompressed (what `np.savez` writes, so

@@ -27,7 +27,8 @@
 //! takes its minima in a dense array over its own y/z bounding box only (≈ 5 MB at the
 //! defaults; never an array over the whole 49 M-cell box) and keeps the reached cells, so no
 //! atomics are needed. A point reaching two cells per axis, all in the slab (nearly every
-//! point when ε_d is one cell, the defaults), takes its eight cells in straight-line code.
+//! point when ε_d is one cell, the defaults), takes its eight cells in straight-line code, in
+//! AVX2 registers where the CPU has them.
 //! Output rows come out in C order of the cell index (x slowest, z fastest, as `np.argwhere`
 //! in the peer) without a sort; [`HairCells`] keeps the slabs, so a tuple makes rows only for
 //! the cells it stores.
@@ -41,16 +42,20 @@
 //! the scatter is the output (90 MB) plus ~80 MB of temporaries.
 
 use glam::{DVec3, Vec3};
+use hairtool_geometry::spatial::prefetch;
 use rayon::prelude::*;
 
 use crate::densify::DensePoints;
 
 /// Cells along x of the slabs the scatter works on, one slab per task.
 const SLAB: usize = 8;
+/// How many members ahead of the one it reads a slab fetches a point.
+const GATHER_PREFETCH: usize = 16;
 /// Dense points per parallel bucketing task of the scatter.
 const BUCKET_CHUNK: usize = 1 << 16;
-/// Marks a cell no dense point reached.
-const EMPTY: u64 = u64::MAX;
+/// Marks a cell no dense point reached: above every packed `d² bits << 32 | index` (a
+/// distance's bits are below 2³¹), also as an `i64` (the AVX2 offers compare signed).
+const EMPTY: u64 = i64::MAX as u64;
 /// Tolerance (in cells) of the dims' `ceil`, so that a box a whole number of cells wide in
 /// decimal does not get an extra layer from binary rounding of its f32 bounds.
 const DIMS_TOLERANCE_CELLS: f64 = 1e-4;
@@ -167,6 +172,19 @@ struct ReachAxis {
     last: i32,
 }
 
+impl ReachAxis {
+    /// The reach along axis `a` of `grid`; `None` for a grid of 2²³ cells or more along it.
+    fn of(grid: &UniformGrid, a: usize, keep_cells: f32) -> Option<Self> {
+        (grid.dims[a] < 1 << 23).then(|| ReachAxis {
+            origin: grid.origin_f32[a],
+            inv_cell: grid.inv_cell_f32,
+            keep_cells,
+            slack_cells: grid.slack_cells,
+            last: grid.dims[a] as i32 - 1,
+        })
+    }
+}
+
 /// Largest magnitude at which [`reach_batch`] floors: beyond it every range is clipped or
 /// empty all the same, and below it an `i32` holds the floor exactly.
 const FLOOR_LIMIT: f32 = (1 << 24) as f32;
@@ -219,14 +237,7 @@ impl Batch {
         for a in 0..3 {
             self.lo[a].resize(n, 0);
             self.hi[a].resize(n, 0);
-            if grid.dims[a] < 1 << 23 {
-                let r = ReachAxis {
-                    origin: grid.origin_f32[a],
-                    inv_cell: grid.inv_cell_f32,
-                    keep_cells,
-                    slack_cells: grid.slack_cells,
-                    last: grid.dims[a] as i32 - 1,
-                };
+            if let Some(r) = ReachAxis::of(grid, a, keep_cells) {
                 reach_batch(r, &self.xyz[a], &mut self.lo[a], &mut self.hi[a]);
             } else {
                 for ((&v, lo), hi) in self.xyz[a].iter().zip(&mut self.lo[a]).zip(&mut self.hi[a]) {
@@ -259,6 +270,61 @@ impl Batch {
 pub fn centre_distance2(centre: Vec3, p: Vec3) -> f32 {
     let d = centre - p;
     (d.x * d.x + d.y * d.y) + d.z * d.z
+}
+
+/// The eight offers of a point that reaches two cells per axis: `e[a]` are its squared
+/// offsets from the two cell centres along axis `a`, `rows` the slots of its (x, y) rows
+/// `(0, 0), (0, 1), (1, 0), (1, 1)`, two z cells each; a cell keeps the least packed
+/// `d² bits << 32 | i` with `d² = (ex + ey) + ez < keep2` ([`centre_distance2`]'s sums).
+#[inline(always)]
+fn offer8(cells: &mut [u64], rows: [usize; 4], e: [[f32; 2]; 3], keep2: f32, i: u32) {
+    for (k, &row) in rows.iter().enumerate() {
+        let exy = e[0][k / 2] + e[1][k % 2];
+        for (slot, &ez) in cells[row..row + 2].iter_mut().zip(&e[2]) {
+            let d2 = exy + ez;
+            // Branch-free: about half the cells fail the test, at random.
+            let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+            *slot = (*slot).min(packed);
+        }
+    }
+}
+
+/// [`offer8`] in AVX2 registers, the same sums in the same order (so the same bits): the
+/// eight distances in one register, then each row's two slots in one compare and blend.
+/// Packed values and [`EMPTY`] are all below 2⁶³, so the signed compare is the unsigned one.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn offer8_avx2(cells: &mut [u64], rows: [usize; 4], e: [[f32; 2]; 3], keep2: f32, i: u32) {
+    use std::arch::x86_64::*;
+    let ([x0, x1], [y0, y1], [z0, z1]) = (e[0], e[1], e[2]);
+    // Lane 4·dx + 2·dy + dz holds cell (dx, dy, dz).
+    let exy =
+        _mm256_add_ps(_mm256_setr_ps(x0, x0, x0, x0, x1, x1, x1, x1), _mm256_setr_ps(y0, y0, y1, y1, y0, y0, y1, y1));
+    let d2 = _mm256_add_ps(exy, _mm256_setr_ps(z0, z1, z0, z1, z0, z1, z0, z1));
+    let inside = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, _mm256_set1_ps(keep2)));
+    let (id, bits) = (_mm256_set1_epi32(i as i32), _mm256_castps_si256(d2));
+    let empty = _mm256_set1_epi64x(EMPTY as i64);
+    // 64-bit lanes `d² bits << 32 | i`: cells 0, 1, 4, 5 (`lo`) and 2, 3, 6, 7 (`hi`).
+    let lo = _mm256_blendv_epi8(empty, _mm256_unpacklo_epi32(id, bits), _mm256_unpacklo_epi32(inside, inside));
+    let hi = _mm256_blendv_epi8(empty, _mm256_unpackhi_epi32(id, bits), _mm256_unpackhi_epi32(inside, inside));
+    let halves = [
+        _mm256_castsi256_si128(lo),
+        _mm256_castsi256_si128(hi),
+        _mm256_extracti128_si256::<1>(lo),
+        _mm256_extracti128_si256::<1>(hi),
+    ];
+    for (&row, &offer) in rows.iter().zip(&halves) {
+        let slot = cells[row..row + 2].as_mut_ptr().cast::<__m128i>();
+        // SAFETY: `slot` is two in-bounds `u64`s (the slice above); unaligned loads and stores.
+        unsafe {
+            let old = _mm_loadu_si128(slot);
+            _mm_storeu_si128(slot, _mm_blendv_epi8(old, offer, _mm_cmpgt_epi64(old, offer)));
+        }
+    }
 }
 
 /// The kept cells of one x slab of [`SLAB`] cells, in C order.
@@ -301,16 +367,38 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
     // parallel; a slab's points are its lists of every chunk in turn, ascending index.
     // Each chunk also keeps the bounding box of its points per slab (the slab's y/z box comes
     // from them, without a pass over the slab's points).
+    let rx = ReachAxis::of(grid, 0, keep_cells);
     let parts: Vec<ChunkBuckets> = dense
         .par_chunks(BUCKET_CHUNK)
         .enumerate()
         .map(|(c, chunk)| {
             let mut per = vec![Vec::new(); slabs];
             let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); slabs];
-            for (j, p) in chunk.iter().enumerate() {
-                if let Some([a, b]) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
-                    for s in a / SLAB..=b / SLAB {
-                        per[s].push((c * BUCKET_CHUNK + j) as u32);
+            // The x ranges a batch at a time ([`reach_batch`], as the slabs' pass does).
+            let (mut x, mut lo, mut hi) = ([0f32; BATCH], [0i32; BATCH], [0i32; BATCH]);
+            for (b, points) in chunk.chunks(BATCH).enumerate() {
+                let n = points.len();
+                match rx {
+                    Some(r) => {
+                        for (x, p) in x.iter_mut().zip(points) {
+                            *x = p.x;
+                        }
+                        reach_batch(r, &x[..n], &mut lo[..n], &mut hi[..n]);
+                    }
+                    None => {
+                        for (k, p) in points.iter().enumerate() {
+                            (lo[k], hi[k]) =
+                                grid.reach_axis(p.x, 0, keep_cells).map_or((1, 0), |[l, h]| (l as i32, h as i32));
+                        }
+                    }
+                }
+                for (k, p) in points.iter().enumerate() {
+                    if lo[k] > hi[k] || !p.is_finite() {
+                        continue;
+                    }
+                    let id = (c * BUCKET_CHUNK + b * BATCH + k) as u32;
+                    for s in lo[k] as usize / SLAB..=hi[k] as usize / SLAB {
+                        per[s].push(id);
                         boxes[s] = (boxes[s].0.min(*p), boxes[s].1.max(*p));
                     }
                 }
@@ -327,7 +415,6 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
         .with_max_len(1)
         .filter(|&s| parts.iter().any(|(per, _)| !per[s].is_empty()))
         .map(|s| {
-            let members = || parts.iter().flat_map(move |(per, _)| per[s].iter().copied());
             let x0 = s * SLAB;
             let nx = SLAB.min(grid.dims[0] - x0);
             // The slab's y/z box: the reach of its points' bounding box.
@@ -345,6 +432,8 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             let mut ez: Vec<f32> = Vec::with_capacity(8);
             let plane = ny * nz;
             let mut batch = Batch::new();
+            #[cfg(target_arch = "x86_64")]
+            let avx2 = is_x86_feature_detected!("avx2");
             let mut take = |batch: &mut Batch| {
                 batch.reach(grid, keep_cells);
                 for j in 0..batch.ids.len() {
@@ -364,16 +453,16 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                     // this slab; the same sums, without the loops' bounds and the skipped rows.
                     if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
                         let pair = |a: usize| [sq(a, r[a][0]), sq(a, r[a][1])];
-                        let (ex, ey, ez) = (pair(0), pair(1), pair(2));
+                        let e = [pair(0), pair(1), pair(2)];
                         let base = ((r[0][0] - x0) * ny + (r[1][0] - ry[0])) * nz + r[2][0] - rz[0];
-                        for (dx, &ex) in ex.iter().enumerate() {
-                            for (dy, &ey) in ey.iter().enumerate() {
-                                let row = base + dx * plane + dy * nz;
-                                for (slot, &e) in cells[row..row + 2].iter_mut().zip(&ez) {
-                                    offer(slot, (ex + ey) + e);
-                                }
-                            }
+                        let rows = [base, base + nz, base + plane, base + plane + nz];
+                        #[cfg(target_arch = "x86_64")]
+                        if avx2 {
+                            // SAFETY: AVX2 is there (checked above).
+                            unsafe { offer8_avx2(&mut cells, rows, e, keep2, i) };
+                            continue;
                         }
+                        offer8(&mut cells, rows, e, keep2, i);
                         continue;
                     }
                     // The z offsets once per point; each (x, y) row of cells is one slice.
@@ -396,9 +485,16 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                 }
                 batch.clear();
             };
-            for i in members() {
-                if batch.push(i, dense[i as usize]) {
-                    take(&mut batch);
+            // A slab's members lie scattered over the dense cloud: each point is fetched
+            // `GATHER_PREFETCH` members ahead (5–7 % of the scatter's time).
+            for list in parts.iter().map(|(per, _)| &per[s]) {
+                for (k, &i) in list.iter().enumerate() {
+                    if let Some(&ahead) = list.get(k + GATHER_PREFETCH) {
+                        prefetch(&dense[ahead as usize]);
+                    }
+                    if batch.push(i, dense[i as usize]) {
+                        take(&mut batch);
+                    }
                 }
             }
             take(&mut batch);
@@ -622,6 +718,32 @@ mod tests {
             .collect();
         let tangents = positions.iter().map(|p| (*p - lo).normalize_or_zero()).collect();
         DensePoints::with_tangents(positions, tangents)
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_offers_are_the_portable_offers_bit_for_bit() {
+        if !is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let (nz, plane) = (5, 15);
+        let (mut a, mut b) = (vec![EMPTY; 40], vec![EMPTY; 40]);
+        for round in 0..20_000u32 {
+            let base = rng.random_range(0..=40 - plane - nz - 2);
+            let rows = [base, base + nz, base + plane, base + plane + nz];
+            // Offsets around `keep2 = 1` (about half the cells in), some repeated: equal
+            // distances of another index test the ties.
+            let e: [[f32; 2]; 3] = std::array::from_fn(|_| {
+                std::array::from_fn(|_| if rng.random_bool(0.1) { 0.25 } else { rng.random_range(0.0..0.6f32) })
+            });
+            let i = rng.random_range(0..1000) | round << 10;
+            offer8(&mut a, rows, e, 1.0, i);
+            // SAFETY: AVX2 is there (checked above).
+            unsafe { offer8_avx2(&mut b, rows, e, 1.0, i) };
+            assert_eq!(a, b, "round {round}");
+        }
+        assert!(a.iter().any(|&v| v != EMPTY) && a.iter().filter(|&&v| v == EMPTY).count() < 40);
     }
 
     /// Linear scan: nearest dense point (lowest index on ties) and its d².

@@ -314,7 +314,7 @@ pub struct PointTree<S> {
     /// Slot `s` holds the index of the `s`-th point along the Morton curve; leaf `j` is slots
     /// `WIDTH·j..WIDTH·(j + 1)`. The last leaf is filled up with copies of its last index
     /// (a repeated point changes no answer: ties go to the smaller index, never to itself).
-    order: Vec<u32>,
+    order: Slots,
     /// `levels[k][g]` holds the boxes of level-`k` nodes `WIDTH·g..`; level-0 nodes are the
     /// leaves, the children of level-`k` node `j` are the level-`(k − 1)` nodes in
     /// `levels[k − 1][j]`; the last level is a single group.
@@ -322,6 +322,23 @@ pub struct PointTree<S> {
     /// Where each coarse Morton cell's points start: the fast path for near queries.
     cells: Option<MortonCells>,
     len: usize,
+}
+
+/// The slots of a [`PointTree`]: `len` point indices, kept in the buffer of the Morton keys
+/// they were sorted as (see [`PointTree::over`]).
+#[derive(Debug, Clone, Default)]
+struct Slots {
+    words: Vec<u64>,
+    len: usize,
+}
+
+impl std::ops::Deref for Slots {
+    type Target = [u32];
+
+    #[inline]
+    fn deref(&self) -> &[u32] {
+        &bytemuck::cast_slice(&self.words)[..self.len]
+    }
 }
 
 impl<'a> PointTree<&'a [[f32; 3]]> {
@@ -337,19 +354,29 @@ impl<S: PointSource> PointTree<S> {
     pub fn over(source: S) -> Self {
         let n = source.len();
         if n == 0 {
-            return Self { source, order: Vec::new(), levels: Vec::new(), cells: None, len: 0 };
+            return Self { source, order: Slots::default(), levels: Vec::new(), cells: None, len: 0 };
         }
         let point = |i: usize| source.point(i);
         let bounds = bounds_of(n, point);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
+        let mut keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
         let cells = MortonCells::new(keys.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
         let leaves = n.div_ceil(WIDTH);
-        let mut order = Vec::with_capacity(leaves * WIDTH);
-        order.par_extend(keys.par_iter().map(|&k| k as u32));
-        drop(keys);
-        let last = order[n - 1];
-        order.resize(leaves * WIDTH, last);
+        // The ids (each key's low word) moved to the front of the keys' own buffer, which then
+        // shrinks in place to the slots: a separate array of them beside the keys was 139 MB
+        // of fresh pages at the run's peak (a DiffLocks-size hairstyle).
+        let words: &mut [u32] = bytemuck::cast_slice_mut(&mut keys);
+        let low = usize::from(cfg!(target_endian = "big"));
+        for k in 0..n {
+            // Word `k` lies at or before key `k`, already read: nothing unread is overwritten.
+            words[k] = words[2 * k + low];
+        }
+        let last = words[n - 1];
+        let mut order = keys;
+        order.resize((leaves * WIDTH).div_ceil(2), 0);
+        order.shrink_to_fit();
+        bytemuck::cast_slice_mut::<u64, u32>(&mut order)[n..leaves * WIDTH].fill(last);
+        let order = Slots { words: order, len: leaves * WIDTH };
         let leaf_box = |j: usize| {
             order[WIDTH * j..WIDTH * (j + 1)].iter().fold(Aabb::EMPTY, |b, &i| {
                 let p = point(i as usize);
@@ -747,6 +774,15 @@ mod tests {
         }
         assert_eq!(PointTree::new(&[]).nearest([0.0; 3]), None);
         assert_eq!(PointTree::new(&[[1.0, 2.0, 3.0]]).nearest([0.0; 3]), Some((0, 14.0)));
+        // Every fill of the last leaf (the slots padded in the keys' buffer), and a tree
+        // smaller than its slots.
+        for n in 1..=3 * WIDTH + 1 {
+            let pts = random_points(n, -1.0, 1.0, &mut rng).iter().map(|p| p.to_array()).collect::<Vec<_>>();
+            let tree = PointTree::new(&pts);
+            for q in random_points(50, -1.5, 1.5, &mut rng) {
+                assert_eq!(tree.nearest(q.to_array()), Some(linear_nearest(q.to_array(), &pts)), "{n} points");
+            }
+        }
     }
 
     #[test]

@@ -27,6 +27,8 @@
 //! random orders come from a splitmix64 stream (stable across platforms and crate versions),
 //! seeded per hairstyle and per array, so the same seed gives the same bytes.
 
+use rayon::slice::ParallelSliceMut;
+
 use crate::tuple::{Queries, Tuple};
 
 /// The layout version written by this crate (root attribute `schema_version`).
@@ -188,7 +190,9 @@ impl Queries {
                 keyed.push((rank as u32, b as u16, row));
             }
         }
-        keyed.sort_unstable_by(|a, b| {
+        // In parallel (at the end of a tuple, when nothing else runs): (rank, bin) is unique,
+        // so the order is total and any sort gives it.
+        keyed.par_sort_unstable_by(|a, b| {
             // (2 rank + 1) / size, compared exactly by cross-multiplying.
             let (sa, sb) = (counts[a.1 as usize] as u128, counts[b.1 as usize] as u128);
             ((2 * a.0 as u128 + 1) * sb).cmp(&((2 * b.0 as u128 + 1) * sa)).then(a.1.cmp(&b.1))

@@ -367,38 +367,16 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
     // parallel; a slab's points are its lists of every chunk in turn, ascending index.
     // Each chunk also keeps the bounding box of its points per slab (the slab's y/z box comes
     // from them, without a pass over the slab's points).
-    let rx = ReachAxis::of(grid, 0, keep_cells);
     let parts: Vec<ChunkBuckets> = dense
         .par_chunks(BUCKET_CHUNK)
         .enumerate()
         .map(|(c, chunk)| {
             let mut per = vec![Vec::new(); slabs];
             let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); slabs];
-            // The x ranges a batch at a time ([`reach_batch`], as the slabs' pass does).
-            let (mut x, mut lo, mut hi) = ([0f32; BATCH], [0i32; BATCH], [0i32; BATCH]);
-            for (b, points) in chunk.chunks(BATCH).enumerate() {
-                let n = points.len();
-                match rx {
-                    Some(r) => {
-                        for (x, p) in x.iter_mut().zip(points) {
-                            *x = p.x;
-                        }
-                        reach_batch(r, &x[..n], &mut lo[..n], &mut hi[..n]);
-                    }
-                    None => {
-                        for (k, p) in points.iter().enumerate() {
-                            (lo[k], hi[k]) =
-                                grid.reach_axis(p.x, 0, keep_cells).map_or((1, 0), |[l, h]| (l as i32, h as i32));
-                        }
-                    }
-                }
-                for (k, p) in points.iter().enumerate() {
-                    if lo[k] > hi[k] || !p.is_finite() {
-                        continue;
-                    }
-                    let id = (c * BUCKET_CHUNK + b * BATCH + k) as u32;
-                    for s in lo[k] as usize / SLAB..=hi[k] as usize / SLAB {
-                        per[s].push(id);
+            for (j, p) in chunk.iter().enumerate() {
+                if let Some([a, b]) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
+                    for s in a / SLAB..=b / SLAB {
+                        per[s].push((c * BUCKET_CHUNK + j) as u32);
                         boxes[s] = (boxes[s].0.min(*p), boxes[s].1.max(*p));
                     }
                 }

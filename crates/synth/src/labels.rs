@@ -324,12 +324,34 @@ pub struct PointTree<S> {
     len: usize,
 }
 
-/// The slots of a [`PointTree`]: `len` point indices, kept in the buffer of the Morton keys
-/// they were sorted as (see [`PointTree::over`]).
+/// Point indices in Morton order (the slots of a [`PointTree`], the queries of
+/// [`Labeller::label`]), kept in the buffer of the keys they were sorted as.
 #[derive(Debug, Clone, Default)]
 struct Slots {
     words: Vec<u64>,
     len: usize,
+}
+
+impl Slots {
+    /// The ids (low words) of sorted `keys`, in their order, then copies of the last one up to
+    /// `len` (at least `keys.len()`). They are moved to the front of the keys' own buffer,
+    /// which then shrinks in place: a separate array beside the keys was 139 MB of fresh pages
+    /// at the run's peak (the label tree of a DiffLocks-size hairstyle).
+    fn from_keys(mut keys: Vec<u64>, len: usize) -> Self {
+        let n = keys.len();
+        debug_assert!(len >= n, "{len} slots for {n} keys");
+        let words: &mut [u32] = bytemuck::cast_slice_mut(&mut keys);
+        let low = usize::from(cfg!(target_endian = "big"));
+        for k in 0..n {
+            // Word `k` lies at or before key `k`, already read: nothing unread is overwritten.
+            words[k] = words[2 * k + low];
+        }
+        let last = n.checked_sub(1).map_or(0, |l| words[l]);
+        keys.resize(len.div_ceil(2), 0);
+        keys.shrink_to_fit();
+        bytemuck::cast_slice_mut::<u64, u32>(&mut keys)[n..len].fill(last);
+        Self { words: keys, len }
+    }
 }
 
 impl std::ops::Deref for Slots {
@@ -359,24 +381,10 @@ impl<S: PointSource> PointTree<S> {
         let point = |i: usize| source.point(i);
         let bounds = bounds_of(n, point);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let mut keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
+        let keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
         let cells = MortonCells::new(keys.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
         let leaves = n.div_ceil(WIDTH);
-        // The ids (each key's low word) moved to the front of the keys' own buffer, which then
-        // shrinks in place to the slots: a separate array of them beside the keys was 139 MB
-        // of fresh pages at the run's peak (a DiffLocks-size hairstyle).
-        let words: &mut [u32] = bytemuck::cast_slice_mut(&mut keys);
-        let low = usize::from(cfg!(target_endian = "big"));
-        for k in 0..n {
-            // Word `k` lies at or before key `k`, already read: nothing unread is overwritten.
-            words[k] = words[2 * k + low];
-        }
-        let last = words[n - 1];
-        let mut order = keys;
-        order.resize((leaves * WIDTH).div_ceil(2), 0);
-        order.shrink_to_fit();
-        bytemuck::cast_slice_mut::<u64, u32>(&mut order)[n..leaves * WIDTH].fill(last);
-        let order = Slots { words: order, len: leaves * WIDTH };
+        let order = Slots::from_keys(keys, leaves * WIDTH);
         let leaf_box = |j: usize| {
             order[WIDTH * j..WIDTH * (j + 1)].iter().fold(Aabb::EMPTY, |b, &i| {
                 let p = point(i as usize);
@@ -641,8 +649,7 @@ impl<'a> Labeller<'a> {
         let at = |k: usize| points[index[k] as usize].to_array();
         let bounds = bounds_of(index.len(), at);
         let scale = morton_scale(bounds.lo, bounds.hi);
-        let order: Vec<u32> =
-            morton_order(index.len(), each(at), |k| index[k], bounds.lo, scale).into_iter().map(|k| k as u32).collect();
+        let order = Slots::from_keys(morton_order(index.len(), each(at), |k| index[k], bounds.lo, scale), index.len());
         let nearest: Vec<(u32, u32)> = order
             .par_chunks(QUERY_CHUNK)
             .flat_map_iter(|chunk| {
@@ -783,6 +790,17 @@ mod tests {
                 assert_eq!(tree.nearest(q.to_array()), Some(linear_nearest(q.to_array(), &pts)), "{n} points");
             }
         }
+    }
+
+    #[test]
+    fn slots_are_the_keys_low_words_then_the_last_repeated() {
+        let keys: Vec<u64> = (0..7u64).map(|k| (1000 + k) << 32 | (k * 3 + 1)).collect();
+        let ids: Vec<u32> = keys.iter().map(|&k| k as u32).collect();
+        assert_eq!(&*Slots::from_keys(keys.clone(), 7), &ids[..]);
+        let padded = Slots::from_keys(keys.clone(), 16);
+        assert_eq!(&padded[..7], &ids[..]);
+        assert!(padded[7..].iter().all(|&i| i == ids[6]) && padded.len() == 16);
+        assert!(Slots::from_keys(Vec::new(), 0).is_empty());
     }
 
     #[test]

@@ -272,19 +272,25 @@ pub fn centre_distance2(centre: Vec3, p: Vec3) -> f32 {
     (d.x * d.x + d.y * d.y) + d.z * d.z
 }
 
+/// Point `i`'s offer to a cell at `d2` from it: the cell keeps the least packed
+/// `d² bits << 32 | i` of the points closer than `keep2` (the scatter's one rule).
+#[inline(always)]
+fn offer(slot: &mut u64, d2: f32, keep2: f32, i: u32) {
+    // Branch-free: about half the cells fail the test, at random.
+    let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
+    *slot = (*slot).min(packed);
+}
+
 /// The eight offers of a point that reaches two cells per axis: `e[a]` are its squared
 /// offsets from the two cell centres along axis `a`, `rows` the slots of its (x, y) rows
-/// `(0, 0), (0, 1), (1, 0), (1, 1)`, two z cells each; a cell keeps the least packed
-/// `d² bits << 32 | i` with `d² = (ex + ey) + ez < keep2` ([`centre_distance2`]'s sums).
+/// `(0, 0), (0, 1), (1, 0), (1, 1)`, two z cells each; each cell gets the [`offer`] of
+/// `d² = (ex + ey) + ez` ([`centre_distance2`]'s sums).
 #[inline(always)]
 fn offer8(cells: &mut [u64], rows: [usize; 4], e: [[f32; 2]; 3], keep2: f32, i: u32) {
     for (k, &row) in rows.iter().enumerate() {
         let exy = e[0][k / 2] + e[1][k % 2];
         for (slot, &ez) in cells[row..row + 2].iter_mut().zip(&e[2]) {
-            let d2 = exy + ez;
-            // Branch-free: about half the cells fail the test, at random.
-            let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-            *slot = (*slot).min(packed);
+            offer(slot, exy + ez, keep2, i);
         }
     }
 }
@@ -422,11 +428,6 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                         let d = grid.centres[a][c] - p[a];
                         d * d
                     };
-                    // Branch-free: about half the cells fail the test, at random.
-                    let offer = |slot: &mut u64, d2: f32| {
-                        let packed = if d2 < keep2 { ((d2.to_bits() as u64) << 32) | i as u64 } else { EMPTY };
-                        *slot = (*slot).min(packed);
-                    };
                     // The usual case at the defaults (ε_d one cell): two cells per axis, all in
                     // this slab; the same sums, without the loops' bounds and the skipped rows.
                     if r.iter().all(|a| a[1] == a[0] + 1) && r[0][0] >= x0 && r[0][1] < x0 + nx {
@@ -456,7 +457,7 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
                             }
                             let base = ((ci - x0) * ny + (cj - ry[0])) * nz + z0 - rz[0];
                             for (slot, &e) in cells[base..base + ez.len()].iter_mut().zip(&ez) {
-                                offer(slot, exy + e);
+                                offer(slot, exy + e, keep2, i);
                             }
                         }
                     }

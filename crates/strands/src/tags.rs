@@ -166,36 +166,64 @@ fn resample_of_length_each(strand: &[Vec3], step: f32, length: f64, mut emit: im
 #[inline]
 fn walk(strand: &[Vec3], step: f32, limit: usize, mut emit: impl FnMut(Vec3)) -> Option<usize> {
     let Some(&root) = strand.first() else { return Some(0) };
-    emit(root);
-    let (mut count, mut last) = (1, root);
-    // Distance still to walk before the next sample.
-    let mut to_next = step;
+    let mut walker = Walker::start(root, step, &mut emit);
     for w in strand.windows(2) {
         let (a, b) = (w[0], w[1]);
         let len = a.distance(b);
-        if !len.is_finite() {
+        if !len.is_finite() || !walker.segment(a, b, len, limit, &mut emit) {
             return None;
         }
+    }
+    Some(walker.finish(strand, &mut emit))
+}
+
+/// The state of one [`walk`] between segments, so that several walks (at different steps) can
+/// share one pass over a strand and its segment lengths ([`survey`]).
+struct Walker {
+    step: f32,
+    /// Distance still to walk before the next sample.
+    to_next: f32,
+    last: Vec3,
+    count: usize,
+}
+
+impl Walker {
+    /// A walk at `step` from `root`, which it emits.
+    #[inline(always)]
+    fn start(root: Vec3, step: f32, emit: &mut impl FnMut(Vec3)) -> Self {
+        emit(root);
+        Self { step, to_next: step, last: root, count: 1 }
+    }
+
+    /// Walks segment `a → b` of finite length `len`; false once past `limit` points.
+    #[inline(always)]
+    fn segment(&mut self, a: Vec3, b: Vec3, len: f32, limit: usize, emit: &mut impl FnMut(Vec3)) -> bool {
         let mut at = 0.0;
-        while len - at >= to_next {
-            at += to_next;
-            last = a.lerp(b, at / len);
-            emit(last);
-            count += 1;
-            if count > limit {
-                return None;
+        while len - at >= self.to_next {
+            at += self.to_next;
+            self.last = a.lerp(b, at / len);
+            emit(self.last);
+            self.count += 1;
+            if self.count > limit {
+                return false;
             }
-            to_next = step;
+            self.to_next = self.step;
         }
-        to_next -= len - at;
+        self.to_next -= len - at;
+        true
     }
-    if let Some(&tip) = strand.last() {
-        if tip.distance(last) > step * 1e-3 {
-            emit(tip);
-            count += 1;
+
+    /// Emits the tip unless the last sample is on it; the number of points.
+    #[inline(always)]
+    fn finish(&mut self, strand: &[Vec3], emit: &mut impl FnMut(Vec3)) -> usize {
+        if let Some(&tip) = strand.last() {
+            if tip.distance(self.last) > self.step * 1e-3 {
+                emit(tip);
+                self.count += 1;
+            }
         }
+        self.count
     }
-    Some(count)
 }
 
 /// How [`resample_by_arc_length_each`] samples one strand at one step, found without its
@@ -257,33 +285,100 @@ fn curliness_of_length(strand: &[Vec3], length: f64) -> Option<f64> {
     Some(sum.total / length)
 }
 
+/// What one strand gives the style tags: its arc length and its curliness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StrandMeasure {
+    pub length_m: f64,
+    /// [`strand_curliness`], rad/m.
+    pub curliness_rad_per_m: Option<f64>,
+}
+
+impl StrandMeasure {
+    /// The measure of one strand (of at least two points, for [`StyleTags::from_measures`]).
+    pub fn of(strand: &[Vec3]) -> Self {
+        let length = arc_length(strand);
+        Self { length_m: length, curliness_rad_per_m: curliness_of_length(strand, length) }
+    }
+}
+
+/// [`Resampling::of`] and [`StrandMeasure::of`] of a strand in one pass over its segments,
+/// each segment's length computed once for the arc length, the resampling's walk at `step`
+/// and the curliness walk at [`CURL_STEP_M`], the same sums in the same order (so the same
+/// results, bit for bit). Densify uses it, so that the style tags cost no pass of their own
+/// over the strands (three reads of a DiffLocks-size hairstyle's 307 MB and three square roots
+/// per segment became one). The rare strands that need another path (a non-finite segment, a
+/// walk past its point limit, a length whose curliness step grows) take the two functions.
+pub fn survey(strand: &[Vec3], step: f32) -> (Resampling, StrandMeasure) {
+    let apart = || (Resampling::of(strand, step), StrandMeasure::of(strand));
+    let Some(&root) = strand.first() else { return apart() };
+    let mut sum = TurningSum::default();
+    let mut turn = |p: Vec3| sum.push(p);
+    let mut skip = |_: Vec3| {};
+    let mut dense = (step > 0.0).then(|| Walker::start(root, step, &mut skip));
+    let mut curl = Walker::start(root, CURL_STEP_M, &mut turn);
+    // `arc_length`'s sum: a float sum starts from −0.
+    let mut length = -0.0f64;
+    for w in strand.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = a.distance(b);
+        if !len.is_finite() {
+            return apart();
+        }
+        length += f64::from(len);
+        if let Some(walker) = &mut dense {
+            if !walker.segment(a, b, len, MAX_RESAMPLED_POINTS / 4, &mut skip) {
+                dense = None;
+            }
+        }
+        if !curl.segment(a, b, len, MAX_RESAMPLED_POINTS, &mut turn) {
+            return apart();
+        }
+    }
+    let resampling = match &mut dense {
+        Some(walker) => Resampling { count: walker.finish(strand, &mut skip), step, walk_only: true },
+        None => Resampling::of(strand, step),
+    };
+    // The curliness walk's step as `resample_of_length_each` chooses it.
+    if CURL_STEP_M.max(length as f32 / MAX_RESAMPLED_POINTS as f32) != CURL_STEP_M {
+        return (resampling, StrandMeasure::of(strand));
+    }
+    curl.finish(strand, &mut turn);
+    let curliness_rad_per_m = (length.is_finite() && length >= MIN_STRAND_M).then(|| sum.total / length);
+    (resampling, StrandMeasure { length_m: length, curliness_rad_per_m })
+}
+
+impl StyleTags {
+    /// The tags of a hairstyle from the [`StrandMeasure`]s of its strands of at least two
+    /// points, in any order; `None` for none.
+    pub fn from_measures(measures: &[StrandMeasure]) -> Option<Self> {
+        // Both lists are sorted, so the order of the measures does not matter.
+        let mut lengths: Vec<f64> = measures.iter().map(|m| m.length_m).collect();
+        lengths.sort_unstable_by(f64::total_cmp);
+        let median_length_m = median_sorted(&lengths)?;
+        let mut curl: Vec<f64> = measures.iter().filter_map(|m| m.curliness_rad_per_m).collect();
+        curl.sort_unstable_by(f64::total_cmp);
+        let curliness_rad_per_m = median_sorted(&curl).unwrap_or(0.0);
+        Some(Self {
+            curliness_rad_per_m,
+            curl: CurlClass::from_curliness(curliness_rad_per_m),
+            median_length_m,
+            length: LengthClass::from_median_length(median_length_m),
+            strands_measured: curl.len(),
+        })
+    }
+}
+
 /// Style tags of a hairstyle in metres; `None` when no strand has two points.
 pub fn style_tags(hair: &Hairstyle) -> Option<StyleTags> {
     // In parallel over the strands (a DiffLocks-size hairstyle: 100 000 strands, 0.8 s on one
-    // core), each strand's arc length computed once for its length and its curliness; each
-    // figure is the same wherever it is computed, and both lists are sorted.
-    let per: Vec<(f64, Option<f64>)> = (0..hair.num_strands())
+    // core); each figure is the same wherever it is computed.
+    let per: Vec<StrandMeasure> = (0..hair.num_strands())
         .into_par_iter()
         .map(|i| hair.strand(i))
         .filter(|s| s.len() >= 2)
-        .map(|s| {
-            let length = arc_length(s);
-            (length, curliness_of_length(s, length))
-        })
+        .map(StrandMeasure::of)
         .collect();
-    let mut lengths: Vec<f64> = per.iter().map(|p| p.0).collect();
-    lengths.sort_unstable_by(f64::total_cmp);
-    let median_length_m = median_sorted(&lengths)?;
-    let mut curl: Vec<f64> = per.iter().filter_map(|p| p.1).collect();
-    curl.sort_unstable_by(f64::total_cmp);
-    let curliness_rad_per_m = median_sorted(&curl).unwrap_or(0.0);
-    Some(StyleTags {
-        curliness_rad_per_m,
-        curl: CurlClass::from_curliness(curliness_rad_per_m),
-        median_length_m,
-        length: LengthClass::from_median_length(median_length_m),
-        strands_measured: curl.len(),
-    })
+    StyleTags::from_measures(&per)
 }
 
 #[cfg(test)]
@@ -402,5 +497,39 @@ mod tests {
         assert_eq!(LengthClass::from_median_length(0.3), LengthClass::Long);
         assert!(style_tags(&Hairstyle::from_strands([vec![Vec3::ZERO]])).is_none());
         assert_eq!(serde_json::to_value(t).unwrap()["curl"], "wavy");
+    }
+
+    #[test]
+    fn one_pass_survey_is_the_two_measures_bit_for_bit() {
+        let bits = |m: StrandMeasure| (m.length_m.to_bits(), m.curliness_rad_per_m.map(f64::to_bits));
+        let plan_bits = |p: Resampling| (p.count, p.step.to_bits(), p.walk_only);
+        let uneven: Vec<Vec3> = (0..60)
+            .map(|i| Vec3::new(((i * i) as f32 * 0.01).sin() * 0.02, -0.0013 * (i * i) as f32 * 0.1, 0.0))
+            .collect();
+        let mut repeated = helix(0.008, 0.015, 4.0, 200);
+        repeated.insert(50, repeated[50]);
+        let mut broken = line(0.3, 40);
+        broken[20].x = f32::NAN;
+        let strands = [
+            helix(0.01, 0.02, 5.0, 300),
+            line(0.4, 50),
+            uneven,
+            repeated,
+            broken,
+            // Kilometres long (a file in the wrong unit): the walks' limits and the curliness
+            // step's growth take the other path.
+            line(10_000.0, 3),
+            line(300.0, 3),
+            vec![Vec3::ONE],
+            vec![Vec3::ONE, Vec3::ONE],
+            vec![],
+        ];
+        for (k, s) in strands.iter().enumerate() {
+            for step in [0.001, 0.0005, 0.0, -1.0, f32::NAN] {
+                let (plan, measure) = survey(s, step);
+                assert_eq!(plan_bits(plan), plan_bits(Resampling::of(s, step)), "strand {k}, step {step}");
+                assert_eq!(bits(measure), bits(StrandMeasure::of(s)), "strand {k}, step {step}");
+            }
+        }
     }
 }

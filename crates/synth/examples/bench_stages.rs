@@ -57,7 +57,7 @@ fn main() -> anyhow::Result<()> {
     let (dense, s) = least(runs, || densify(&hair, step_m));
     println!("{} strands, {} dense points", hair.num_strands(), dense.len());
     if stages.contains("densify") {
-        println!("densify: {s:.3} s");
+        println!("densify (the style tags measured in its counting pass): {s:.3} s");
     }
     if stages.contains("occupancy") {
         let (_, s) = least(runs, || point_occupancy(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, MIN_PAD_VOXELS));
@@ -121,7 +121,7 @@ fn main() -> anyhow::Result<()> {
     }
     if stages.contains("tags") {
         let (_, s) = least(runs, || hairtool_strands::tags::style_tags(&hair));
-        println!("style tags: {s:.3} s");
+        println!("style tags on their own (`style_tags`): {s:.3} s");
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! Densify: every strand resampled by arc length, with unit root → tip tangents.
 
 use glam::Vec3;
-use hairtool_strands::tags::Resampling;
+use hairtool_strands::tags::{survey, Resampling, StrandMeasure, StyleTags};
 use hairtool_strands::Hairstyle;
 use rayon::prelude::*;
 
@@ -95,18 +95,20 @@ pub fn tangents_into(points: &[Vec3], out: &mut [Vec3]) {
 /// second writes them straight into place (no per-strand buffers: those were a second copy of
 /// the whole cloud, 0.4 GB for a DiffLocks-size hairstyle).
 pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
+    densify_with_tags(hair, step_m).0
+}
+
+/// [`densify`] and the hairstyle's [`StyleTags`] (`hairtool_strands::tags::style_tags`, the
+/// same figures): the counting pass measures every strand for them as it walks it
+/// ([`survey`]).
+pub fn densify_with_tags(hair: &Hairstyle, step_m: f32) -> (DensePoints, Option<StyleTags>) {
     let strands: Vec<&[Vec3]> = hair.strands().collect();
     // One walk per strand and pass, without the arc-length pass of each (`Resampling`).
-    let plans: Vec<Option<Resampling>> = strands
-        .par_iter()
-        .map(|s| {
-            if s.len() < 2 {
-                return None;
-            }
-            let plan = Resampling::of(s, step_m);
-            (plan.count() >= 2).then_some(plan)
-        })
-        .collect();
+    let surveyed: Vec<Option<(Resampling, StrandMeasure)>> =
+        strands.par_iter().map(|s| (s.len() >= 2).then(|| survey(s, step_m))).collect();
+    let measures: Vec<StrandMeasure> = surveyed.iter().flatten().map(|s| s.1).collect();
+    let plans: Vec<Option<Resampling>> =
+        surveyed.into_iter().map(|s| s.map(|s| s.0).filter(|plan| plan.count() >= 2)).collect();
     let total = plans.iter().flatten().map(Resampling::count).sum();
     // Filled in parallel (a serial fill faults in the whole cloud on one thread).
     let mut positions = Vec::with_capacity(total);
@@ -128,7 +130,7 @@ pub fn densify(hair: &Hairstyle, step_m: f32) -> DensePoints {
             k += 1;
         });
     });
-    DensePoints { positions, tangents: Tangents::OfStrands { last } }
+    (DensePoints { positions, tangents: Tangents::OfStrands { last } }, StyleTags::from_measures(&measures))
 }
 
 #[cfg(test)]
@@ -165,7 +167,9 @@ mod tests {
         strands.push(vec![Vec3::ONE]);
         strands.push(vec![Vec3::ONE, Vec3::ONE]);
         let hair = Hairstyle::from_strands(strands.iter().cloned());
-        let d = densify(&hair, 0.001);
+        let (d, tags) = densify_with_tags(&hair, 0.001);
+        assert_eq!(tags, hairtool_strands::tags::style_tags(&hair));
+        assert!(tags.is_some_and(|t| t.strands_measured > 0));
         let (mut positions, mut tangents_all) = (Vec::new(), Vec::new());
         for s in strands.iter().filter(|s| s.len() >= 2) {
             let p = resample_by_arc_length(s, 0.001);

@@ -8,13 +8,13 @@ use hairtool_dataset::layout::{arrange_salient, kept_rows, uniform_picks};
 use hairtool_dataset::{Queries, Tuple, TupleInfo};
 use hairtool_geometry::sdf::MeshSdf;
 use hairtool_geometry::Mesh;
-use hairtool_strands::tags::style_tags;
+use hairtool_strands::tags::StyleTags;
 use hairtool_strands::Hairstyle;
 use rand::SeedableRng;
 use rayon::prelude::*;
 
 use crate::config::SynthConfig;
-use crate::densify::{densify, DensePoints};
+use crate::densify::{densify_with_tags, DensePoints};
 use crate::fibonacci::fibonacci_sphere;
 use crate::hair_mesh::hair_surface;
 use crate::labels::{bins, Labeller};
@@ -187,6 +187,7 @@ pub struct Prepared {
     hair: Hairstyle,
     cleaning: Cleaning,
     dense: DensePoints,
+    tags: Option<StyleTags>,
     started: Instant,
     times: StageTimes,
 }
@@ -209,9 +210,9 @@ pub fn prepare(
         )));
     }
     on_stage("densify");
-    let dense = densify(&hair, cfg.densify_step_mm / 1000.0);
+    let (dense, tags) = densify_with_tags(&hair, cfg.densify_step_mm / 1000.0);
     times.record("densify", started);
-    Ok(Prepared { hair, cleaning, dense, started, times })
+    Ok(Prepared { hair, cleaning, dense, tags, started, times })
 }
 
 /// Synthesises the tuple of one cleaned hairstyle (already in the USC frame). `on_stage` is
@@ -248,14 +249,14 @@ pub fn synthesize_with(
     on_stage: &(dyn Fn(&str) + Sync),
     early: Option<&dyn EarlyParts>,
 ) -> Result<Tuple, SynthError> {
-    let Prepared { hair, cleaning, dense, started, mut times } = prepared;
+    let Prepared { hair, cleaning, dense, tags, started, mut times } = prepared;
     let seed = hairstyle_seed(cfg.seed, name);
     let mut t = Instant::now();
     on_stage("hair mesh + label index + salient");
     // The label index beside the hair mesh, whose marching cubes run on one thread, and the
     // salient strands beside both (they need only the strands): the k-means fills the cores
     // the other two leave idle (the label index's sort, the mesh's serial steps).
-    let ((m_hair, (labeller, t_index)), ((salient_ids, salient), t_salient, tags)) = rayon::join(
+    let ((m_hair, (labeller, t_index)), ((salient_ids, salient), t_salient)) = rayon::join(
         || {
             rayon::join(
                 || hair_surface(&dense.positions, cfg.occupancy_voxel_mm / 1000.0, cfg.closing_voxels),
@@ -263,14 +264,12 @@ pub fn synthesize_with(
             )
         },
         || {
-            let (salient, t) = timed(|| {
+            timed(|| {
                 let ids = salient_strands(&hair, cfg.kmeans_points, cfg.clusters, cfg.kmeans_max_iter, seed);
                 let mut points = salient_points(&hair, &ids, cfg.salient_points);
                 arrange_salient(&mut points, seed);
                 (ids, points)
-            });
-            let tags = style_tags(&hair).map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default();
-            (salient, t, tags)
+            })
         },
     );
     // The strands are not read again: their 307 MB (a DiffLocks-size hairstyle) go back to the
@@ -402,7 +401,7 @@ pub fn synthesize_with(
             frame: cfg.frame.clone(),
             hairtool_version: env!("CARGO_PKG_VERSION").to_string(),
             params: serde_json::to_value(cfg).unwrap_or_default(),
-            tags,
+            tags: tags.map(|t| serde_json::to_value(t).unwrap_or_default()).unwrap_or_default(),
             counts,
             seconds: times.to_json(),
         },

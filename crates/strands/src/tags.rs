@@ -99,8 +99,9 @@ pub struct StyleTags {
 }
 
 /// Sum of the angles (radians) between consecutive non-degenerate segments of a polyline,
-/// each angle computed as `atan2(|a × b|, a · b)` in f64 (exact for nearly parallel segments,
-/// where `acos` of an f32 dot product would add a noise floor of ~1e-3 rad per vertex).
+/// each angle computed as `atan2(|a × b|, a · b)` in f64 ([`angle_of`]; exact for nearly
+/// parallel segments, where `acos` of an f32 dot product would add a noise floor of ~1e-3 rad
+/// per vertex).
 pub fn turning_angle_sum(strand: &[Vec3]) -> f64 {
     let mut sum = TurningSum::default();
     strand.iter().for_each(|&p| sum.push(p));
@@ -124,10 +125,66 @@ impl TurningSum {
                 return;
             }
             if let Some(q) = self.previous {
-                self.total += q.cross(d).length().atan2(q.dot(d));
+                self.total += angle_of(q.cross(d).length(), q.dot(d));
             }
             self.previous = Some(d);
         }
+    }
+}
+
+/// `sine.atan2(cosine)` for `sine ≥ 0` (an angle in `[0, π]`), within 2 ulp of it (tested
+/// against `f64::atan2`): Cephes' arctangent (S. L. Moshier; the reduction to `[0, 0.66]` and
+/// its rational approximation), twice as fast as glibc's `atan2` here, which was a quarter of
+/// the style tags' pass over a DiffLocks-size hairstyle (7 M angles).
+#[inline]
+fn angle_of(sine: f64, cosine: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    /// `π/2` is `FRAC_PI_2 + MORE_BITS`.
+    const MORE_BITS: f64 = 6.123233995736765886130e-17;
+    const TAN_3PI_8: f64 = 2.41421356237309504880;
+    /// The arctangent of `x ∈ [0, 0.66]`.
+    #[inline(always)]
+    fn series(x: f64) -> f64 {
+        const P: [f64; 5] = [
+            -8.750608600031904122785e-01,
+            -1.615753718733365076637e+01,
+            -7.500855792314704667340e+01,
+            -1.228866684490136173410e+02,
+            -6.485021904942025371773e+01,
+        ];
+        const Q: [f64; 5] = [
+            2.485846490142306297962e+01,
+            1.650270098316988542046e+02,
+            4.328810604912902668951e+02,
+            4.853903996359136964868e+02,
+            1.945506571482613964425e+02,
+        ];
+        let z = x * x;
+        let num = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
+        let den = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+        x * (z * num / den) + x
+    }
+    /// The arctangent of `x ≥ 0`.
+    #[inline(always)]
+    fn atan(x: f64) -> f64 {
+        if x <= 0.66 {
+            series(x)
+        } else if x > TAN_3PI_8 {
+            FRAC_PI_2 - series(1.0 / x) + MORE_BITS
+        } else {
+            FRAC_PI_4 + series((x - 1.0) / (x + 1.0)) + 0.5 * MORE_BITS
+        }
+    }
+    if !(sine >= 0.0 && sine.is_finite() && cosine.is_finite()) || (sine == 0.0 && cosine == 0.0) {
+        // NaN, infinities and signed zeros as `atan2` has them (never from finite segments).
+        return sine.atan2(cosine);
+    }
+    if cosine > 0.0 {
+        atan(sine / cosine)
+    } else if cosine < 0.0 {
+        PI - atan(sine / -cosine)
+    } else {
+        FRAC_PI_2
     }
 }
 
@@ -530,6 +587,54 @@ mod tests {
                 assert_eq!(plan_bits(plan), plan_bits(Resampling::of(s, step)), "strand {k}, step {step}");
                 assert_eq!(bits(measure), bits(StrandMeasure::of(s)), "strand {k}, step {step}");
             }
+        }
+    }
+
+    #[test]
+    fn angles_are_atan2_within_two_ulp() {
+        let ulps = |a: f64, b: f64| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut worst = 0;
+        for k in 0..2_000_000u64 {
+            // Magnitudes over many decades, every sign of the cosine, and the reduction's seams.
+            let e = |r: u64| 2f64.powi((r % 80) as i32 - 40);
+            let (s, c) = match k % 4 {
+                0 => {
+                    (e(next()) * (next() as f64 / u64::MAX as f64), e(next()) * (next() as f64 / u64::MAX as f64 - 0.5))
+                }
+                1 => (next() as f64 / u64::MAX as f64, 1.0),
+                2 => ((next() as f64 / u64::MAX as f64) * 1e-9, -1.0),
+                _ => (
+                    1.0,
+                    [0.66, 2.414_213_562_373_095, 1.0][(k / 4 % 3) as usize]
+                        * (1.0 + ((next() % 64) as f64 - 32.0) * f64::EPSILON),
+                ),
+            };
+            let (ours, std) = (angle_of(s, c), s.atan2(c));
+            assert!(ulps(ours, std) <= 2, "angle_of({s:e}, {c:e}) = {ours:e}, atan2 {std:e}");
+            worst = worst.max(ulps(ours, std));
+        }
+        assert!(worst >= 1, "the test should reach inputs where the two round differently");
+        for (s, c) in [
+            (0.0, 1.0),
+            (0.0, -1.0),
+            (1.0, 0.0),
+            (0.0, 0.0),
+            (f64::NAN, 1.0),
+            (f64::INFINITY, 1.0),
+            (1.0, f64::NEG_INFINITY),
+        ] {
+            let (ours, std) = (angle_of(s, c), s.atan2(c));
+            assert!(
+                ours.to_bits() == std.to_bits() || ours.is_nan() && std.is_nan(),
+                "({s}, {c}): {ours} against {std}"
+            );
         }
     }
 }

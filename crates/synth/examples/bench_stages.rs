@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! RAYON_NUM_THREADS=1 cargo run --release -p hairtool-synth --example bench_stages -- \
-//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,stored,salient,tags] [--runs N]
+//!     STRANDS [--stages densify,occupancy,mesh,labels,queries,uniform,stored,salient,tags,sdf] [--runs N] [--bust BUST.obj]
 //! ```
 //!
 //! `STRANDS` is read in its own frame (give a USC-frame file: `scripts/bench-synth.sh` makes
@@ -118,6 +118,31 @@ fn main() -> anyhow::Result<()> {
             )
         });
         println!("salient strands (resampling, k-means): {s:.3} s ({} strands)", ids.len());
+    }
+    if stages.contains("sdf") {
+        // The pipeline's surface (the hair mesh's union with the bust of `--bust`) and the
+        // signed distances of its queries, each kind timed apart.
+        let bust_path = value("--bust").context("the sdf stage needs --bust BUST.obj")?;
+        let shared = hairtool_synth::pipeline::Shared::new(
+            hairtool_geometry::mesh_io::read_mesh(std::path::Path::new(&bust_path))?,
+            &cfg,
+        )?;
+        let hair_surface = hairtool_synth::hair_mesh::hair_surface(
+            &dense.positions,
+            cfg.occupancy_voxel_mm / 1000.0,
+            cfg.closing_voxels,
+        )?;
+        let (surface, _) = hairtool_synth::union::hair_bust_union(&hair_surface, &shared.bust, &shared.bust_sdf)?;
+        let (sdf, s) = least(runs, || hairtool_geometry::sdf::MeshSdf::new(&surface));
+        let sdf = sdf?;
+        println!("sdf index: {s:.3} s ({} faces)", surface.faces.len());
+        let away = hairtool_synth::queries::away_points(&dense.positions, &cfg, cfg.seed);
+        let (in_box, jittered) = away.split_at(away.len() - away.len() * 2 / 3);
+        let near = hairtool_synth::queries::near_surface_points(&surface, &cfg, cfg.seed);
+        for (name, q) in [("box-uniform", in_box), ("jittered hair", jittered), ("near-surface", &near[..])] {
+            let (_, s) = least(runs, || hairtool_synth::queries::signed_distances(&sdf, q));
+            println!("signed distances of {} {name} queries: {s:.3} s", q.len());
+        }
     }
     if stages.contains("tags") {
         let (_, s) = least(runs, || hairtool_strands::tags::style_tags(&hair));

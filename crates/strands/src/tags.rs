@@ -137,6 +137,7 @@ impl TurningSum {
 /// its rational approximation), twice as fast as glibc's `atan2` here, which was a quarter of
 /// the style tags' pass over a DiffLocks-size hairstyle (7 M angles).
 #[inline]
+#[allow(clippy::excessive_precision)] // The constants as Cephes publishes them.
 fn angle_of(sine: f64, cosine: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
     /// `π/2` is `FRAC_PI_2 + MORE_BITS`.

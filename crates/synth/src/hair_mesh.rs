@@ -14,6 +14,7 @@
 use glam::Vec3;
 use hairtool_geometry::marching_cubes::marching_cubes;
 use hairtool_geometry::morphology::VoxelGrid;
+use hairtool_geometry::spatial::finite_bounds;
 use hairtool_geometry::topology::{is_closed_manifold_outward, TopologyReport};
 use hairtool_geometry::Mesh;
 use rayon::prelude::*;
@@ -59,16 +60,11 @@ pub fn point_occupancy(dense: &[Vec3], voxel_m: f32, pad_voxels: usize) -> Resul
     if dense.is_empty() {
         return Err(HairMeshError::NoPoints);
     }
-    // `all` first: rayon's `position_first` costs 0.42 s of one core on 34.6 M points (a
-    // DiffLocks-size hairstyle) against 0.05 s; the index is looked for only when one is bad.
-    if !dense.par_iter().all(|p| p.is_finite()) {
+    // The index of a bad point is looked for only when there is one.
+    let Some((min, max)) = finite_bounds(dense) else {
         let index = dense.iter().position(|p| !p.is_finite()).unwrap_or(0);
         return Err(HairMeshError::NonFinite { index, point: dense[index].to_array() });
-    }
-    let (min, max) = dense
-        .par_iter()
-        .fold(|| (Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(*p), hi.max(*p)))
-        .reduce(|| (Vec3::INFINITY, Vec3::NEG_INFINITY), |a, b| (a.0.min(b.0), a.1.max(b.1)));
+    };
     let pad = pad_voxels as f32 * voxel_m;
     let lo = min - Vec3::splat(pad);
     let top = ((max - lo) / voxel_m).floor();

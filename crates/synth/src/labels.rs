@@ -53,7 +53,7 @@
 use std::borrow::Cow;
 
 use glam::Vec3;
-use hairtool_geometry::spatial::{box_distance2, each, prefetch, sorted_keys_by_buckets, FILL_BATCH};
+use hairtool_geometry::spatial::{box_distance2, each, finite_bounds, prefetch, sorted_keys_by_buckets, FILL_BATCH};
 use multiversion::multiversion;
 use rayon::prelude::*;
 
@@ -288,6 +288,12 @@ pub trait PointSource: Sync {
     /// Asks the CPU to bring point `i` into its cache (a hint: no effect on any result).
     #[inline(always)]
     fn prefetch(&self, _i: usize) {}
+    /// The bounding box `[lo, hi]` of the points (`[+∞, −∞]` without points); a source that
+    /// knows it already says so.
+    fn bounds(&self) -> [[f32; 3]; 2] {
+        let b = bounds_of(self.len(), |i| self.point(i));
+        [b.lo, b.hi]
+    }
 }
 
 /// Groups of leaves ahead whose points the build of the leaf boxes prefetches.
@@ -379,7 +385,8 @@ impl<S: PointSource> PointTree<S> {
             return Self { source, order: Slots::default(), levels: Vec::new(), cells: None, len: 0 };
         }
         let point = |i: usize| source.point(i);
-        let bounds = bounds_of(n, point);
+        let [lo, hi] = source.bounds();
+        let bounds = Aabb { lo, hi };
         let scale = morton_scale(bounds.lo, bounds.hi);
         let keys = morton_order(n, |start, out| source.points(start, out), |i| i as u32, bounds.lo, scale);
         let cells = MortonCells::new(keys.iter().map(|k| k >> 32), MORTON_BITS, bounds.lo, scale);
@@ -546,6 +553,8 @@ enum HairTangents<'a> {
 #[derive(Debug, Clone)]
 struct HairAndBust<'a> {
     hair: Cow<'a, [Vec3]>,
+    /// The hair points' bounding box (`None` without points).
+    hair_bounds: Option<(Vec3, Vec3)>,
     bust: Vec<Vec3>,
 }
 
@@ -566,6 +575,11 @@ impl PointSource for HairAndBust<'_> {
         if let Some(p) = self.hair.get(i) {
             prefetch(p);
         }
+    }
+    fn bounds(&self) -> [[f32; 3]; 2] {
+        let hair = self.hair_bounds.map_or(Aabb::EMPTY, |(lo, hi)| Aabb { lo: lo.to_array(), hi: hi.to_array() });
+        let b = hair.union(bounds_of(self.bust.len(), |i| self.bust[i].to_array()));
+        [b.lo, b.hi]
     }
     fn points(&self, start: usize, out: &mut [[f32; 3]]) {
         let n = self.hair.len();
@@ -603,16 +617,20 @@ impl<'a> Labeller<'a> {
         // Positions without a tangent (a malformed `DensePoints`) are left out too.
         let n = dense.len().min(cap);
         let positions = &dense.positions[..n];
-        let (positions, tangents): (Cow<'a, [Vec3]>, HairTangents<'a>) = if positions.par_iter().all(finite) {
-            (Cow::Borrowed(positions), HairTangents::Dense(dense))
-        } else {
-            let kept: Vec<usize> = (0..n).filter(|&i| finite(&positions[i])).collect();
-            let p = kept.iter().map(|&i| positions[i]).collect();
-            (Cow::Owned(p), HairTangents::Copied(kept.iter().map(|&i| dense.tangent(i)).collect()))
-        };
+        // One pass finds the bounds and whether every point is finite (the usual case).
+        let bounds = finite_bounds(positions);
+        let (positions, tangents, hair_bounds): (Cow<'a, [Vec3]>, HairTangents<'a>, _) =
+            if bounds.is_some() || positions.is_empty() {
+                (Cow::Borrowed(positions), HairTangents::Dense(dense), bounds)
+            } else {
+                let kept: Vec<usize> = (0..n).filter(|&i| finite(&positions[i])).collect();
+                let p: Vec<Vec3> = kept.iter().map(|&i| positions[i]).collect();
+                let bounds = finite_bounds(&p);
+                (Cow::Owned(p), HairTangents::Copied(kept.iter().map(|&i| dense.tangent(i)).collect()), bounds)
+            };
         let hair = positions.len();
         let bust: Vec<Vec3> = bust.iter().copied().filter(finite).take(cap - hair).collect();
-        let tree = PointTree::over(HairAndBust { hair: positions, bust });
+        let tree = PointTree::over(HairAndBust { hair: positions, hair_bounds, bust });
         Self { tree, tangents, hair }
     }
 

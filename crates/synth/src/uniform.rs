@@ -41,7 +41,7 @@
 //! within 0.01 % (its densify differs slightly) (`examples/bench_sampling.rs`). Peak memory of
 //! the scatter is the output (90 MB) plus ~80 MB of temporaries.
 
-use glam::{DVec3, Vec3};
+use glam::{DVec3, Vec3, Vec3A};
 use hairtool_geometry::spatial::prefetch;
 use rayon::prelude::*;
 
@@ -368,6 +368,7 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
     let keep_cells = (keep_m as f64 / grid.cell_m) as f32;
     let keep2 = keep_m * keep_m;
     let slabs = grid.dims[0].div_ceil(SLAB);
+    let reach_x = ReachAxis::of(grid, 0, keep_cells);
 
     // Bucket the points by slab (a point reaches one or two slabs), chunk by chunk in
     // parallel; a slab's points are its lists of every chunk in turn, ascending index.
@@ -378,16 +379,36 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
         .enumerate()
         .map(|(c, chunk)| {
             let mut per = vec![Vec::new(); slabs];
-            let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); slabs];
-            for (j, p) in chunk.iter().enumerate() {
-                if let Some([a, b]) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
-                    for s in a / SLAB..=b / SLAB {
-                        per[s].push((c * BUCKET_CHUNK + j) as u32);
-                        boxes[s] = (boxes[s].0.min(*p), boxes[s].1.max(*p));
+            let mut boxes = vec![(Vec3A::INFINITY, Vec3A::NEG_INFINITY); slabs];
+            // The x ranges a batch at a time (`reach_batch`, vectorised), the boxes in
+            // four-lane registers: one point at a time, the floors were most of this pass.
+            let (mut xs, mut lo, mut hi) = ([0f32; BATCH], [0i32; BATCH], [0i32; BATCH]);
+            for (b, batch) in chunk.chunks(BATCH).enumerate() {
+                let n = batch.len();
+                for (x, p) in xs.iter_mut().zip(batch) {
+                    *x = p.x;
+                }
+                match reach_x {
+                    Some(r) => reach_batch(r, &xs[..n], &mut lo[..n], &mut hi[..n]),
+                    None => {
+                        for j in 0..n {
+                            let r = grid.reach_axis(xs[j], 0, keep_cells);
+                            (lo[j], hi[j]) = r.map_or((1, 0), |[l, h]| (l as i32, h as i32));
+                        }
+                    }
+                }
+                for (j, p) in batch.iter().enumerate() {
+                    if !p.is_finite() || lo[j] > hi[j] {
+                        continue;
+                    }
+                    let (i, q) = ((c * BUCKET_CHUNK + b * BATCH + j) as u32, Vec3A::from(*p));
+                    for s in lo[j] as usize / SLAB..=hi[j] as usize / SLAB {
+                        per[s].push(i);
+                        boxes[s] = (boxes[s].0.min(q), boxes[s].1.max(q));
                     }
                 }
             }
-            (per, boxes)
+            (per, boxes.into_iter().map(|(l, h)| (Vec3::from(l), Vec3::from(h))).collect())
         })
         .collect();
 

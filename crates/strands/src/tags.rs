@@ -134,8 +134,8 @@ impl TurningSum {
 
 /// `sine.atan2(cosine)` for `sine ≥ 0` (an angle in `[0, π]`), within 2 ulp of it (tested
 /// against `f64::atan2`): Cephes' arctangent (S. L. Moshier; the reduction to `[0, 0.66]` and
-/// its rational approximation), twice as fast as glibc's `atan2` here, which was a quarter of
-/// the style tags' pass over a DiffLocks-size hairstyle (7 M angles).
+/// its rational approximation). In place of glibc's `atan2` it takes 0.07–0.09 s off the style
+/// tags' walk over a DiffLocks-size hairstyle (7 M angles, one core).
 #[inline]
 #[allow(clippy::excessive_precision)] // The constants as Cephes publishes them.
 fn angle_of(sine: f64, cosine: f64) -> f64 {

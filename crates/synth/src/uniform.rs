@@ -382,29 +382,32 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             let mut boxes = vec![(Vec3A::INFINITY, Vec3A::NEG_INFINITY); slabs];
             // The x ranges a batch at a time (`reach_batch`, vectorised), the boxes in
             // four-lane registers: one point at a time, the floors were most of this pass.
+            let mut put = |i: usize, p: Vec3, [a, b]: [usize; 2]| {
+                let (i, q) = ((c * BUCKET_CHUNK + i) as u32, Vec3A::from(p));
+                for s in a / SLAB..=b / SLAB {
+                    per[s].push(i);
+                    boxes[s] = (boxes[s].0.min(q), boxes[s].1.max(q));
+                }
+            };
+            let Some(r) = reach_x else {
+                // Grids of 2²³ cells or more along x: the general floors, point by point.
+                for (j, p) in chunk.iter().enumerate() {
+                    if let Some(range) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
+                        put(j, *p, range);
+                    }
+                }
+                return (per, boxes.into_iter().map(|(l, h)| (Vec3::from(l), Vec3::from(h))).collect());
+            };
             let (mut xs, mut lo, mut hi) = ([0f32; BATCH], [0i32; BATCH], [0i32; BATCH]);
             for (b, batch) in chunk.chunks(BATCH).enumerate() {
                 let n = batch.len();
                 for (x, p) in xs.iter_mut().zip(batch) {
                     *x = p.x;
                 }
-                match reach_x {
-                    Some(r) => reach_batch(r, &xs[..n], &mut lo[..n], &mut hi[..n]),
-                    None => {
-                        for j in 0..n {
-                            let r = grid.reach_axis(xs[j], 0, keep_cells);
-                            (lo[j], hi[j]) = r.map_or((1, 0), |[l, h]| (l as i32, h as i32));
-                        }
-                    }
-                }
+                reach_batch(r, &xs[..n], &mut lo[..n], &mut hi[..n]);
                 for (j, p) in batch.iter().enumerate() {
-                    if !p.is_finite() || lo[j] > hi[j] {
-                        continue;
-                    }
-                    let (i, q) = ((c * BUCKET_CHUNK + b * BATCH + j) as u32, Vec3A::from(*p));
-                    for s in lo[j] as usize / SLAB..=hi[j] as usize / SLAB {
-                        per[s].push(i);
-                        boxes[s] = (boxes[s].0.min(q), boxes[s].1.max(q));
+                    if p.is_finite() && lo[j] <= hi[j] {
+                        put(b * BATCH + j, *p, [lo[j] as usize, hi[j] as usize]);
                     }
                 }
             }
@@ -856,6 +859,19 @@ mod tests {
         assert!(std::panic::catch_unwind(|| cells.row(n)).is_err(), "a row past the end");
         let picks = [n as u32 + 1, 0, (n - 1) as u32, n as u32, 7];
         assert_eq!(cells.picked_rows(&bust, &picks), picks.map(|i| rows[i as usize]));
+    }
+
+    #[test]
+    fn a_grid_too_long_for_the_batched_floors_gives_the_same_rows() {
+        // 2²³ cells or more along x take the point-by-point floors in both passes: 10⁷ cells
+        // of 0.1 µm, the points in a thin bar around x = 0, where f32 resolves them.
+        let (lo, hi) = (Vec3::new(-0.5, 0.0, 0.0), Vec3::new(0.5, 4e-7, 4e-7));
+        let (cell, keep) = (1e-7, 1.5e-7);
+        assert!(UniformGrid::new(lo, hi, cell).is_some_and(|g| ReachAxis::of(&g, 0, keep / cell).is_none()));
+        let dense = random_dense(300, Vec3::new(-2e-5, 0.0, 0.0), Vec3::new(2e-5, 4e-7, 4e-7), 11);
+        let rows = uniform_hair_points(&dense, lo, hi, cell, keep);
+        assert!(rows.len() > 100, "{} rows", rows.len());
+        assert_eq!(rows, kdtree_rows(&dense, lo, hi, cell, keep));
     }
 
     /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.

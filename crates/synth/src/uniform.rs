@@ -82,7 +82,8 @@ pub struct UniformGrid {
 
 impl UniformGrid {
     /// The grid of `cell_m` over the box; `None` for a non-positive or non-finite cell or an
-    /// empty or non-finite box, or more than 2⁴⁰ cells.
+    /// empty or non-finite box, more than 2⁴⁰ cells, or 2³¹ cells or more along an axis (the
+    /// scatter keeps cell ranges in `i32`).
     pub fn new(box_min: Vec3, box_max: Vec3, cell_m: f32) -> Option<Self> {
         let (lo, hi, cell) = (box_min.as_dvec3(), box_max.as_dvec3(), cell_m as f64);
         if cell <= 0.0 || !cell.is_finite() || !lo.is_finite() || !hi.is_finite() {
@@ -94,7 +95,9 @@ impl UniformGrid {
         }
         let n = |e: f64| ((e - DIMS_TOLERANCE_CELLS).ceil().max(1.0)) as usize;
         let dims = [n(ext.x), n(ext.y), n(ext.z)];
-        if (dims[0] as f64) * (dims[1] as f64) * (dims[2] as f64) > (1u64 << 40) as f64 {
+        if (dims[0] as f64) * (dims[1] as f64) * (dims[2] as f64) > (1u64 << 40) as f64
+            || dims.iter().any(|&d| d > i32::MAX as usize)
+        {
             return None;
         }
         let axis = |a: usize| (0..dims[a]).map(|i| (lo[a] + (i as f64 + 0.5) * cell) as f32).collect::<Vec<f32>>();
@@ -213,6 +216,20 @@ fn reach_batch(r: ReachAxis, v: &[f32], lo: &mut [i32], hi: &mut [i32]) {
     }
 }
 
+/// [`UniformGrid::reach_axis`] of every coordinate `v` along axis `a` into `lo`, `hi` (`lo >
+/// hi`: none): [`reach_batch`], or the general floors for a grid of 2²³ cells or more along
+/// the axis (far beyond any hair box). The grid's axes are below 2³¹ cells, so the ranges fit.
+fn reach_all(grid: &UniformGrid, a: usize, keep_cells: f32, v: &[f32], lo: &mut [i32], hi: &mut [i32]) {
+    match ReachAxis::of(grid, a, keep_cells) {
+        Some(r) => reach_batch(r, v, lo, hi),
+        None => {
+            for ((&v, lo), hi) in v.iter().zip(lo).zip(hi) {
+                (*lo, *hi) = grid.reach_axis(v, a, keep_cells).map_or((1, 0), |[l, h]| (l as i32, h as i32));
+            }
+        }
+    }
+}
+
 impl Batch {
     fn new() -> Self {
         fn v<T>() -> Vec<T> {
@@ -237,14 +254,7 @@ impl Batch {
         for a in 0..3 {
             self.lo[a].resize(n, 0);
             self.hi[a].resize(n, 0);
-            if let Some(r) = ReachAxis::of(grid, a, keep_cells) {
-                reach_batch(r, &self.xyz[a], &mut self.lo[a], &mut self.hi[a]);
-            } else {
-                for ((&v, lo), hi) in self.xyz[a].iter().zip(&mut self.lo[a]).zip(&mut self.hi[a]) {
-                    // Huge grids: the general floors (such a grid is far beyond any hair box).
-                    (*lo, *hi) = grid.reach_axis(v, a, keep_cells).map_or((1, 0), |[l, h]| (l as i32, h as i32));
-                }
-            }
+            reach_all(grid, a, keep_cells, &self.xyz[a], &mut self.lo[a], &mut self.hi[a]);
         }
     }
 
@@ -355,7 +365,7 @@ impl Slab {
 
 /// One bucketing chunk of the scatter: per slab, the indices of its points that reach it and
 /// their bounding box `(lo, hi)`.
-type ChunkBuckets = (Vec<Vec<u32>>, Vec<(Vec3, Vec3)>);
+type ChunkBuckets = (Vec<Vec<u32>>, Vec<(Vec3A, Vec3A)>);
 
 /// Runs the scatter of the module docs: dense points bucketed by the x slabs they reach, then
 /// every slab, in parallel, takes the minima of its points in a dense array over its own
@@ -368,7 +378,6 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
     let keep_cells = (keep_m as f64 / grid.cell_m) as f32;
     let keep2 = keep_m * keep_m;
     let slabs = grid.dims[0].div_ceil(SLAB);
-    let reach_x = ReachAxis::of(grid, 0, keep_cells);
 
     // Bucket the points by slab (a point reaches one or two slabs), chunk by chunk in
     // parallel; a slab's points are its lists of every chunk in turn, ascending index.
@@ -380,38 +389,27 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
         .map(|(c, chunk)| {
             let mut per = vec![Vec::new(); slabs];
             let mut boxes = vec![(Vec3A::INFINITY, Vec3A::NEG_INFINITY); slabs];
-            // The x ranges a batch at a time (`reach_batch`, vectorised), the boxes in
-            // four-lane registers: one point at a time, the floors were most of this pass.
-            let mut put = |i: usize, p: Vec3, [a, b]: [usize; 2]| {
-                let (i, q) = ((c * BUCKET_CHUNK + i) as u32, Vec3A::from(p));
-                for s in a / SLAB..=b / SLAB {
-                    per[s].push(i);
-                    boxes[s] = (boxes[s].0.min(q), boxes[s].1.max(q));
-                }
-            };
-            let Some(r) = reach_x else {
-                // Grids of 2²³ cells or more along x: the general floors, point by point.
-                for (j, p) in chunk.iter().enumerate() {
-                    if let Some(range) = p.is_finite().then(|| grid.reach_axis(p.x, 0, keep_cells)).flatten() {
-                        put(j, *p, range);
-                    }
-                }
-                return (per, boxes.into_iter().map(|(l, h)| (Vec3::from(l), Vec3::from(h))).collect());
-            };
+            // The x ranges a batch at a time ([`reach_all`], vectorised), the boxes in four-lane
+            // registers: one point at a time, the floors were most of this pass.
             let (mut xs, mut lo, mut hi) = ([0f32; BATCH], [0i32; BATCH], [0i32; BATCH]);
             for (b, batch) in chunk.chunks(BATCH).enumerate() {
                 let n = batch.len();
                 for (x, p) in xs.iter_mut().zip(batch) {
                     *x = p.x;
                 }
-                reach_batch(r, &xs[..n], &mut lo[..n], &mut hi[..n]);
+                reach_all(grid, 0, keep_cells, &xs[..n], &mut lo[..n], &mut hi[..n]);
                 for (j, p) in batch.iter().enumerate() {
-                    if p.is_finite() && lo[j] <= hi[j] {
-                        put(b * BATCH + j, *p, [lo[j] as usize, hi[j] as usize]);
+                    if !p.is_finite() || lo[j] > hi[j] {
+                        continue;
+                    }
+                    let (i, q) = ((c * BUCKET_CHUNK + b * BATCH + j) as u32, Vec3A::from(*p));
+                    for s in lo[j] as usize / SLAB..=hi[j] as usize / SLAB {
+                        per[s].push(i);
+                        boxes[s] = (boxes[s].0.min(q), boxes[s].1.max(q));
                     }
                 }
             }
-            (per, boxes.into_iter().map(|(l, h)| (Vec3::from(l), Vec3::from(h))).collect())
+            (per, boxes)
         })
         .collect();
 
@@ -428,7 +426,7 @@ fn scatter(dense: &[Vec3], grid: &UniformGrid, keep_m: f32) -> Vec<Slab> {
             // The slab's y/z box: the reach of its points' bounding box.
             let (lo, hi) = parts
                 .iter()
-                .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), (_, b)| (lo.min(b[s].0), hi.max(b[s].1)));
+                .fold((Vec3A::INFINITY, Vec3A::NEG_INFINITY), |(lo, hi), (_, b)| (lo.min(b[s].0), hi.max(b[s].1)));
             let range = |a: usize| {
                 let l = grid.reach_axis(lo[a], a, keep_cells).map_or(0, |r| r[0]);
                 let h = grid.reach_axis(hi[a], a, keep_cells).map_or(grid.dims[a] - 1, |r| r[1]);
@@ -872,6 +870,9 @@ mod tests {
         let rows = uniform_hair_points(&dense, lo, hi, cell, keep);
         assert!(rows.len() > 100, "{} rows", rows.len());
         assert_eq!(rows, kdtree_rows(&dense, lo, hi, cell, keep));
+        // 2³¹ cells or more along an axis (under 2⁴⁰ in all): no grid, so no rows.
+        assert!(UniformGrid::new(lo, Vec3::new(0.5, 1e-10, 1e-10), 1e-10).is_none());
+        assert!(uniform_hair_points(&dense, lo, Vec3::new(0.5, 1e-10, 1e-10), 1e-10, 1e-10).is_empty());
     }
 
     /// The peer's algorithm with kiddo's kd-tree as the nearest-neighbour oracle.

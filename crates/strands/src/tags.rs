@@ -214,8 +214,18 @@ fn resample_of_length_each(strand: &[Vec3], step: f32, length: f64, mut emit: im
         strand.iter().for_each(|&p| emit(p));
         return strand.len();
     }
-    walk(strand, step.max(total / MAX_RESAMPLED_POINTS as f32), usize::MAX, emit).unwrap_or(0)
+    walk(strand, arc_length_step(step, total), usize::MAX, emit).unwrap_or(0)
 }
+
+/// The step of the arc-length path for a strand `total` long: `step`, grown so that the strand
+/// takes at most [`MAX_RESAMPLED_POINTS`] of them.
+#[inline]
+fn arc_length_step(step: f32, total: f32) -> f32 {
+    step.max(total / MAX_RESAMPLED_POINTS as f32)
+}
+
+/// Most points of a walk that stands for the arc-length path ([`Resampling`]).
+const WALK_ONLY_POINTS: usize = MAX_RESAMPLED_POINTS / 4;
 
 /// The walk of [`resample_by_arc_length_each`] with its step chosen: the root, a point every
 /// `step`, the tip. `None` (and some points emitted) at a segment whose length is not finite,
@@ -287,8 +297,9 @@ impl Walker {
 /// How [`resample_by_arc_length_each`] samples one strand at one step, found without its
 /// arc-length pass where that gives the same points. A point of the walk stands for at most
 /// twice the step of arc length, even where the f32 spacing of a long segment rounds its
-/// advance; so a strand of finite segments walked in at most `MAX_RESAMPLED_POINTS / 4`
-/// points is shorter than `MAX_RESAMPLED_POINTS` steps, the arc-length path would not grow the
+/// advance; so a strand of finite segments walked in at most [`WALK_ONLY_POINTS`] points (a
+/// quarter of `MAX_RESAMPLED_POINTS`) is shorter than `MAX_RESAMPLED_POINTS` steps, the
+/// arc-length path would not grow the
 /// step, and the walk alone is the resampling. Densify counts every strand's points, then
 /// writes them, with one walk each.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -303,7 +314,7 @@ impl Resampling {
     /// How `strand` is resampled at `step`.
     pub fn of(strand: &[Vec3], step: f32) -> Self {
         if step > 0.0 {
-            if let Some(count) = walk(strand, step, MAX_RESAMPLED_POINTS / 4, |_| {}) {
+            if let Some(count) = walk(strand, step, WALK_ONLY_POINTS, |_| {}) {
                 return Self { count, step, walk_only: true };
             }
         }
@@ -335,12 +346,18 @@ pub fn strand_curliness(strand: &[Vec3]) -> Option<f64> {
 /// [`strand_curliness`] of a strand whose [`arc_length`] is `length`; the resampled points
 /// go straight into the turning-angle sum.
 fn curliness_of_length(strand: &[Vec3], length: f64) -> Option<f64> {
-    if !length.is_finite() || length < MIN_STRAND_M {
+    if !votes(length) {
         return None;
     }
     let mut sum = TurningSum::default();
     resample_of_length_each(strand, CURL_STEP_M, length, |p| sum.push(p));
     Some(sum.total / length)
+}
+
+/// Whether a strand of arc length `length` votes on curliness (at least [`MIN_STRAND_M`]).
+#[inline]
+fn votes(length: f64) -> bool {
+    length.is_finite() && length >= MIN_STRAND_M
 }
 
 /// What one strand gives the style tags: its arc length and its curliness.
@@ -384,7 +401,7 @@ pub fn survey(strand: &[Vec3], step: f32) -> (Resampling, StrandMeasure) {
         }
         length += f64::from(len);
         if let Some(walker) = &mut dense {
-            if !walker.segment(a, b, len, MAX_RESAMPLED_POINTS / 4, &mut skip) {
+            if !walker.segment(a, b, len, WALK_ONLY_POINTS, &mut skip) {
                 dense = None;
             }
         }
@@ -396,12 +413,12 @@ pub fn survey(strand: &[Vec3], step: f32) -> (Resampling, StrandMeasure) {
         Some(walker) => Resampling { count: walker.finish(strand, &mut skip), step, walk_only: true },
         None => Resampling::of(strand, step),
     };
-    // The curliness walk's step as `resample_of_length_each` chooses it.
-    if CURL_STEP_M.max(length as f32 / MAX_RESAMPLED_POINTS as f32) != CURL_STEP_M {
+    // The curliness walk's step as the arc-length path chooses it.
+    if arc_length_step(CURL_STEP_M, length as f32) != CURL_STEP_M {
         return (resampling, StrandMeasure::of(strand));
     }
     curl.finish(strand, &mut turn);
-    let curliness_rad_per_m = (length.is_finite() && length >= MIN_STRAND_M).then(|| sum.total / length);
+    let curliness_rad_per_m = votes(length).then(|| sum.total / length);
     (resampling, StrandMeasure { length_m: length, curliness_rad_per_m })
 }
 

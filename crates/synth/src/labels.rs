@@ -577,8 +577,10 @@ impl PointSource for HairAndBust<'_> {
         }
     }
     fn bounds(&self) -> [[f32; 3]; 2] {
-        let hair = self.hair_bounds.map_or(Aabb::EMPTY, |(lo, hi)| Aabb { lo: lo.to_array(), hi: hi.to_array() });
-        let b = hair.union(bounds_of(self.bust.len(), |i| self.bust[i].to_array()));
+        // The bust samples are finite (the labeller keeps only those).
+        let aabb =
+            |b: Option<(Vec3, Vec3)>| b.map_or(Aabb::EMPTY, |(lo, hi)| Aabb { lo: lo.to_array(), hi: hi.to_array() });
+        let b = aabb(self.hair_bounds).union(aabb(finite_bounds(&self.bust)));
         [b.lo, b.hi]
     }
     fn points(&self, start: usize, out: &mut [[f32; 3]]) {
